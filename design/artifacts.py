@@ -1,0 +1,106 @@
+"""Deterministic artifact I/O: JSON whose floats round-trip (``repr``), no
+timestamps, no absolute paths, provenance in every file, atomic writes (a
+temporary file or directory, then rename), and a manifest of sha256 sums."""
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import TOOL_VERSION
+
+
+def jsonable(obj):
+    """Plain JSON types; numpy scalars/arrays become Python floats/ints/lists."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        value = float(obj)
+        if value == 0.0:
+            return 0.0          # no "-0.0" churn in diffs
+        return value
+    return obj
+
+
+def provenance(inputs_sha256):
+    return {"inputs_sha256": inputs_sha256, "tool_version": TOOL_VERSION}
+
+
+def dumps(obj):
+    return json.dumps(jsonable(obj), indent=1, allow_nan=False, ensure_ascii=True) + "\n"
+
+
+def write_text_atomic(path, text):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path, obj):
+    write_text_atomic(path, dumps(obj))
+
+
+def read_json(path):
+    return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+def sha256_file(path):
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def write_manifest(folder, inputs_sha256):
+    """``manifest.json``: every file of the folder (but itself) with its sha256."""
+    folder = Path(folder)
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "manifest.json"
+                   and not p.name.startswith("."))
+    entries = {p.relative_to(folder).as_posix(): sha256_file(p) for p in files}
+    write_json(folder / "manifest.json", {"provenance": provenance(inputs_sha256), "files": entries})
+
+
+class StagingDir:
+    """Build a folder in a temporary sibling directory; on success replace the target
+    folder by it in one rename, on failure leave the target untouched."""
+
+    def __init__(self, target):
+        self.target = Path(target)
+
+    def __enter__(self):
+        self.target.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", dir=self.target.parent))
+        if self.target.exists():          # keep stage files that this run does not rebuild
+            shutil.copytree(self.target, self.tmp, dirs_exist_ok=True)
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return False
+        old = None
+        if self.target.exists():
+            old = self.target.with_name(f".{self.target.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(self.target, old)
+        os.replace(self.tmp, self.target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return False

@@ -1,0 +1,93 @@
+"""``pipeline.py check``: regenerate committed artifacts into a temporary directory
+and compare them with ``artifacts/``.
+
+Strings, integers, booleans, the structure of JSON and the non-numeric text of
+generated C/Markdown must match exactly; floating-point numbers (JSON floats and
+numeric literals in text) may differ by |a - b| <= ABS_TOL + REL_TOL * max(|a|, |b|)
+because solvers differ in their last digits across machines. Binary files (PNG)
+must exist in both. Each drift is printed as one readable line.
+"""
+
+import json
+import re
+from pathlib import Path
+
+REL_TOL = 1e-6
+ABS_TOL = 1e-9
+NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+SKIP = {"manifest.json"}
+
+
+def _close(a, b):
+    return abs(a - b) <= ABS_TOL + REL_TOL * max(abs(a), abs(b))
+
+
+def diff_json(a, b, where, out):
+    if isinstance(a, bool) or isinstance(b, bool) or isinstance(a, str) or a is None:
+        if a != b:
+            out.append(f"{where}: committed {a!r}, regenerated {b!r}")
+    elif isinstance(a, int) and isinstance(b, int):
+        if a != b:
+            out.append(f"{where}: committed {a!r}, regenerated {b!r}")
+    elif isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        if not _close(float(a), float(b)):
+            out.append(f"{where}: committed {a!r}, regenerated {b!r} (beyond tolerance)")
+    elif isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in b:
+                out.append(f"{where}/{k}: only in the committed file")
+            elif k not in a:
+                out.append(f"{where}/{k}: only in the regenerated file")
+            else:
+                diff_json(a[k], b[k], f"{where}/{k}", out)
+    elif isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            out.append(f"{where}: committed length {len(a)}, regenerated {len(b)}")
+        else:
+            for i, (x, y) in enumerate(zip(a, b)):
+                diff_json(x, y, f"{where}[{i}]", out)
+    elif type(a) is not type(b):
+        out.append(f"{where}: committed {type(a).__name__}, regenerated {type(b).__name__}")
+
+
+def diff_text(a, b, where, out):
+    la, lb = a.splitlines(), b.splitlines()
+    if len(la) != len(lb):
+        out.append(f"{where}: committed {len(la)} lines, regenerated {len(lb)}")
+        return
+    for n, (x, y) in enumerate(zip(la, lb), 1):
+        if x == y:
+            continue
+        if NUMBER.sub("#", x) != NUMBER.sub("#", y):
+            out.append(f"{where}:{n}: committed   {x.strip()}\n{' ' * len(where)}  regenerated {y.strip()}")
+            continue
+        for u, v in zip(NUMBER.findall(x), NUMBER.findall(y)):
+            if u != v and not _close(float(u), float(v)):
+                out.append(f"{where}:{n}: number {u} -> {v} beyond tolerance")
+                break
+
+
+def diff_folders(committed, regenerated, label):
+    committed, regenerated = Path(committed), Path(regenerated)
+    files_a = {p.relative_to(committed).as_posix() for p in committed.rglob("*") if p.is_file()
+               and not p.name.startswith(".")}
+    files_b = {p.relative_to(regenerated).as_posix() for p in regenerated.rglob("*") if p.is_file()
+               and not p.name.startswith(".")}
+    out = [f"{label}/{f}: only in the committed artifacts" for f in sorted(files_a - files_b)]
+    out += [f"{label}/{f}: missing from the committed artifacts" for f in sorted(files_b - files_a)]
+    for f in sorted(files_a & files_b):
+        if f.split("/")[-1] in SKIP:
+            continue
+        pa, pb = committed / f, regenerated / f
+        if f.endswith(".json"):
+            try:
+                ja = json.loads(pa.read_text())
+            except json.JSONDecodeError as exc:
+                out.append(f"{label}/{f}: committed file is not valid JSON ({exc})")
+                continue
+            diff_json(ja, json.loads(pb.read_text()), f"{label}/{f}", out)
+        elif f.endswith((".png",)):
+            continue
+        else:
+            diff_text(pa.read_text(), pb.read_text(), f"{label}/{f}", out)
+    return out
