@@ -2,7 +2,7 @@
 
 The science is the KTH thesis in ``shared/seed``; readings of its typos and
 unreproducible numbers are listed in ``design/READINGS.md`` and cited as
-``READINGS §n`` in the code.
+``READINGS <id>`` in the code.
 """
 
 TOOL_VERSION = "0.1.0"

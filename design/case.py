@@ -6,7 +6,7 @@ Tuning names (all weights: a list of diagonal entries or a full matrix):
 
   radius            micro-orbit radius r (m), eq. (4.6)
   delta             controller sampling time (s)
-  interpretation    adopted | thesis_literal (READINGS §6: M.U vs the printed M^-1.U)
+  interpretation    adopted | thesis_literal (READINGS M1: M.U vs the printed M^-1.U)
   kappa_fb:         Q (5), R (3)              LQR weights giving the gains of (5.3)
   kappa1:           horizon, Q_e (5), Q_u (3), Q_lin (5), R_lin (3)
   kappa2:           horizon, Q_e (5), Q_u (3), k_w,

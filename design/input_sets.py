@@ -1,5 +1,5 @@
 """Input sets U_rem, U_res and U as exact H-polytopes (eq. 3.10, 3.11, 4.3), and the
-fault cases C1-C4 (Sec. 3.1.3; READINGS §3).
+fault cases C1-C4 (Sec. 3.1.3; READINGS G3).
 
 U_rem = D U_phys is a zonotope: the Minkowski sum of the segments [0, f_max,i] d_i
 of the working thrusters. Its facets are known in closed form, so the H-form is
@@ -134,7 +134,7 @@ def torque_range(robot, faults):
 
 
 def classify(polytope, t_range):
-    """Fault case by the literal definitions, in order (READINGS §3), and whether some
+    """Fault case by the literal definitions, in order (READINGS G3), and whether some
     (f_x, f_y, 0) lies in the interior ("orientation controllable", Remark 7)."""
     tol = polytope.tol
     orientation = polytope.dim == 3 and t_range[0] < -tol and t_range[1] > tol

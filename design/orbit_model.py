@@ -77,7 +77,7 @@ def error_rhs(e, u, omega0, radius, chi_ddot=(0.0, 0.0)):
 
 def euler_step(e, F, omega0, radius, M, delta, chi_ddot=(0.0, 0.0)):
     """Phi(e, F) of eq. (5.10): e + delta * (drift + [0; R(alpha) M; 0] F), with the
-    zero blocks of the input matrix (READINGS §7)."""
+    zero blocks of the input matrix (READINGS E1)."""
     if _is_sym(e, F):
         u = rot3(e[5]) @ (ca.DM(M) @ F)
     else:

@@ -20,7 +20,8 @@ ZERO_ROW = 1e-11
 class Polytope:
     """Non-redundant bounded H-polytope {x : A x <= b} with its vertices.
 
-    `vertex_rows[v]` lists the rows of A that are tight at vertex v.
+    `vertex_rows[v]` lists the rows of A that are tight at vertex v; `source[i]` is the index, in
+    the rows given to `minimal_polytope`, of row i of A.
     """
 
     A: np.ndarray
@@ -29,6 +30,7 @@ class Polytope:
     vertex_rows: tuple
     center: np.ndarray
     radius: float
+    source: np.ndarray
 
 
 def normalize_rows(A, b):
@@ -92,33 +94,35 @@ def minimal_polytope(A, b, radius_tol=1e-9):
     Redundancy is decided by Qhull on the dual (polar) point set about the Chebyshev centre: a
     halfspace is non-redundant exactly when its dual point is a vertex of the dual hull.
     """
-    A, b, _, empty = normalize_rows(A, b)
+    A, b, keep, empty = normalize_rows(A, b)
+    source = np.flatnonzero(keep)
     if empty or A.shape[0] == 0:
         return None
     center, radius = chebyshev_ball(A, b)
     if center is None or radius <= radius_tol:
         return None
     if A.shape[1] == 1:
-        return _interval(A, b, center, radius)
+        return _interval(A, b, center, radius, source)
     try:
         hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), center)
     except QhullError:
-        rows = remove_redundant_lp(A, b)
-        hs = HalfspaceIntersection(np.hstack([A[rows], -b[rows, None]]), center)
-        A, b = A[rows], b[rows]
+        pre = remove_redundant_lp(A, b)
+        A, b, source = A[pre], b[pre], source[pre]
+        hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), center)
     rows = np.array(sorted(set(int(i) for i in hs.dual_vertices)), dtype=int)
     remap = {int(r): k for k, r in enumerate(rows)}
     verts, vrows = _merge_vertices(hs.intersections, hs.dual_facets, remap)
-    return Polytope(A[rows], b[rows], verts, vrows, center, radius)
+    return Polytope(A[rows], b[rows], verts, vrows, center, radius, source[rows])
 
 
-def _interval(A, b, center, radius):
+def _interval(A, b, center, radius, source):
     """1-D special case of minimal_polytope (the set is an interval [lo, hi])."""
     t = b / A[:, 0]
     pos, neg = np.flatnonzero(A[:, 0] > 0), np.flatnonzero(A[:, 0] < 0)
     i_lo, i_hi = neg[np.argmax(t[neg])], pos[np.argmin(t[pos])]
     rows = np.array([i_lo, i_hi])
-    return Polytope(A[rows], b[rows], np.array([[t[i_lo]], [t[i_hi]]]), ((0,), (1,)), center, radius)
+    return Polytope(A[rows], b[rows], np.array([[t[i_lo]], [t[i_hi]]]), ((0,), (1,)), center, radius,
+                    source[rows])
 
 
 def _merge_vertices(points, facets, remap, tol=1e-10):

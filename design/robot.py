@@ -2,7 +2,7 @@
 
 A thruster is a position p (m, body frame about the centre of mass), a unit
 direction u and a maximum force f_max (N); it adds the column (u_x, u_y, p x u)
-to the allocation matrix D (READINGS §1).
+to the allocation matrix D (READINGS G1).
 """
 
 import hashlib

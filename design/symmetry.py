@@ -1,5 +1,5 @@
 """Symmetry group of a thruster layout and congruence of fault scenarios
-(Def. 7, Prop. 1, Table 3.1; READINGS §2).
+(Def. 7, Prop. 1, Table 3.1; READINGS G2).
 
 A group element is a planar isometry Q about the centre of mass (rotation or
 reflection) such that L = blkdiag(Q, det Q) maps the multiset of D's columns onto

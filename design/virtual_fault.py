@@ -1,9 +1,9 @@
 """Stage "virtual fault": the micro-orbit of Ch. 4.
 
 F_virt is the centre of the largest Euclidean ball in U_res whose centre has zero
-torque (eq. 4.4, mixed units N, N, N m as written; READINGS §4). The maximiser can
+torque (eq. 4.4, mixed units N, N, N m as written; READINGS V1). The maximiser can
 be non-unique (a segment of centres); we then take the centre needing the least
-compensation ||F_fault - F_virt|| (READINGS §5), which is unique. Then
+compensation ||F_fault - F_virt|| (READINGS V2), which is unique. Then
 omega0 = sqrt(||F_virt|| / (m r)) (eq. 4.6), the frame rotation putting F_virt on
 local +y (Sec. 4.4), F_comp = F_fault - F_virt (eq. 4.2), U = U_res - F_virt
 (eq. 4.3) in that frame, and M (eq. 4.15).
@@ -74,7 +74,7 @@ def _optimal_centre(P, xi_star, F_fault):
     """The centre of eq. (4.4) from the rows that are tight at the optimum, by exact
     linear algebra (not the solver's last digits). If the tight rows leave a segment
     of optimal centres, take the point of the segment closest to F_fault: the least
-    compensation ||F_comp|| (READINGS §5). Unique and reproducible."""
+    compensation ||F_comp|| (READINGS V2). Unique and reproducible."""
     A2 = P.A[:, :2]
     scale = max(1.0, float(np.abs(P.b).max()))
     res = linprog(c=[0, 0, -1], A_ub=np.hstack([A2, np.ones((len(P.b), 1))]), b_ub=P.b,

@@ -1,0 +1,276 @@
+"""Condensed QP of the eMPC problem (2.18)-(2.20) and the exact KKT algebra of one active set.
+
+Condensation (Sec. 2.4, eq. (2.19)-(2.20)). With U = (u_0, ..., u_{N-1}) and the stacked prediction
+X = S_x x + S_u U the cost of (2.18) / (5.42) is
+
+    J(U, x) = U' H U + 2 x' C' U + x' Y x,        H = S_u' Qb S_u + Rb,  C = S_u' Qb S_x,
+                                                     Y = S_x' Qb S_x,      Qb = diag(Q, .., Q, P),
+
+(no 1/2 factors: J is exactly the sum of stage costs plus the terminal cost) and all constraints
+read G U <= w + E x. Rows with G_i = 0 only restrict the parameter (e.g. the state box on x_0, or
+the position box on x_1, which u_0 cannot reach); they are kept apart as `par_A x <= par_b`.
+Duplicate rows (same G_i and E_i after scaling, e.g. a state constraint that coincides with an
+input constraint, or a terminal row that repeats a state row) are collapsed to the tightest one.
+
+KKT of an active set S (rows of G linearly independent), eq. (2.21)-(2.22) in our scaling: with
+mu = lambda / 2 and M = G H^-1 G', T = E + G H^-1 C,
+
+    mu_S(x) = -M_SS^-1 (w_S + T_S x),      U(x) = -H^-1 (C x + G_S' mu_S(x)),
+    slack_j(x) = w_j + E_j x - G_j U(x) = w_j + T_j x + M_jS mu_S(x),
+
+and the critical region is {mu_S(x) >= 0, slack_j(x) >= 0 (j not in S), par_A x <= par_b}.
+
+Degeneracy is resolved by lexicographic perturbation (Jones & Morari 2006; Jones, Kerrigan &
+Maciejowski 2007): w is replaced by w + (eps^1, eps^2, ...) in the order of the rows. Each region
+row is then affine in x plus a known linear form in eps. A row whose x-dependence vanishes
+identically (a weakly active constraint with multiplier identically 0, or an implied active
+constraint when LICQ fails) is decided by the lexicographic sign of its eps-coefficients: either
+it always holds (dropped) or the basis is lexicographically infeasible (no region). This picks
+exactly one basis per point of a degenerate critical region, so regions of different bases never
+overlap, while the law and cost, being those of the unique primal optimum, are unaffected.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import cho_factor, cho_solve
+
+ROW_ZERO = 1e-10   # |G_i| below this (relative) makes a row a parameter-only constraint
+AFFINE_ZERO = 1e-9  # relative size below which a region row's x-dependence counts as zero
+LI_TOL = 1e-9      # Cholesky pivot (relative) below which an active set is not linearly independent
+
+
+@dataclass(frozen=True, eq=False)
+class CondensedQP:
+    """min_U U'HU + 2x'C'U + x'Yx  s.t.  G U <= w + E x,  par_A x <= par_b.
+
+    `rows[i]` is the index of QP row i in the uncompressed constraint list (per stage k: state rows
+    of x_k then input rows of u_k; then terminal rows). Rows of G are scaled to unit norm.
+    """
+
+    H: np.ndarray
+    C: np.ndarray
+    Y: np.ndarray
+    G: np.ndarray
+    w: np.ndarray
+    E: np.ndarray
+    rows: np.ndarray
+    par_A: np.ndarray
+    par_b: np.ndarray
+    n_inputs: int
+    Hinv: np.ndarray
+    M: np.ndarray
+    T: np.ndarray
+
+    @property
+    def n_params(self):
+        return self.C.shape[1]
+
+
+def prediction_matrices(A, B, N):
+    """S_x ((N+1)n x n) and S_u ((N+1)n x Nm) with X = S_x x_0 + S_u U, eq. (2.19)."""
+    n, m = B.shape
+    Sx = np.zeros(((N + 1) * n, n))
+    Su = np.zeros(((N + 1) * n, N * m))
+    Sx[:n] = np.eye(n)
+    for k in range(1, N + 1):
+        Sx[k * n:(k + 1) * n] = A @ Sx[(k - 1) * n:k * n]
+        Su[k * n:(k + 1) * n] = A @ Su[(k - 1) * n:k * n]
+        Su[k * n:(k + 1) * n, (k - 1) * m:k * m] = B
+    return Sx, Su
+
+
+def raw_constraints(problem):
+    """All constraints of (2.18) as G U <= w + E x, in the documented row order."""
+    n, m, N = problem.n, problem.m, problem.N
+    Sx, Su = prediction_matrices(problem.A, problem.B, N)
+    Hx, hx = problem.state_constraints
+    Hu, hu = problem.input_constraints
+    Ht, ht = problem.terminal_set
+    G, w, E = [], [], []
+    for k in range(N):
+        G.append(Hx @ Su[k * n:(k + 1) * n])
+        E.append(-Hx @ Sx[k * n:(k + 1) * n])
+        w.append(hx)
+        Gu = np.zeros((Hu.shape[0], N * m))
+        Gu[:, k * m:(k + 1) * m] = Hu
+        G.append(Gu)
+        E.append(np.zeros((Hu.shape[0], n)))
+        w.append(hu)
+    G.append(Ht @ Su[N * n:])
+    E.append(-Ht @ Sx[N * n:])
+    w.append(ht)
+    return np.vstack(G), np.concatenate(w), np.vstack(E)
+
+
+def condense(problem):
+    """Condensed QP with parameter-only rows split off and duplicate rows collapsed."""
+    n, m, N = problem.n, problem.m, problem.N
+    Sx, Su = prediction_matrices(problem.A, problem.B, N)
+    Qb = np.kron(np.eye(N + 1), problem.Q)
+    Qb[N * n:, N * n:] = problem.P
+    H = Su.T @ Qb @ Su + np.kron(np.eye(N), problem.R)
+    H = 0.5 * (H + H.T)
+    C = Su.T @ Qb @ Sx
+    Y = Sx.T @ Qb @ Sx
+    G, w, E = raw_constraints(problem)
+    scale = np.linalg.norm(np.hstack([G, E]), axis=1)
+    gnorm = np.linalg.norm(G, axis=1)
+    is_par = gnorm <= ROW_ZERO * np.maximum(scale, 1.0)
+    par_A, par_b = -E[is_par], w[is_par]
+    idx = np.flatnonzero(~is_par)
+    G, w, E = G[idx] / gnorm[idx, None], w[idx] / gnorm[idx], E[idx] / gnorm[idx, None]
+    keep = _tightest_of_duplicates(G, E, w)
+    G, w, E, idx = G[keep], w[keep], E[keep], idx[keep]
+    Hinv = cho_solve(cho_factor(H), np.eye(H.shape[0]))
+    GHi = G @ Hinv
+    return CondensedQP(H=H, C=C, Y=Y, G=G, w=w, E=E, rows=idx, par_A=par_A, par_b=par_b,
+                       n_inputs=m, Hinv=Hinv, M=GHi @ G.T, T=E + GHi @ C)
+
+
+def _tightest_of_duplicates(G, E, w, tol=1e-12):
+    """Indices (sorted) of rows to keep: among rows with equal (G_i, E_i) the smallest w_i."""
+    key = np.round(np.hstack([G, E]) / tol ** 0.5, 0)
+    _, inverse = np.unique(key, axis=0, return_inverse=True)
+    best = {}
+    for i, grp in enumerate(inverse.ravel()):
+        if grp not in best or w[i] < w[best[grp]]:
+            best[grp] = i
+    return np.array(sorted(best.values()), dtype=int)
+
+
+@dataclass(frozen=True, eq=False)
+class BasisLaw:
+    """Affine optimiser of active set S: mu_S = Lmu x + lmu (+ Pmu eps_S), U = FU x + gU."""
+
+    S: tuple
+    Lmu: np.ndarray
+    lmu: np.ndarray
+    Pmu: np.ndarray
+    FU: np.ndarray
+    gU: np.ndarray
+
+
+def basis_law(qp, S):
+    """Exact KKT solution of active set S (a sorted tuple of QP rows); None if G_S is rank-deficient."""
+    S = tuple(S)
+    Hinv_C = qp.Hinv @ qp.C
+    if not S:
+        return BasisLaw(S, np.zeros((0, qp.n_params)), np.zeros(0), np.zeros((0, 0)),
+                        -Hinv_C, np.zeros(qp.H.shape[0]))
+    s = np.array(S)
+    Mss = qp.M[np.ix_(s, s)]
+    try:
+        fac = cho_factor(Mss)
+    except np.linalg.LinAlgError:
+        return None
+    diag = np.abs(np.diag(fac[0]))
+    if diag.min() <= LI_TOL * np.sqrt(np.max(np.diag(Mss))):
+        return None
+    Pmu = -cho_solve(fac, np.eye(len(S)))
+    Lmu, lmu = Pmu @ qp.T[s], Pmu @ qp.w[s]
+    GHi_S = qp.G[s] @ qp.Hinv
+    return BasisLaw(S, Lmu, lmu, Pmu, -Hinv_C - GHi_S.T @ Lmu, -GHi_S.T @ lmu)
+
+
+def lex_positive(coef, tol=1e-9):
+    """Lexicographic sign test of a coefficient vector ordered by row index (first nonzero > 0)."""
+    big = np.max(np.abs(coef), initial=0.0)
+    nz = np.flatnonzero(np.abs(coef) > tol * big)
+    return nz.size > 0 and coef[nz[0]] > 0
+
+
+def region_rows(qp, law):
+    """Inequalities (A, b) of the critical region of `law` with row labels, or None if empty.
+
+    Labels: kind 0 = parameter row (index into par_A), 1 = multiplier of QP row, 2 = slack of QP
+    row. Rows that do not depend on x are resolved here: kept out when satisfied, and when they
+    read 0 <= 0 decided by the lexicographic rule (module docstring).
+    """
+    s = np.array(law.S, dtype=int)
+    out = np.setdiff1d(np.arange(qp.G.shape[0]), s)
+    M_os = qp.M[np.ix_(out, s)]
+    A_mu, b_mu = -law.Lmu, law.lmu
+    A_sl = -(qp.T[out] + M_os @ law.Lmu)
+    b_sl = qp.w[out] + M_os @ law.lmu
+    mag_mu = np.abs(law.Pmu) @ (np.abs(qp.T[s]).sum(1) + np.abs(qp.w[s])) if s.size else np.zeros(0)
+    mag_sl = (np.abs(qp.T[out]).sum(1) + np.abs(qp.w[out])
+              + np.abs(M_os) @ (np.abs(law.Lmu).sum(1) + np.abs(law.lmu)))
+    keep_mu = _resolve_constant_rows(A_mu, b_mu, mag_mu, lambda i: law.Pmu[i])
+    keep_sl = _resolve_constant_rows(
+        A_sl, b_sl, mag_sl, lambda i: _slack_lex_coef(M_os[i], law.Pmu, s, out[i]))
+    if keep_mu is None or keep_sl is None:
+        return None
+    A = np.vstack([qp.par_A, A_mu[keep_mu], A_sl[keep_sl]])
+    b = np.concatenate([qp.par_b, b_mu[keep_mu], b_sl[keep_sl]])
+    kind = np.concatenate([np.zeros(len(qp.par_b), int), np.ones(keep_mu.size, int),
+                           np.full(keep_sl.size, 2)])
+    index = np.concatenate([np.arange(len(qp.par_b)), s[keep_mu], out[keep_sl]])
+    return A, b, kind, index
+
+
+def _slack_lex_coef(M_js, Pmu, s, j):
+    """eps-coefficients of slack_j (coordinates S and j, returned ordered by row index)."""
+    coords = np.concatenate([s, [j]])
+    vals = np.concatenate([M_js @ Pmu, [1.0]])
+    return vals[np.argsort(coords)]
+
+
+def _resolve_constant_rows(A, b, mag, lex_coef):
+    """Indices of rows to keep; None when a constant row makes the region (lexicographically) empty.
+
+    `lex_coef(i)` gives the eps-coefficients of row i in the >= 0 orientation; for multiplier rows
+    they are ordered like S, which is sorted, so they are already in row order.
+    """
+    anorm = np.linalg.norm(A, axis=1)
+    const = anorm <= AFFINE_ZERO * np.maximum(mag, 1e-300)
+    for i in np.flatnonzero(const):
+        if b[i] < -AFFINE_ZERO * max(mag[i], 1.0):
+            return None
+        if abs(b[i]) <= AFFINE_ZERO * max(mag[i], 1.0) and not lex_positive(lex_coef(i)):
+            return None
+    return np.flatnonzero(~const)
+
+
+def value_function(qp, law):
+    """u_0 law (F, g) and optimal cost V(x) = x'Hv x + fv'x + cv on the region of `law`."""
+    FU, gU = law.FU, law.gU
+    Hv = FU.T @ qp.H @ FU + qp.C.T @ FU + FU.T @ qp.C + qp.Y
+    fv = 2.0 * (FU.T @ qp.H @ gU + qp.C.T @ gU)
+    cv = float(gU @ qp.H @ gU)
+    m = qp.n_inputs
+    return FU[:m], gU[:m], 0.5 * (Hv + Hv.T), fv, cv
+
+
+class PointQP:
+    """The condensed QP at a fixed parameter, solved by Clarabel (interior point, warm data).
+
+    Only the right-hand side and the linear term change with x, so one Clarabel instance is
+    updated in place. The solution is used only to *identify* the active set; law and cost come
+    from `basis_law`.
+    """
+
+    def __init__(self, qp, tol=1e-10):
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
+        settings.max_iter = 200
+        self.qp = qp
+        P = sp.csc_matrix(np.triu(2.0 * qp.H))
+        cones = [clarabel.NonnegativeConeT(qp.G.shape[0])]
+        self.solver = clarabel.DefaultSolver(P, np.zeros(qp.H.shape[0]), sp.csc_matrix(qp.G),
+                                             qp.w.copy(), cones, settings)
+        self.solves = 0
+
+    def solve(self, x):
+        """(U, z) at parameter x, or None when the QP is infeasible."""
+        self.solver.update(q=2.0 * self.qp.C @ x, b=self.qp.w + self.qp.E @ x)
+        res = self.solver.solve()
+        self.solves += 1
+        if str(res.status) not in ("Solved", "AlmostSolved"):
+            return None
+        return np.array(res.x), np.array(res.z)
