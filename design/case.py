@@ -12,6 +12,7 @@ Tuning names (all weights: a list of diagonal entries or a full matrix):
   kappa2:           horizon, Q_e (5), Q_u (3), k_w,
                     empc: {horizon, Q (4), R (2), state_box (4), polygon_sides}
   simulation:       delta_env, noise_position, noise_orientation
+  precision         double | float: the C scalar type of the generated code
 """
 
 import hashlib
@@ -54,6 +55,7 @@ class Tuning:
     delta_env: float
     noise_position: float
     noise_orientation: float
+    precision: str
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,7 @@ def inputs_hash(*raw):
 
 
 def _tuning(r):
-    r.check_keys(("radius", "kappa_fb", "kappa1", "kappa2"), ("delta", "interpretation", "simulation"))
+    r.check_keys(("radius", "kappa_fb", "kappa1", "kappa2"), ("delta", "interpretation", "simulation", "precision"))
     fb, k1, k2 = r.sub("kappa_fb"), r.sub("kappa1"), r.sub("kappa2")
     fb.check_keys(("Q", "R"))
     k1.check_keys(("horizon", "Q_e", "Q_u", "Q_lin", "R_lin"))
@@ -114,6 +116,7 @@ def _tuning(r):
         delta_env=delta_env,
         noise_position=sim.number("noise_position", 0.0, nonneg=True),
         noise_orientation=sim.number("noise_orientation", 0.0, nonneg=True),
+        precision=r.choice("precision", ("double", "float"), "double"),
     )
 
 
