@@ -62,14 +62,17 @@ class Polytope:
 
 
 def _unique_directions(normals, tol=1e-12):
-    """Deduplicate unit normals up to sign, then return both signs (stable order)."""
-    kept = []
-    for n in normals:
-        if not any(abs(abs(float(n @ k)) - 1.0) < tol for k in kept):
-            s = n[np.flatnonzero(np.abs(n) > 1e-14)[0]]
-            kept.append(n if s > 0 else -n)
-    kept = np.array(kept).reshape(-1, 3)
-    return np.vstack([kept, -kept]) if len(kept) else kept
+    """Deduplicate unit normals up to sign (keep the first of each direction, with its
+    first non-zero component positive), then return both signs (stable order)."""
+    N = np.asarray(normals, float).reshape(-1, 3)
+    if not len(N):
+        return N
+    lead = np.abs(N) > 1e-14
+    sign = np.sign(N[np.arange(len(N)), lead.argmax(axis=1)])
+    N = N * sign[:, None]
+    dup = np.triu(np.abs(np.abs(N @ N.T) - 1.0) < tol, k=1).any(axis=0)
+    kept = N[~dup]
+    return np.vstack([kept, -kept])
 
 
 def zonotope_normals(G):
@@ -79,18 +82,20 @@ def zonotope_normals(G):
     scale = max(1.0, float(np.abs(G).sum())) if G.size else 1.0
     rank = int(np.linalg.matrix_rank(G, tol=REL_TOL * scale)) if G.size else 0
     if rank == 3:
-        cand = [np.cross(G[:, i], G[:, j]) for i in range(G.shape[1]) for j in range(i + 1, G.shape[1])]
-        cand = [c / np.linalg.norm(c) for c in cand if np.linalg.norm(c) > REL_TOL * scale]
-        return _unique_directions(cand), np.zeros((0, 3)), 3
+        i, j = np.triu_indices(G.shape[1], k=1)
+        cand = np.cross(G[:, i].T, G[:, j].T)
+        norms = np.linalg.norm(cand, axis=1)
+        keep = norms > REL_TOL * scale
+        return _unique_directions(cand[keep] / norms[keep, None]), np.zeros((0, 3)), 3
     U, _, _ = np.linalg.svd(G if G.size else np.zeros((3, 1)))
     span, comp = U[:, :rank], U[:, rank:]
-    E = _unique_directions(list(comp.T))[: 3 - rank]
+    E = _unique_directions(comp.T)[: 3 - rank]
     if rank == 2:
         p = np.cross(span[:, 0], span[:, 1])
-        cand = [np.cross(p, G[:, i]) for i in range(G.shape[1])]
-        return _unique_directions([c / np.linalg.norm(c) for c in cand]), E, 2
+        cand = np.cross(np.broadcast_to(p, G.T.shape), G.T)
+        return _unique_directions(cand / np.linalg.norm(cand, axis=1)[:, None]), E, 2
     if rank == 1:
-        return _unique_directions([span[:, 0]]), E, 1
+        return _unique_directions(span[:, 0]), E, 1
     return np.zeros((0, 3)), E, 0
 
 

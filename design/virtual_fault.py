@@ -114,14 +114,18 @@ def micro_orbit(robot, faults, radius):
         raise NotApplicable(f"fault case {case}: micro-orbiting does not apply ({why})")
     if Ures.dim < 3:
         raise NotApplicable(f"U_res has dimension {Ures.dim} (no interior): micro-orbiting does not apply")
+    if not orient:
+        raise NotApplicable(f"fault case {case} without torque control (no (f_x, f_y, 0) in the interior of "
+                            "U_res): micro-orbiting does not apply")
     F_fault = fault_force(robot, faults)
     xi = _largest_ball(Ures)
     if xi <= Ures.tol:
-        raise NotApplicable("no ball with zero torque fits in U_res: U would have no interior")
+        raise NotApplicable("no ball with zero torque fits in U_res (U would have no interior): "
+                            "micro-orbiting does not apply")
     F_virt, ball = _optimal_centre(Ures, xi, F_fault)
     norm = float(np.hypot(F_virt[0], F_virt[1]))
     if norm <= Ures.tol:
-        raise NotApplicable("F_virt = 0: the fault can be compensated (no orbit needed)")
+        raise NotApplicable("F_virt = 0: the fault can be compensated, micro-orbiting does not apply")
     omega0 = float(np.sqrt(norm / (robot.mass * radius)))                    # eq. (4.6)
     angle = float(np.arctan2(F_virt[1], F_virt[0]) - np.pi / 2)             # F_virt -> local +y
     angle = float(np.arctan2(np.sin(angle), np.cos(angle)))
