@@ -158,10 +158,10 @@ def fault_case(robot, faults):
     return classify(u_res(robot, faults), torque_range(robot, faults))
 
 
-def extreme_cases(robot, failed):
+def extreme_case_codes(robot, failed):
     """Fault cases of all 2^k assignments of {0, f_max} to the failed set, vectorised:
     the facet normals depend only on the working set, the offsets on the stuck forces.
-    Returns (cases as list of str, per assignment; assignments as a 2^k x k array)."""
+    Returns (case codes 0..3 for C1..C4 per assignment, assignments as a 2^k x k array)."""
     failed = list(failed)
     k = len(failed)
     G = working_generators(robot, failed)
@@ -177,5 +177,14 @@ def extreme_cases(robot, failed):
     interior = (dim == 3) & (margin > tol)
     inside = (eq <= tol) & (margin >= -tol)
     orient = (dim == 3) & (t_lo < -tol) & (t_hi > tol)
-    cases = np.where(interior, "C1", np.where(inside, "C2", np.where(orient, "C3", "C4")))
-    return [str(c) for c in cases], stuck
+    codes = np.where(interior, 0, np.where(inside, 1, np.where(orient, 2, 3)))
+    return codes, stuck
+
+
+CASE_NAMES = ("C1", "C2", "C3", "C4")
+
+
+def extreme_cases(robot, failed):
+    """``extreme_case_codes`` with the case names."""
+    codes, stuck = extreme_case_codes(robot, failed)
+    return [CASE_NAMES[c] for c in codes], stuck

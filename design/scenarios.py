@@ -7,10 +7,10 @@ from math import comb
 import numpy as np
 
 from .artifacts import provenance
-from .input_sets import extreme_cases
+from .input_sets import CASE_NAMES, extreme_case_codes
 from .symmetry import burnside_counts, congruence_classes, symmetry_group
 
-CASES = ("C1", "C2", "C3", "C4")
+CASES = CASE_NAMES
 
 
 def scenario_table(robot):
@@ -20,14 +20,14 @@ def scenario_table(robot):
     unique = []
     for uid, (mask, size) in enumerate(zip(reps.tolist(), counts.tolist())):
         failed = [i for i in range(robot.n) if mask >> i & 1]
-        cases, _ = extreme_cases(robot, failed)
+        codes, _ = extreme_case_codes(robot, failed)
         unique.append({
             "id": uid,
             "failed": [robot.thrusters[i].name for i in failed],
             "orbit_size": size,
-            "case_all_max": cases[-1],           # assignment bits all 1 = all at f_max
-            "case_all_zero": cases[0],
-            "cases_extremes": sorted(set(cases)),
+            "case_all_max": CASE_NAMES[codes[-1]],     # assignment bits all 1 = all at f_max
+            "case_all_zero": CASE_NAMES[codes[0]],
+            "cases_extremes": [CASE_NAMES[c] for c in np.unique(codes)],
         })
     by_size = np.array([len(u["failed"]) for u in unique])
     by_failures = [{"failures": k, "total": comb(robot.n, k), "unique": int((by_size == k).sum()),
