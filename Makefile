@@ -31,7 +31,13 @@ build/deps/%.mk: design/cases/%.yaml | $(STAMP)
 artifacts/%/virtual_fault.json: design/cases/%.yaml $(SRC) | $(STAMP)
 	$(PY) pipeline.py run $< --stage orbit
 
-artifacts/%/manifest.json: artifacts/%/virtual_fault.json
+artifacts/%/kappa1.json: artifacts/%/virtual_fault.json design/cases/%.yaml $(SRC) | $(STAMP)
+	$(PY) pipeline.py run design/cases/$*.yaml --stage kappa1
+
+artifacts/%/terminal_sets.png: artifacts/%/kappa1.json $(SRC) | $(STAMP)
+	$(PY) pipeline.py run design/cases/$*.yaml --stage plots
+
+artifacts/%/manifest.json: artifacts/%/virtual_fault.json artifacts/%/kappa1.json artifacts/%/terminal_sets.png
 	$(PY) pipeline.py run design/cases/$*.yaml --stage summary
 
 $(CASES:%=case-%): case-%: artifacts/%/manifest.json

@@ -25,12 +25,19 @@ DEFAULT_OUT = ROOT / "artifacts"
 
 def _stages():
     """Stage registry: name -> (function(case, upstream) -> {file: json}, upstream names)."""
+    from design.kappa1 import kappa1_stage
     from design.orbit_stage import orbit_stage
-    stages = {"orbit": (lambda case, up: {"virtual_fault.json": orbit_stage(case)}, ())}
+    from design.plots import plots_stage
+    stages = {
+        "orbit": (lambda case, up: {"virtual_fault.json": orbit_stage(case)}, ()),
+        "kappa1": (kappa1_stage, ("orbit",)),
+        "plots": (plots_stage, ("kappa1",)),
+    }
     return stages
 
 
-STAGE_FILES = {"orbit": "virtual_fault.json"}
+STAGE_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "plots": "terminal_sets.png"}
+JSON_STAGES = ("orbit", "kappa1")
 
 
 def cmd_scenarios(args):
@@ -82,7 +89,7 @@ def _summary(folder):
     """summary.json: the ``summary`` sections of all stage files, merged in stage order."""
     from design.artifacts import read_json
     summary = {}
-    for name in STAGE_FILES.values():
+    for name in (STAGE_FILES[s] for s in JSON_STAGES):
         path = folder / name
         if path.exists():
             data = read_json(path)
@@ -94,7 +101,7 @@ def _summary(folder):
 
 
 def run_stages(case, folder, names):
-    from design.artifacts import read_json, write_json, write_manifest
+    from design.artifacts import read_json, write_atomic, write_json, write_manifest
     stages = _stages()
     for name in names:
         if name == "summary":
@@ -107,10 +114,10 @@ def run_stages(case, folder, names):
             raise InputError(case.path, "-", f"stage {name} needs {', '.join(STAGE_FILES[u] for u in missing)}"
                              f" in {folder.name}/: run those stages first")
         upstream = {u: read_json(folder / STAGE_FILES[u]) for u in ups}
+        print(f"{case.name}: stage {name}", file=sys.stderr)
         for fname, content in fn(case, upstream).items():
             if isinstance(content, (bytes, str)):
-                from design.artifacts import write_text_atomic
-                write_text_atomic(folder / fname, content)
+                write_atomic(folder / fname, content)
             else:
                 write_json(folder / fname, content)
 
@@ -128,6 +135,16 @@ def cmd_run(args):
         target.mkdir(parents=True, exist_ok=True)
         run_stages(case, target, [args.stage])
     print(f"{case.name}: wrote {target}" + (f" ({args.stage})" if args.stage else ""), file=sys.stderr)
+    return 0
+
+
+def cmd_plot(args):
+    """Fig. 6.1 into the case's artifact folder from its committed stage JSON."""
+    from design.case import load_case
+    case = load_case(args.case)
+    folder = Path(args.out) / case.name
+    run_stages(case, folder, ["plots"])
+    print(f"{case.name}: wrote {folder / STAGE_FILES['plots']}", file=sys.stderr)
     return 0
 
 
@@ -204,6 +221,13 @@ def build_parser():
     r.add_argument("--stage", choices=[*STAGE_FILES, "summary"],
                    help="run only this stage (its inputs must exist); 'summary' writes summary.json and manifest.json")
     r.set_defaults(func=cmd_run)
+
+    pl = sub.add_parser("plot", help="terminal-set plot (Fig. 6.1) of a case",
+                        description="Draw the slices e2 = e4 = e5 = 0 of the kappa1 (red) and kappa2 (cyan) "
+                        "terminal sets in the e1-e3 plane into OUT/<case>/terminal_sets.png, from the stage JSON.")
+    pl.add_argument("case")
+    pl.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
+    pl.set_defaults(func=cmd_plot)
 
     d = sub.add_parser("deps", help="print make dependencies of a case file")
     d.add_argument("case")

@@ -42,13 +42,15 @@ def dumps(obj):
     return json.dumps(jsonable(obj), indent=1, allow_nan=False, ensure_ascii=True) + "\n"
 
 
-def write_text_atomic(path, text):
+def write_atomic(path, content):
+    """Write str (UTF-8, LF) or bytes to a temporary file beside ``path``, then rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    data = content.encode("utf-8") if isinstance(content, str) else content
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -57,7 +59,7 @@ def write_text_atomic(path, text):
 
 
 def write_json(path, obj):
-    write_text_atomic(path, dumps(obj))
+    write_atomic(path, dumps(obj))
 
 
 def read_json(path):
@@ -104,3 +106,6 @@ class StagingDir:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
         return False
+
+
+write_text_atomic = write_atomic   # str or bytes
