@@ -13,6 +13,9 @@ import numpy as np
 
 from . import TOOL_VERSION
 
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
 
 def jsonable(obj):
     """Plain JSON types; numpy scalars/arrays become Python floats/ints/lists."""
@@ -51,6 +54,7 @@ def write_atomic(path, content):
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, 0o666 & ~_UMASK)       # mkstemp makes 0600; artifacts are shared files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -89,6 +93,7 @@ class StagingDir:
     def __enter__(self):
         self.target.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", dir=self.target.parent))
+        os.chmod(self.tmp, 0o777 & ~_UMASK)
         if self.target.exists():          # keep stage files that this run does not rebuild
             shutil.copytree(self.target, self.tmp, dirs_exist_ok=True)
         return self.tmp
