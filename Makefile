@@ -4,6 +4,8 @@
 #   make case-NAME   one fault scenario (design/cases/NAME.yaml)
 #   make bench       benchmarks (not part of the tests)
 SHELL := /bin/bash
+# One BLAS thread per process: the mpQP solver is about 2x faster, and make -j2 uses the cores.
+export OPENBLAS_NUM_THREADS := 1
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -13,7 +15,7 @@ ROBOTS := $(sort $(basename $(notdir $(wildcard design/robots/*.yaml))))
 SRC := pipeline.py $(wildcard design/*.py)
 TEMPLATES := $(wildcard templates/*)
 
-.PHONY: setup artifacts test check bench bench-empc clean $(CASES:%=case-%)
+.PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-pointloc clean $(CASES:%=case-%)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -23,37 +25,68 @@ $(STAMP): requirements.txt
 	touch $@
 
 # --- per-case stage files; each stage reads the previous stage's JSON ---------------
+# Per-stage sources: a changed template regenerates only the C code, a changed case
+# file only that case (its robot file dependency comes from `pipeline.py deps`).
+COMMON := pipeline.py design/__init__.py design/artifacts.py design/case.py design/robot.py \
+          design/validate.py design/errors.py
+ORBIT_SRC := $(COMMON) design/orbit_stage.py design/virtual_fault.py design/input_sets.py \
+             design/symmetry.py design/kappa_fb.py design/allocator.py design/orbit_model.py
+K1_SRC := $(COMMON) design/kappa1.py design/certificate.py design/terminal.py design/orbit_model.py
+K2_SRC := $(COMMON) $(wildcard design/kappa2*.py design/mpqp*.py) design/cylinder.py \
+          design/polyhedra.py design/output_admissible.py design/certificate.py design/terminal.py
+CG_SRC := $(COMMON) $(wildcard design/codegen*.py) $(TEMPLATES)
+RUN = $(PY) pipeline.py run design/cases/$*.yaml --stage
+
 build/deps/%.mk: design/cases/%.yaml | $(STAMP)
 	@mkdir -p $(@D)
-	$(PY) pipeline.py deps $< > $@
+	@$(PY) pipeline.py deps $< > $@
 -include $(CASES:%=build/deps/%.mk)
 
-artifacts/%/virtual_fault.json: design/cases/%.yaml $(SRC) | $(STAMP)
-	$(PY) pipeline.py run $< --stage orbit
-
-artifacts/%/kappa1.json: artifacts/%/virtual_fault.json design/cases/%.yaml $(SRC) | $(STAMP)
-	$(PY) pipeline.py run design/cases/$*.yaml --stage kappa1
-
-artifacts/%/terminal_sets.png: artifacts/%/kappa1.json $(SRC) | $(STAMP)
-	$(PY) pipeline.py run design/cases/$*.yaml --stage plots
-
-artifacts/%/manifest.json: artifacts/%/virtual_fault.json artifacts/%/kappa1.json artifacts/%/terminal_sets.png
-	$(PY) pipeline.py run design/cases/$*.yaml --stage summary
+artifacts/%/virtual_fault.json: design/cases/%.yaml $(ORBIT_SRC) | $(STAMP)
+	$(RUN) orbit
+artifacts/%/kappa1.json: artifacts/%/virtual_fault.json $(K1_SRC)
+	$(RUN) kappa1
+artifacts/%/kappa2.json artifacts/%/empc_partition.json &: artifacts/%/virtual_fault.json $(K2_SRC)
+	$(RUN) kappa2
+artifacts/%/terminal_sets.png: artifacts/%/kappa1.json artifacts/%/kappa2.json design/plots.py
+	$(RUN) plots
+artifacts/%/c/codegen.json: artifacts/%/virtual_fault.json artifacts/%/kappa1.json \
+                            artifacts/%/kappa2.json $(CG_SRC)
+	$(RUN) codegen
+artifacts/%/manifest.json: artifacts/%/virtual_fault.json artifacts/%/kappa1.json artifacts/%/kappa2.json \
+                           artifacts/%/terminal_sets.png artifacts/%/c/codegen.json
+	$(RUN) summary
 
 $(CASES:%=case-%): case-%: artifacts/%/manifest.json
 
-artifacts/%/scenarios.json: design/robots/%.yaml $(SRC) | $(STAMP)
+artifacts/%/scenarios.json: design/robots/%.yaml $(ORBIT_SRC) design/scenarios.py | $(STAMP)
 	$(PY) pipeline.py scenarios --robot $< > /dev/null
 
 artifacts: $(CASES:%=case-%) $(ROBOTS:%=artifacts/%/scenarios.json)
 
 # --- tests ---------------------------------------------------------------------------
+# The unit tests and the regeneration check run side by side (2 cores).
 test: $(STAMP)
+	$(MAKE) --no-print-directory -j2 -O test-unit test-check
+
+test-unit: $(STAMP)
 	$(PY) -m pytest -q tests
+
+test-check: $(STAMP)
 	$(PY) pipeline.py check
 
 check: $(STAMP)
 	$(PY) pipeline.py check
+
+# --- benchmarks (not part of the tests) ----------------------------------------------
+bench: bench-empc bench-pointloc
+	$(PY) bench/bench_scenarios.py
+
+bench-empc: $(STAMP)
+	bash bench/run_empc.sh
+
+bench-pointloc: artifacts/appendix_b/empc_partition.json | $(STAMP)
+	$(PY) bench/bench_pointloc.py
 
 clean:
 	rm -rf build

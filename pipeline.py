@@ -25,19 +25,29 @@ DEFAULT_OUT = ROOT / "artifacts"
 
 def _stages():
     """Stage registry: name -> (function(case, upstream) -> {file: json}, upstream names)."""
+    from design.codegen import codegen_stage
     from design.kappa1 import kappa1_stage
+    from design.kappa2 import kappa2_stage
     from design.orbit_stage import orbit_stage
     from design.plots import plots_stage
     stages = {
         "orbit": (lambda case, up: {"virtual_fault.json": orbit_stage(case)}, ()),
         "kappa1": (kappa1_stage, ("orbit",)),
-        "plots": (plots_stage, ("kappa1",)),
+        "kappa2": (lambda case, up: kappa2_stage(case, up, progress=_progress), ("orbit",)),
+        "plots": (plots_stage, ("kappa1", "kappa2")),
+        "codegen": (codegen_stage, ("orbit", "kappa1", "kappa2", "empc")),
     }
     return stages
 
 
-STAGE_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "plots": "terminal_sets.png"}
-JSON_STAGES = ("orbit", "kappa1")
+def _progress(message):
+    print(f"  {message}", file=sys.stderr, flush=True)
+
+
+STAGE_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "kappa2": "kappa2.json",
+               "empc": "empc_partition.json", "plots": "terminal_sets.png", "codegen": "c/codegen.json"}
+JSON_STAGES = ("orbit", "kappa1", "kappa2", "codegen")
+OPTIONAL_UPSTREAM = {"plots": ("kappa2",), "codegen": ("kappa1", "kappa2", "empc")}
 
 
 def cmd_scenarios(args):
@@ -109,7 +119,9 @@ def run_stages(case, folder, names):
             write_manifest(folder, case.inputs_sha256)
             continue
         fn, ups = stages[name]
-        missing = [u for u in ups if not (folder / STAGE_FILES[u]).exists()]
+        optional = OPTIONAL_UPSTREAM.get(name, ())
+        missing = [u for u in ups if u not in optional and not (folder / STAGE_FILES[u]).exists()]
+        ups = [u for u in ups if (folder / STAGE_FILES[u]).exists()]
         if missing:
             raise InputError(case.path, "-", f"stage {name} needs {', '.join(STAGE_FILES[u] for u in missing)}"
                              f" in {folder.name}/: run those stages first")
@@ -146,6 +158,32 @@ def cmd_plot(args):
     run_stages(case, folder, ["plots"])
     print(f"{case.name}: wrote {folder / STAGE_FILES['plots']}", file=sys.stderr)
     return 0
+
+
+def cmd_verify(args):
+    """Verify the committed eMPC partition against direct QP solves (issue 6, item 4)."""
+    import json
+    from design.artifacts import read_json
+    from design.case import load_case
+    import numpy as np
+    from design.mpqp import CriticalRegion, MPQPProblem, Partition
+    from design.mpqp_kkt import condense
+    from design.mpqp_verify import verify_partition
+    case = load_case(args.case)
+    path = Path(args.out) / case.name / STAGE_FILES["empc"]
+    if not path.exists():
+        raise InputError(path, "-", "no eMPC partition: run `pipeline.py run CASE` first")
+    data = read_json(path)
+    problem = MPQPProblem.from_json(data["problem"])
+    regions = tuple(CriticalRegion(*(np.asarray(r[k], float) for k in ("A", "b", "F", "g", "H", "f")),
+                                   float(r["c"]), tuple(r.get("active", ()))) for r in data["regions"])
+    partition = Partition(problem, condense(problem), regions, {})
+    report = verify_partition(problem, partition, samples=args.samples, seed=args.seed)
+    print(json.dumps(report, indent=1, default=float))
+    ok = report.get("passed", False)
+    print(f"verify {case.name}: {'passed' if ok else 'FAILED'} ({len(partition.regions)} regions, "
+          f"{args.samples} samples)", file=sys.stderr)
+    return 0 if ok else 1
 
 
 def cmd_deps(args):
@@ -218,7 +256,7 @@ def build_parser():
                        "(stage JSON, summary.json, manifest.json). Nothing is written on error.")
     r.add_argument("case", help="case YAML (robot, faults, tuning)")
     r.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
-    r.add_argument("--stage", choices=[*STAGE_FILES, "summary"],
+    r.add_argument("--stage", choices=[s for s in STAGE_FILES if s != "empc"] + ["summary"],
                    help="run only this stage (its inputs must exist); 'summary' writes summary.json and manifest.json")
     r.set_defaults(func=cmd_run)
 
@@ -228,6 +266,21 @@ def build_parser():
     pl.add_argument("case")
     pl.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
     pl.set_defaults(func=cmd_plot)
+
+    v = sub.add_parser("verify", help="verify a case's eMPC partition against direct QP solves",
+                       description="Sample states of the eMPC state box and check: the explicit law equals a "
+                       "direct QP solve of (5.42) to 1e-7 and its cost to 1e-7 relative; every feasible state "
+                       "lies in a region (no holes); infeasible states lie in none; region interiors do not "
+                       "overlap. Exit 1 on any failure.")
+    v.add_argument("case")
+    v.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
+    v.add_argument("--samples", type=int, default=10000)
+    v.add_argument("--seed", type=int, default=0)
+    v.set_defaults(func=cmd_verify)
+
+    from design import report, simulate
+    simulate.register(sub)
+    report.register(sub)
 
     d = sub.add_parser("deps", help="print make dependencies of a case file")
     d.add_argument("case")

@@ -144,36 +144,47 @@ def _tightest_of_duplicates(G, E, w, tol=1e-12):
 
 @dataclass(frozen=True, eq=False)
 class BasisLaw:
-    """Affine optimiser of active set S: mu_S = Lmu x + lmu (+ Pmu eps_S), U = FU x + gU."""
+    """Affine optimiser of active set S: mu_S = Lmu x + lmu, U = FU x + gU.
+
+    `factor` is the Cholesky factor of M_SS; the eps-coefficients of mu_S (lexicographic
+    perturbation) are -M_SS^-1, obtained from it column by column only when needed.
+    """
 
     S: tuple
     Lmu: np.ndarray
     lmu: np.ndarray
-    Pmu: np.ndarray
     FU: np.ndarray
     gU: np.ndarray
+    factor: tuple
+    inv_norm: float
+
+    def eps_coef(self, i):
+        """eps-coefficients of mu_S[i] (coordinates S, i.e. ordered by row index)."""
+        e = np.zeros(len(self.S))
+        e[i] = 1.0
+        return -cho_solve(self.factor, e)
 
 
 def basis_law(qp, S):
     """Exact KKT solution of active set S (a sorted tuple of QP rows); None if G_S is rank-deficient."""
     S = tuple(S)
-    Hinv_C = qp.Hinv @ qp.C
     if not S:
-        return BasisLaw(S, np.zeros((0, qp.n_params)), np.zeros(0), np.zeros((0, 0)),
-                        -Hinv_C, np.zeros(qp.H.shape[0]))
+        return BasisLaw(S, np.zeros((0, qp.n_params)), np.zeros(0), -qp.Hinv @ qp.C,
+                        np.zeros(qp.H.shape[0]), None, 0.0)
     s = np.array(S)
     Mss = qp.M[np.ix_(s, s)]
     try:
-        fac = cho_factor(Mss)
+        fac = cho_factor(Mss, lower=True)
     except np.linalg.LinAlgError:
         return None
     diag = np.abs(np.diag(fac[0]))
     if diag.min() <= LI_TOL * np.sqrt(np.max(np.diag(Mss))):
         return None
-    Pmu = -cho_solve(fac, np.eye(len(S)))
-    Lmu, lmu = Pmu @ qp.T[s], Pmu @ qp.w[s]
-    GHi_S = qp.G[s] @ qp.Hinv
-    return BasisLaw(S, Lmu, lmu, Pmu, -Hinv_C - GHi_S.T @ Lmu, -GHi_S.T @ lmu)
+    rhs = -cho_solve(fac, np.hstack([qp.T[s], qp.w[s, None]]))
+    Lmu, lmu = rhs[:, :-1], rhs[:, -1]
+    GtL = qp.G[s].T @ rhs
+    FgU = -qp.Hinv @ (np.hstack([qp.C, np.zeros((qp.C.shape[0], 1))]) + GtL)
+    return BasisLaw(S, Lmu, lmu, FgU[:, :-1], FgU[:, -1], fac, float(diag.min() ** -2))
 
 
 def lex_positive(coef, tol=1e-9):
@@ -191,17 +202,20 @@ def region_rows(qp, law):
     read 0 <= 0 decided by the lexicographic rule (module docstring).
     """
     s = np.array(law.S, dtype=int)
-    out = np.setdiff1d(np.arange(qp.G.shape[0]), s)
+    out = np.ones(qp.G.shape[0], bool)
+    out[s] = False
+    out = np.flatnonzero(out)
     M_os = qp.M[np.ix_(out, s)]
     A_mu, b_mu = -law.Lmu, law.lmu
     A_sl = -(qp.T[out] + M_os @ law.Lmu)
     b_sl = qp.w[out] + M_os @ law.lmu
-    mag_mu = np.abs(law.Pmu) @ (np.abs(qp.T[s]).sum(1) + np.abs(qp.w[s])) if s.size else np.zeros(0)
-    mag_sl = (np.abs(qp.T[out]).sum(1) + np.abs(qp.w[out])
-              + np.abs(M_os) @ (np.abs(law.Lmu).sum(1) + np.abs(law.lmu)))
-    keep_mu = _resolve_constant_rows(A_mu, b_mu, mag_mu, lambda i: law.Pmu[i])
+    data = np.linalg.norm(qp.T[s]) + np.linalg.norm(qp.w[s]) if s.size else 0.0
+    mag_mu = np.full(s.size, law.inv_norm * data)
+    mag_sl = (np.linalg.norm(qp.T[out], axis=1) + np.abs(qp.w[out])
+              + np.linalg.norm(M_os, axis=1) * (np.linalg.norm(law.Lmu) + np.linalg.norm(law.lmu)))
+    keep_mu = _resolve_constant_rows(A_mu, b_mu, mag_mu, law.eps_coef)
     keep_sl = _resolve_constant_rows(
-        A_sl, b_sl, mag_sl, lambda i: _slack_lex_coef(M_os[i], law.Pmu, s, out[i]))
+        A_sl, b_sl, mag_sl, lambda i: _slack_lex_coef(M_os[i], law, s, out[i]))
     if keep_mu is None or keep_sl is None:
         return None
     A = np.vstack([qp.par_A, A_mu[keep_mu], A_sl[keep_sl]])
@@ -212,18 +226,17 @@ def region_rows(qp, law):
     return A, b, kind, index
 
 
-def _slack_lex_coef(M_js, Pmu, s, j):
-    """eps-coefficients of slack_j (coordinates S and j, returned ordered by row index)."""
+def _slack_lex_coef(M_js, law, s, j):
+    """eps-coefficients of slack_j = eps_j + M_jS mu_S(eps), ordered by row index."""
     coords = np.concatenate([s, [j]])
-    vals = np.concatenate([M_js @ Pmu, [1.0]])
+    vals = np.concatenate([-cho_solve(law.factor, M_js) if s.size else [], [1.0]])
     return vals[np.argsort(coords)]
 
 
 def _resolve_constant_rows(A, b, mag, lex_coef):
     """Indices of rows to keep; None when a constant row makes the region (lexicographically) empty.
 
-    `lex_coef(i)` gives the eps-coefficients of row i in the >= 0 orientation; for multiplier rows
-    they are ordered like S, which is sorted, so they are already in row order.
+    `lex_coef(i)` gives the eps-coefficients of row i in the >= 0 orientation, in row order.
     """
     anorm = np.linalg.norm(A, axis=1)
     const = anorm <= AFFINE_ZERO * np.maximum(mag, 1e-300)

@@ -8,19 +8,22 @@ the low parameter dimensions (n = 1..6) that explicit MPC lives in.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 ZERO_ROW = 1e-11
+LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
 
 @dataclass(frozen=True, eq=False)
 class Polytope:
     """Non-redundant bounded H-polytope {x : A x <= b} with its vertices.
 
-    `vertex_rows[v]` lists the rows of A that are tight at vertex v; `source[i]` is the index, in
+    `vertex_rows[v]` lists the rows of A that are tight at vertex v (a degenerate vertex, where
+    more than n facets meet, may be listed more than once); `source[i]` is the index, in
     the rows given to `minimal_polytope`, of row i of A.
     """
 
@@ -48,17 +51,21 @@ def chebyshev_ball(A, b, bound=1e6):
     """Centre and radius of the largest ball in {A x <= b} (rows must be unit-norm).
 
     Returns (None, -inf) when the set is empty. The radius is capped at `bound` so that unbounded
-    sets still give a finite answer.
+    sets still give a finite answer, and it is the exact inscribed radius about the returned
+    centre (min_i b_i - a_i x), so LP tolerances never overstate it.
     """
     n = A.shape[1]
     c = np.zeros(n + 1)
     c[-1] = -1.0
     A_ub = np.hstack([A, np.ones((A.shape[0], 1))])
     bounds = [(None, None)] * n + [(None, bound)]
-    res = linprog(c, A_ub=A_ub, b_ub=b, bounds=bounds, method="highs")
+    res = linprog(c, A_ub=A_ub, b_ub=b, bounds=bounds, method="highs", options=LP_OPTIONS)
+    if res.status == 4:   # numerical trouble at the tight tolerances: HiGHS defaults
+        res = linprog(c, A_ub=A_ub, b_ub=b, bounds=bounds, method="highs")
     if res.status != 0:
         return None, -np.inf
-    return res.x[:n], float(res.x[-1])
+    center = res.x[:n]
+    return center, float(min(res.x[-1], np.min(b - A @ center)))
 
 
 def contains(A, b, x, tol=1e-9):
@@ -87,32 +94,135 @@ def remove_redundant_lp(A, b, tol=1e-9):
     return np.array(keep, dtype=int)
 
 
-def minimal_polytope(A, b, radius_tol=1e-9):
+def minimal_polytope(A, b, radius_tol=1e-9, box=None):
     """Non-redundant representation, vertices and Chebyshev ball of a bounded H-polytope.
 
     Returns None when the polytope is empty or lower-dimensional (Chebyshev radius <= radius_tol).
-    Redundancy is decided by Qhull on the dual (polar) point set about the Chebyshev centre: a
-    halfspace is non-redundant exactly when its dual point is a vertex of the dual hull.
+    In 2-D the polygon is clipped exactly from `box` (lo, hi), a box known to contain it with a
+    margin (found by LP and padded when not given). In n >= 3 redundancy is decided by Qhull on the dual (polar) point set
+    about the Chebyshev centre: a halfspace is non-redundant exactly when its dual point is a
+    vertex of the dual hull.
     """
     A, b, keep, empty = normalize_rows(A, b)
     source = np.flatnonzero(keep)
     if empty or A.shape[0] == 0:
         return None
+    if A.shape[1] == 2:
+        if box is None:
+            lo, hi = bounding_box(A, b)
+            pad = 1e-3 * (hi - lo) + 1e-9
+            box = (lo - pad, hi + pad)
+        return _polygon(A, b, box, radius_tol, source)
     center, radius = chebyshev_ball(A, b)
-    if center is None or radius <= radius_tol:
+    if center is None or radius <= max(radius_tol, 0.0):
         return None
     if A.shape[1] == 1:
         return _interval(A, b, center, radius, source)
+    # Qhull works on the polytope shifted to its Chebyshev centre and scaled to unit inradius,
+    # so that "clearly inside" holds for thin polytopes too.
+    slack = (b - A @ center) / radius
     try:
-        hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), center)
+        hs = HalfspaceIntersection(np.hstack([A, -slack[:, None]]), np.zeros(A.shape[1]))
     except QhullError:
         pre = remove_redundant_lp(A, b)
-        A, b, source = A[pre], b[pre], source[pre]
-        hs = HalfspaceIntersection(np.hstack([A, -b[:, None]]), center)
-    rows = np.array(sorted(set(int(i) for i in hs.dual_vertices)), dtype=int)
+        A, b, source, slack = A[pre], b[pre], source[pre], slack[pre]
+        hs = HalfspaceIntersection(np.hstack([A, -slack[:, None]]), np.zeros(A.shape[1]))
+    verts = center + radius * hs.intersections
+    rows = _facet_rows(verts, hs.dual_facets, A.shape[1])
     remap = {int(r): k for k, r in enumerate(rows)}
-    verts, vrows = _merge_vertices(hs.intersections, hs.dual_facets, remap)
+    vrows = tuple(tuple(sorted(remap[int(i)] for i in fac if int(i) in remap))
+                  for fac in hs.dual_facets)
     return Polytope(A[rows], b[rows], verts, vrows, center, radius, source[rows])
+
+
+def _facet_rows(verts, tight, n):
+    """Rows whose tight vertices span an (n-1)-dimensional face, i.e. the facet-defining rows."""
+    on = {}
+    for v, rows in enumerate(tight):
+        for r in rows:
+            on.setdefault(int(r), []).append(v)
+    facets = []
+    for r, vs in on.items():
+        P = verts[vs] - verts[vs[0]]
+        if len(vs) >= n and np.linalg.matrix_rank(P, tol=1e-9 * max(1.0, np.abs(P).max())) == n - 1:
+            facets.append(r)
+    return np.array(sorted(facets), dtype=int)
+
+
+def _polygon(A, b, box, radius_tol, source):
+    """2-D case of minimal_polytope: clip the box by the rows that cut the current polygon."""
+    (x0, y0), (x1, y1) = np.asarray(box[0], float), np.asarray(box[1], float)
+    V = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    edge = np.full(4, -1)                 # edge i joins V[i] and V[i+1]; -1 = box side
+    live = np.arange(len(b))
+    scale = max(1.0, float(np.abs(V).max()))
+    while live.size:
+        D = A[live] @ V.T - b[live, None]
+        cut = D.max(axis=1) > 1e-13 * scale
+        if not cut.any():
+            break
+        live = live[cut]
+        i = live[np.argmax(D[cut].max(axis=1))]
+        V, edge = _clip(V, edge, A[i], b[i], i, 1e-13 * scale)
+        if len(V) < 3:
+            return None
+        live = live[live != i]
+    if np.any(edge < 0):
+        raise ValueError("polygon touches the bounding box: box too small or set unbounded")
+    return _polygon_result(A, b, V, edge, radius_tol, source)
+
+
+def _clip(V, edge, a, b, row, tol):
+    """Sutherland-Hodgman step: V ∩ {a x <= b}, tracking which row made each edge."""
+    d = V @ a - b
+    inside = d <= tol
+    out_V, out_e = [], []
+    for i in range(len(V)):
+        j = (i + 1) % len(V)
+        if inside[i]:
+            out_V.append(V[i])
+            out_e.append(edge[i])
+        if inside[i] != inside[j]:
+            out_V.append(V[i] + d[i] / (d[i] - d[j]) * (V[j] - V[i]))
+            out_e.append(row if inside[i] else edge[i])
+    V, e = np.array(out_V).reshape(-1, 2), np.array(out_e, dtype=int)
+    if len(V) >= 3:
+        V, e = _drop_short_edges(V, e, tol)
+    return V, e
+
+
+def _drop_short_edges(V, e, tol):
+    """Merge vertices joined by edges shorter than tol (the shorter edge's row is redundant)."""
+    keep = np.linalg.norm(np.roll(V, -1, axis=0) - V, axis=1) > tol
+    return V[keep], e[keep]
+
+
+def _polygon_result(A, b, V, edge, radius_tol, source):
+    """Polytope record of a clipped polygon, with its Chebyshev ball from the tight rows."""
+    rows = np.array(sorted(set(edge.tolist())))
+    remap = {int(r): k for k, r in enumerate(rows)}
+    k = len(V)
+    vrows = tuple(tuple(sorted({remap[int(edge[i - 1])], remap[int(edge[i])]})) for i in range(k))
+    center, radius = _polygon_chebyshev(A[rows], b[rows])
+    if radius <= radius_tol:
+        return None
+    return Polytope(A[rows], b[rows], V, vrows, center, radius, source[rows])
+
+
+def _polygon_chebyshev(A, b):
+    """Largest inscribed disc of a polygon given by its edge rows: it touches three edges, so try
+    every triple (a 3x3 linear system each) and keep the feasible one of largest radius."""
+    trip = np.array(list(combinations(range(len(b)), 3)))
+    M = np.concatenate([A[trip], np.ones(trip.shape + (1,))], axis=2)
+    rhs = b[trip]
+    ok = np.abs(np.linalg.det(M)) > 1e-14
+    sol = np.linalg.solve(M[ok], rhs[ok][..., None])[..., 0]
+    feas = np.all(sol[:, :2] @ A.T + sol[:, 2:3] <= b + 1e-12 * max(1.0, np.abs(b).max()), axis=1)
+    feas &= sol[:, 2] >= 0
+    if not feas.any():
+        return sol[0, :2], 0.0
+    best = np.argmax(np.where(feas, sol[:, 2], -np.inf))
+    return sol[best, :2], float(sol[best, 2])
 
 
 def _interval(A, b, center, radius, source):
@@ -123,21 +233,6 @@ def _interval(A, b, center, radius, source):
     rows = np.array([i_lo, i_hi])
     return Polytope(A[rows], b[rows], np.array([[t[i_lo]], [t[i_hi]]]), ((0,), (1,)), center, radius,
                     source[rows])
-
-
-def _merge_vertices(points, facets, remap, tol=1e-10):
-    """Collapse numerically coincident Qhull intersection points; map row indices to `remap`."""
-    verts, vrows = [], []
-    for p, fac in zip(points, facets):
-        rows = {remap[int(i)] for i in fac if int(i) in remap}
-        for k, v in enumerate(verts):
-            if np.max(np.abs(v - p)) <= tol * max(1.0, np.max(np.abs(p))):
-                vrows[k] |= rows
-                break
-        else:
-            verts.append(p)
-            vrows.append(set(rows))
-    return np.array(verts), tuple(tuple(sorted(r)) for r in vrows)
 
 
 def hull_hrep(points, tol=1e-9):

@@ -1,0 +1,340 @@
+"""Stage "kappa2" (issue 6): terminal ingredients of the MPC kappa2 (Sec. 5.3) and their certificates.
+
+Pipeline (every step checks itself; DesignError otherwise):
+
+  1. Cylinder partition (5.49-5.55; design/cylinder.py): U_bar = M.U minus the nominal input set
+     (thesis_literal: M^-1.U, READINGS K2.1), X_t,2 = {|e5| <= delta u3_max / k_w} (per-step gain,
+     READINGS K2.2), U_fblin = disk of radius (e5_max + 2 omega0) e5_max r, U_linear = U_bar (-)
+     U_fblin, and the max-volume cylinder in U_linear by IPOPT, cross-checked by a golden-section
+     sweep over u3_max (agreement 1e-6).
+  2. eMPC input set: the regular `polygon_sides`-gon inscribed in the disk of radius r_eMPC
+     (READINGS K2.3). The square makes (5.42) separable: one 2-state mpQP (position, velocity of
+     one axis) is solved once and used for both axes ("axes": "separable"); other side counts (or
+     weights that couple the axes) give the coupled 4-state mpQP, whose partition grows very fast
+     with the horizon. B is 4x2 (READINGS K2.3 / thesis-readings (5.40)). Terminal set: maximal
+     output-admissible set of the LQR law, terminal cost: DARE (design/output_admissible.py).
+  3. X_t,1 = feasible set of the eMPC as one H-polytope in (e1..e4) (separable: the product of the
+     axis polygon in (e1, e3) and (e2, e4)), X_term = X_t,1 x X_t,2 (5.57), published as
+     terminal_set {"kind": "polytope_interval"}.
+  4. Terminal cost (5.48) re-derived (READINGS K2.4-K2.6; design/kappa2_cost.py): x'P_bar x with
+     P_bar certified per region, exactly, to bound the eMPC cost AND to decrease along the eMPC
+     closed loop by at least the MPC's own stage cost; the e5 terms summed in closed form.
+  5. Certificate (READINGS K2.8; design/kappa2_certificate.py): >= 100 000 samples of X_term, all
+     alpha, terminal controller (5.43) on the Euler model (5.10).
+
+Under `interpretation: thesis_literal` the whole stage runs with M^-1.U; the certificate is then
+expected to fail (the physical input F leaves U), which is recorded, not raised: that reading only
+exists to show where Sec. 6.1's "5 m" and "+-0.129 rad" come from (READINGS K2.9).
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy.optimize import linprog
+
+from . import cylinder as cyl
+from .artifacts import provenance
+from .errors import DesignError
+from .kappa2_certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, kappa2_certificate
+from .kappa2_cost import (NoQuadratic, RegionSet, design_P_bar, e5_terms, lyapunov_margin_bound,
+                          q_tilde, region_geometry)
+
+AX1, AX2 = [0, 2], [1, 3]
+AGREE_TOL = 1e-6
+
+
+# --------------------------------------------------------------------------------------------
+# upstream data
+# --------------------------------------------------------------------------------------------
+def upstream_inputs(orbit):
+    """M, omega0, radius, delta, A_U, b_U, interpretation from virtual_fault.json."""
+    U = orbit["sets"]["U"]
+    if U.get("E") or int(U.get("dim", 3)) != 3:
+        raise DesignError("kappa2: U has no interior (equality rows): no terminal set")
+    return dict(M=np.array(orbit["M"], float), omega0=float(orbit["virtual_fault"]["omega0"]),
+                radius=float(orbit["virtual_fault"]["radius"]), delta=float(orbit["delta"]),
+                A_U=np.array(U["A"], float), b_U=np.array(U["b"], float),
+                interpretation=str(orbit.get("interpretation", "adopted")))
+
+
+def _progress(progress, msg):
+    if progress is not None:
+        progress(msg)
+
+
+# --------------------------------------------------------------------------------------------
+# eMPC problem (5.40)-(5.42)
+# --------------------------------------------------------------------------------------------
+def separable(Q, R, box, Q_e4, sides):
+    """True when the 4-state eMPC (5.42) is two copies of one 2-state problem."""
+    Q, R, box, Q_e4 = (np.asarray(v, float) for v in (Q, R, box, Q_e4))
+
+    def blocks_ok(W):
+        return (np.allclose(W[np.ix_(AX1, AX2)], 0.0, atol=0.0) and
+                np.allclose(W[np.ix_(AX1, AX1)], W[np.ix_(AX2, AX2)], rtol=0.0, atol=0.0))
+    return (sides == 4 and blocks_ok(Q) and blocks_ok(Q_e4) and R[0, 1] == 0.0 and R[1, 0] == 0.0
+            and R[0, 0] == R[1, 1] and box[0] == box[1] and box[2] == box[3])
+
+
+def empc_problem(delta, Q, R, box, sides, r_empc, horizon, axes):
+    """The mpQP of (5.42) in the project convention (design/mpqp.py) and its LQR data."""
+    from .mpqp import MPQPProblem
+    from .output_admissible import lqr_output_admissible_set, lqr_terminal
+    Q, R, box = (np.asarray(v, float) for v in (Q, R, box))
+    Ap, bp, Vp = cyl.regular_polygon(sides, r_empc)
+    if axes == "separable":
+        A = np.array([[1.0, delta], [0.0, 1.0]])
+        B = np.array([[0.0], [delta]])
+        Qa, Ra = Q[np.ix_(AX1, AX1)], R[:1, :1]
+        Hx = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        hx = np.array([box[0], box[0], box[2], box[2]])
+        Hu, hu = np.array([[1.0], [-1.0]]), np.array([bp[0], bp[0]])     # |mu_i| <= r / sqrt 2
+    else:
+        A = np.eye(4)
+        A[0, 2] = A[1, 3] = delta
+        B = np.zeros((4, 2))
+        B[2, 0] = B[3, 1] = delta                                    # 4x2 (READINGS K2.3)
+        Qa, Ra = Q, R
+        Hx = np.vstack([np.eye(4), -np.eye(4)])
+        hx = np.concatenate([box, box])
+        Hu, hu = Ap, bp
+    P, K = lqr_terminal(A, B, Qa, Ra)
+    Ht, ht = lqr_output_admissible_set(A, B, K, (Hx, hx), (Hu, hu))
+    prob = MPQPProblem(A, B, Qa, Ra, P, horizon, (Hx, hx), (Hu, hu), (Ht, ht))
+    return prob, {"polygon": {"sides": sides, "A": Ap, "b": bp, "vertices": Vp, "radius": r_empc},
+                  "lqr_K": K, "lqr_P": P}
+
+
+def product_polytope(Aa, ba):
+    """X_t,1 in (e1..e4) from the axis polygon in (position, velocity)."""
+    Aa, ba = np.asarray(Aa, float), np.asarray(ba, float)
+    k = len(ba)
+    A = np.zeros((2 * k, 4))
+    A[:k, 0], A[:k, 2] = Aa[:, 0], Aa[:, 1]
+    A[k:, 1], A[k:, 3] = Aa[:, 0], Aa[:, 1]
+    return A, np.concatenate([ba, ba])
+
+
+def axis_feasible_set(prob, rs, tol=1e-9):
+    """X_t,1 of one axis: the N-step controllable set by backward recursion (design/kappa2_long.py),
+    cross-checked against the partition: every region vertex lies in it and every one of its
+    vertices lies in the convex hull of the region vertices (so it equals the union of the regions)."""
+    from scipy.spatial import ConvexHull
+    from .kappa2_certificate import polygon_vertices
+    from .kappa2_long import controllable_sets_2d, polygon_hrep
+    Hx, hx = prob.state_constraints
+    hu = prob.input_constraints[1]
+    V = controllable_sets_2d(prob.A, prob.B, (-hu[1], hu[0]), Hx, hx, polygon_vertices(*prob.terminal_set),
+                             prob.N)[prob.N]
+    A, b = polygon_hrep(V)
+    P0, P1, _ = rs.edges_2d()
+    pts = np.vstack([P0, P1])
+    scale = max(1.0, float(np.abs(b).max()))
+    out = float(np.max(pts @ A.T - b))
+    hull = ConvexHull(pts)
+    Ah, bh = polygon_hrep(pts[hull.vertices])
+    missing = float(np.max(V @ Ah.T - bh))
+    if out > tol * scale or missing > tol * scale:
+        raise DesignError(f"kappa2: X_t,1 by backward recursion and the partition's union disagree "
+                          f"(region vertices outside by {out:.3g}, set vertices outside the regions by "
+                          f"{missing:.3g})")
+    return A, b, {"method": "backward recursion S_k = X ∩ A^-1 (S_(k-1) (+) (-B U)), S_0 = X_t "
+                            "(design/kappa2_long.py), checked against the partition's region vertices",
+                  "region_vertices_outside": out, "set_vertices_outside_regions": missing}
+
+
+def e1_reach(A4, b4):
+    """Largest e1 with (e1, 0, 0, 0) in X_t,1."""
+    res = linprog([-1.0], A_ub=A4[:, :1], b_ub=b4, bounds=[(None, None)], method="highs")
+    if res.status != 0:
+        raise DesignError(f"e1_reach LP: {res.message}")
+    return float(-res.fun)
+
+
+# --------------------------------------------------------------------------------------------
+# the design
+# --------------------------------------------------------------------------------------------
+def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, Q_u, empc_Q, empc_R,
+                  empc_box, empc_horizon, polygon_sides, nominal_radius=0.0, n_samples=DEFAULT_SAMPLES,
+                  seed=DEFAULT_SEED, certify=True, progress=None, P_eps=1e-6):
+    """All kappa2 ingredients. Returns (ingredients dict, partition) with the mpQP partition."""
+    from .mpqp import feasible_set, solve_mpqp
+    M, Q_e, Q_u = (np.asarray(v, float) for v in (M, Q_e, Q_u))
+    if not np.allclose(Q_e[:4, 4], 0.0, atol=0.0):
+        raise DesignError("kappa2: Q_e couples e1..e4 and e5; (5.46) requires a block-diagonal Q_e")
+    # 1. cylinder
+    Abar, bbar = cyl.input_set_ucheck(A_U, b_U, M, interpretation, nominal_radius)
+    geom = cyl.InputGeometry(Abar, bbar, omega0, radius, delta, k_w)
+    cy = cyl.max_volume_cylinder(geom, AGREE_TOL)
+    u3, r_e, e5m = cy["u3_max"], cy["r_empc"], cy["e5_max"]
+    _progress(progress, f"kappa2: cylinder u3_max = {u3:.6g} rad/s^2, r_eMPC = {r_e:.6g}, "
+                        f"e5_max = {e5m:.6g} rad/s")
+    # 2. eMPC
+    axes = "separable" if separable(empc_Q, empc_R, empc_box, Q_e[:4, :4], polygon_sides) else "coupled"
+    if axes == "coupled":
+        warnings.warn(f"kappa2: coupled 4-state eMPC ({polygon_sides} sides or coupled weights): its "
+                      f"partition grows very fast with the horizon ({empc_horizon})", stacklevel=2)
+    prob, lq = empc_problem(delta, empc_Q, empc_R, empc_box, polygon_sides, r_e, empc_horizon, axes)
+    part = solve_mpqp(prob, progress=None if progress is None else (
+        lambda nr, nq, t: progress(f"kappa2: eMPC partition {nr} regions, queue {nq}, {t:.0f} s")))
+    _progress(progress, f"kappa2: eMPC partition {len(part.regions)} regions ({axes})")
+    # 3. X_t,1
+    rs = RegionSet.from_regions(part.regions)
+    if axes == "separable":
+        Af, bf, xcheck = axis_feasible_set(prob, rs)
+        A4, b4 = product_polytope(Af, bf)
+    else:
+        Af, bf = feasible_set(part)
+        A4, b4 = Af, bf
+        xcheck = {"method": "design.mpqp.feasible_set (hull of the region vertices)"}
+    reach = e1_reach(A4, b4)
+    # 4. terminal cost
+    Qt = q_tilde(M, Q_u)
+    lam = float(np.linalg.eigvalsh(Qt[:2, :2]).max())
+    qhat = float(np.linalg.eigvalsh(np.asarray(empc_R, float)).min())
+    Qs = Q_e[np.ix_(AX1, AX1)] if axes == "separable" else Q_e[:4, :4]
+    rep = None if progress is None else (
+        lambda it, h: progress(f"kappa2: P_bar iteration {it}: trace {h['trace']:.6g}, {h['new_cuts']} new cuts"))
+    geo = region_geometry(rs)
+    theta, _ = lyapunov_margin_bound(rs, prob.A, prob.B, Qs, lam, geo)
+    pb, why = None, None
+    if theta > 0:
+        try:
+            pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=P_eps, progress=rep, geometry=geo)
+            decrease_certified = True
+        except NoQuadratic as exc:
+            why = str(exc)
+    else:
+        why = (f"best relative decrease of any quadratic (trace 1) at the region vertices is {theta:.3g} "
+               f"<= 0")
+    if pb is None:
+        # READINGS K2.7: no quadratic decreases along the eMPC closed loop on X_t,1; the generic
+        # (quadratic) terminal cost can then only be the certified bound of l_eMPC; (5.58) is not
+        # provable with it, and the exact scaled eMPC value below is recorded as the alternative.
+        warnings.warn(f"kappa2: no quadratic terminal cost can satisfy the decrease (5.58) on X_t,1 "
+                      f"(N_hat = {empc_horizon}; {why}): publishing the bound-only P_bar", stacklevel=2)
+        pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=P_eps, conditions=("bound",), progress=rep,
+                          geometry=geo)
+        decrease_certified = False
+    P_ax = pb["P_bar"]
+    if axes == "separable":
+        P4 = np.zeros((4, 4))
+        P4[np.ix_(AX1, AX1)] = P_ax
+        P4[np.ix_(AX2, AX2)] = P_ax
+    else:
+        P4 = P_ax
+    e5t = e5_terms(Qt, float(Q_e[4, 4]), omega0, radius, delta, k_w, mu_max=r_e)
+    a1, a2, a3, a4 = e5t["coefficients"]
+    W = np.zeros((5, 5))
+    W[:4, :4] = P4
+    W[4, 4] = a2
+    tc = {"W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4]}
+    # exact alternative (READINGS K2.7): l_N = c V_eMPC(e^) + T(e5); V(x) - V(x+) >= x'Q^x + mu'R^mu
+    # along the eMPC law (DARE terminal cost, LQR-invariant terminal set), so c >= the largest
+    # generalised eigenvalue of (Q_s, Q^) and >= lambda_q / lambda_min(R^) gives (5.58) on all of X_term.
+    Qh = np.asarray(prob.Q, float)
+    Li = np.linalg.inv(np.linalg.cholesky(Qh))
+    c_q = float(np.linalg.eigvalsh(Li @ Qs @ Li.T).max())
+    c_scale = max(c_q, lam / float(np.linalg.eigvalsh(np.asarray(prob.R, float)).min()))
+    tc_alt = {"kind": "scaled_empc_value", "scale": c_scale, "e5_abs": a1, "e5_poly": [a2, a3, a4],
+              "partition": "empc_partition.json", "axes": axes,
+              "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
+                     + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else ""),
+              "scale_from": {"state": c_q, "input": lam / float(np.linalg.eigvalsh(np.asarray(prob.R, float)).min())}}
+    ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": e5m}
+    binding = pb["binding"]
+    out = {
+        "input_set": {"space": "u_check = M F (local frame; m/s^2, m/s^2, rad/s^2)",
+                      "U_bar": {"A": Abar, "b": bbar},
+                      "definition": ("M.U" if interpretation == "adopted" else "M^-1.U (thesis_literal)")
+                      + (f" minus a nominal disk of radius {nominal_radius}" if nominal_radius else
+                         " (point stabilisation: no nominal input)")},
+        "cylinder": cy,
+        "X_t2": {"e5_max": e5m, "u3_max": u3, "relation": "e5_max = delta u3_max / k_w (READINGS K2.2)"},
+        "polygon": {**lq["polygon"], "half_side": float(lq["polygon"]["b"][0]) if polygon_sides == 4 else None},
+        "empc": {"axes": axes, "horizon": int(empc_horizon), "regions": len(part.regions),
+                 "A": prob.A, "B": prob.B, "Q": prob.Q, "R": prob.R, "P": prob.P,
+                 "lqr_K": lq["lqr_K"], "terminal_set_rows": int(len(prob.terminal_set[1])),
+                 "qp_rows": part.stats.get("qp_rows"), "parameter_rows": part.stats.get("parameter_rows")},
+        "X_t1": {"A": A4, "b": b4, "e1_reach": reach, "cross_check": xcheck,
+                 **({"axis": {"A": Af, "b": bf, "coordinates": "(position, velocity) of one axis"}}
+                    if axes == "separable" else {})},
+        "P_bar": {"matrix": P4, "axis_block": P_ax if axes == "separable" else None,
+                  "trace": float(np.trace(P4)), "eigenvalues": np.linalg.eigvalsh(P4),
+                  "lambda_q": lam, "Q_s": Qs, "eps": P_eps, "certificate": pb["certificate"],
+                  "certified": (f"on every region, exactly (face enumeration): x'P_bar x - V_i(x) >= "
+                                f"{P_eps / 2:g} V_i(x) and x'P_bar x - y'P_bar y - x'Q_s x - lambda_q |mu|^2 "
+                                f">= {P_eps / 2:g} (x'Q_s x + lambda_q |mu|^2)"),
+                  "conditions_binding": binding, "decrease_certified": decrease_certified,
+                  "decrease_not_certifiable": why,
+                  "quadratic_lyapunov_margin_bound": theta,
+                  "quadratic_lyapunov_margin_bound_meaning": (
+                      "max over P >= 0, trace 1, of min over region vertices of (x'Px - y'Py) / stage; "
+                      "<= 0 proves no quadratic terminal cost can satisfy (5.58) on X_t,1")},
+        "assumption_thesis_Q_u": {
+            "condition": "Q_hat_u - R^-T Q~_u R^-1 >= 0 for all alpha (Sec. 5.3.2), Q~_u = M^-T Q_u M^-1",
+            "lambda_max_Q_tilde_u12": lam, "lambda_min_Q_hat_u": qhat, "holds": bool(qhat >= lam),
+            "consequence": "l_eMPC >= the MPC's infinite-horizon cost only if it holds; P_bar is therefore "
+                           "required to decrease by the MPC's own stage cost (READINGS K2.4)"},
+        "e5_terms": e5t,
+        "terminal_cost": tc,
+        "terminal_cost_alternative": tc_alt,
+        "terminal_set": ts,
+    }
+    if certify:
+        orbit = dict(M=M, omega0=omega0, radius=radius, delta=delta, A_U=A_U, b_U=b_U)
+        locator = Locator(rs, geometry=geo)
+        _progress(progress, f"kappa2: certificate on {n_samples} samples")
+        # what the design claims must hold (READINGS K2.8): everything under the adopted reading,
+        # except the quadratic's decrease when it was shown impossible (then recorded, not raised)
+        must = ("input", "invariance", "bound", "located", "decrease_alternative")
+        if decrease_certified:
+            must = must + ("decrease",)
+        c = kappa2_certificate(orbit, k_w, tc, ts, axes, locator, (Af, bf), Q_e, Q_u, n_samples, seed,
+                               raise_on=must if interpretation == "adopted" else (), tc_alt=tc_alt)
+        c["passed"] = not any(c["violations"].values())
+        c["must_hold"] = list(must)
+        out["certificate"] = c
+    return out, part
+
+
+def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
+    """Stage "kappa2": {"kappa2.json", "empc_partition.json"} from upstream {"orbit": virtual_fault.json}.
+
+    `progress(message)` (optional) receives one-line progress messages (the mpQP's regions, queue
+    length and elapsed time, the P_bar iterations, the certificate)."""
+    t = case.tuning
+    up = upstream_inputs(upstream["orbit"])
+    if up["interpretation"] != t.interpretation:
+        raise DesignError(f"kappa2: virtual_fault.json was made with interpretation {up['interpretation']!r}, "
+                          f"the case says {t.interpretation!r}: rerun the orbit stage")
+    d, part = design_kappa2(**up, k_w=t.k_w, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, empc_Q=t.empc_Q,
+                            empc_R=t.empc_R, empc_box=t.empc_state_box, empc_horizon=t.empc_horizon,
+                            polygon_sides=t.polygon_sides, n_samples=n_samples, seed=seed,
+                            progress=progress)
+    c = d["certificate"]
+    summary = {
+        "k_w": t.k_w, "u3_max": d["cylinder"]["u3_max"], "r_empc": d["cylinder"]["r_empc"],
+        "polygon_sides": t.polygon_sides, "e5_max": d["X_t2"]["e5_max"],
+        "empc": {"horizon": t.empc_horizon, "regions": d["empc"]["regions"], "e1_reach": d["X_t1"]["e1_reach"],
+                 "axes": d["empc"]["axes"]},
+        "P_bar": d["P_bar"]["matrix"],
+        "certificate": {k: c[k] for k in ("samples", "seed", "worst_input_margin", "worst_invariance_margin",
+                                          "worst_decrease_margin", "worst_bound_margin",
+                                          "worst_decrease_alternative_margin", "passed")},
+        "decrease_certified": d["P_bar"]["decrease_certified"],
+        "interpretation": t.interpretation,
+    }
+    prov = provenance(case.inputs_sha256)
+    kappa2 = {"stage": "kappa2", "case": case.name, "interpretation": t.interpretation,
+              "weights": {"Q_e": t.k2_Q_e, "Q_u": t.k2_Q_u, "k_w": t.k_w, "horizon": t.k2_horizon,
+                          "empc": {"horizon": t.empc_horizon, "Q": t.empc_Q, "R": t.empc_R,
+                                   "state_box": t.empc_state_box, "polygon_sides": t.polygon_sides}},
+              **d,
+              "readings": "READINGS K2.1-K2.9",
+              "summary": {"kappa2": summary},
+              "provenance": prov}
+    partition = {"axes": d["empc"]["axes"], "problem": part.problem.to_json(),
+                 "regions": [r.to_json() for r in part.regions], "provenance": prov}
+    return {"kappa2.json": kappa2, "empc_partition.json": partition}

@@ -1,0 +1,274 @@
+"""The eMPC horizon N_hat that makes kappa2's NMPC feasible from Sec. 6.2's start (READINGS K2.10).
+
+Two tools:
+
+controllable_sets_2d   The feasible set of the one-axis eMPC (5.42) for EVERY horizon 0..N_max, by the
+    backward recursion S_0 = X_t (the LQR output-admissible set), S_k = X ∩ Pre(S_{k-1}),
+    Pre(S) = A^-1 (S (+) (-B U)) (A is invertible). This is exactly the mpQP's feasible set (state
+    constraints on x_0..x_{N-1}, input constraints, terminal set) without computing the partition,
+    so it costs milliseconds per horizon and also cross-checks the partition's X_t,1.
+
+smallest_horizon       The smallest N_hat for which the NMPC (5.12) with horizon N (kappa2's, 20) and
+    the terminal set X_term(N_hat) = X_t,1(N_hat) x X_t,2 is feasible from e0. X_t,1(N_hat) grows
+    with N_hat (the terminal set is control invariant, so S_{k-1} ⊆ S_k), hence feasibility is
+    monotone and a bisection finds the threshold. Feasibility is decided by the NMPC's own phase-1
+    problem (design/nmpc.py: min sigma with the terminal constraint relaxed by sigma, from the
+    kappa_fb and the zero-input rollouts, IPOPT), and every "feasible" answer is verified by rolling
+    the phase-1 inputs out on orbit_model.euler_step (F in U at every step, e_N in X_term).
+    An "infeasible" answer is IPOPT's local judgement (reported with its sigma).
+
+A necessary condition (the quick filter of the issue) is evaluated too: X_t,1 must contain a state
+that some input sequence reaches from e0 in N steps. The naive filter "X_t,1 contains (5, 0.1) per
+axis" can never hold with the ±5 position box: the eMPC's state constraint on x_1 fails
+(5 + delta 0.1 > 5), so the NMPC must first move inwards during its N steps.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from .errors import DesignError
+
+
+# --------------------------------------------------------------------------------------------
+# polygons
+# --------------------------------------------------------------------------------------------
+def _clip(V, a, b):
+    """Sutherland-Hodgman: the polygon V (ccw vertices) intersected with {a x <= b}."""
+    out = []
+    n = len(V)
+    for i in range(n):
+        P, Q = V[i], V[(i + 1) % n]
+        fp, fq = a @ P - b, a @ Q - b
+        if fp <= 0:
+            out.append(P)
+        if fp * fq < 0:
+            t = fp / (fp - fq)
+            out.append(P + t * (Q - P))
+    return np.array(out)
+
+
+def _simplify(V, tol=1e-12):
+    """Drop duplicate and collinear vertices of a ccw polygon."""
+    scale = max(1.0, float(np.abs(V).max()))
+    changed = True
+    while changed and len(V) > 3:
+        changed = False
+        n = len(V)
+        keep = np.ones(n, bool)
+        for i in range(n):
+            P, Q, R = V[i - 1], V[i], V[(i + 1) % n]
+            cross = (Q[0] - P[0]) * (R[1] - Q[1]) - (Q[1] - P[1]) * (R[0] - Q[0])
+            if abs(cross) <= tol * scale * scale or np.max(np.abs(Q - P)) <= tol * scale:
+                keep[i] = False
+                changed = True
+                break
+        V = V[keep]
+    return V
+
+
+def polygon_hrep(V):
+    """Unit-norm H-representation (A, b) of the ccw polygon V (one row per edge)."""
+    W = np.roll(V, -1, axis=0)
+    D = W - V
+    A = np.column_stack([D[:, 1], -D[:, 0]])
+    A /= np.linalg.norm(A, axis=1)[:, None]
+    b = np.einsum("ij,ij->i", A, V)
+    return A, b
+
+
+def controllable_sets_2d(A, B, u_bounds, Hx, hx, terminal_vertices, N_max):
+    """Vertex lists of S_0..S_{N_max} (ccw), S_N = feasible set of the N-step one-axis eMPC."""
+    A, B = np.asarray(A, float), np.asarray(B, float).reshape(2, -1)
+    Ai = np.linalg.inv(A)
+    U = np.array([[u] for u in u_bounds], float)                 # vertices of the input interval
+    V = np.asarray(terminal_vertices, float)
+    sets = [V]
+    for _ in range(N_max):
+        pts = np.vstack([(V - (B @ u)[None]) @ Ai.T for u in U])
+        hull = ConvexHull(pts)
+        W = pts[hull.vertices]                                   # ccw in 2-D
+        for a, b in zip(np.asarray(Hx, float), np.asarray(hx, float)):
+            W = _clip(W, a, b)
+            if len(W) < 3:
+                raise DesignError("controllable set became empty")
+        V = _simplify(W)
+        sets.append(V)
+    return sets
+
+
+# --------------------------------------------------------------------------------------------
+# NMPC feasibility from a start
+# --------------------------------------------------------------------------------------------
+def nmpc_feasibility(orbit_json, tuning, terminal_set, e0, horizon=None):
+    """(feasible, sigma, verified) for the kappa2 NMPC (5.12) from e0 (6 entries), point stabilisation,
+    no state box. `terminal_set` in the generic form; the cost is irrelevant for feasibility."""
+    from .kappa_fb import FeedbackGains
+    from .nmpc import NMPC, NMPCData, SIGMA_TOL
+    from .orbit_model import euler_step
+    from .terminal import terminal_set_constraints
+    vf = orbit_json
+    M = np.asarray(vf["M"], float)
+    om, r = float(vf["virtual_fault"]["omega0"]), float(vf["virtual_fault"]["radius"])
+    UA, Ub = np.asarray(vf["sets"]["U"]["A"], float), np.asarray(vf["sets"]["U"]["b"], float)
+    g = vf["kappa_fb"]
+    N = int(horizon or tuning.k2_horizon)
+    tc = {"W": np.zeros((5, 5)), "e5_abs": 0.0, "e5_poly": [0.0, 0.0, 0.0]}
+    nd = NMPCData(horizon=N, Q_e=tuning.k2_Q_e, Q_u=tuning.k2_Q_u, delta=float(vf["delta"]),
+                  mass=float(vf["robot"]["mass"]), omega0=om, radius=r, M=M, U_A=UA, U_b=Ub,
+                  terminal_cost=tc, terminal_set=terminal_set,
+                  gains=FeedbackGains(float(g["k1"]), float(g["k2"]), float(g["k3"])))
+    mpc = NMPC(nd)
+    accs = np.zeros((N, 2))
+    sigma, status, w = mpc.phase1(np.asarray(e0, float), accs)
+    feasible = bool(w is not None and sigma <= SIGMA_TOL)
+    verified = None
+    if feasible:
+        Ubar = w[6 * (N + 1):6 * (N + 1) + 3 * N].reshape(N, 3)     # F = u_bar (no nominal input)
+        e = np.asarray(e0, float).copy()
+        worst_u = np.inf
+        for k in range(N):
+            worst_u = min(worst_u, float(np.min(Ub - UA @ Ubar[k])))
+            e = euler_step(e, Ubar[k], om, r, M, float(vf["delta"]))
+        worst_t = float(-np.max(terminal_set_constraints(terminal_set, e)))
+        verified = {"input_margin": worst_u, "terminal_margin": worst_t, "e_N": e.tolist(), "F": Ubar.tolist(),
+                    "ok": bool(worst_u >= -1e-7 and worst_t >= -1e-7)}
+    return feasible, float(sigma) if np.isfinite(sigma) else None, verified
+
+
+def phase1_from(orbit_json, terminal_set, e0, F0, horizon):
+    """Independent local check: min sigma s.t. F_k in U, g_T(e_N) <= sigma on the Euler model
+    (single shooting, IPOPT), started from the input sequence F0 (e.g. the feasible plan of the next
+    larger N_hat). Returns sigma (> 0: the terminal set is not reached from this start)."""
+    import casadi as ca
+    from .orbit_model import euler_step
+    from .terminal import terminal_set_constraints
+    vf = orbit_json
+    M = np.asarray(vf["M"], float)
+    om, r, dl = float(vf["virtual_fault"]["omega0"]), float(vf["virtual_fault"]["radius"]), float(vf["delta"])
+    UA, Ub = np.asarray(vf["sets"]["U"]["A"], float), np.asarray(vf["sets"]["U"]["b"], float)
+    N = int(horizon)
+    Fs = ca.SX.sym("F", 3, N)
+    sig = ca.SX.sym("sigma")
+    e = ca.DM(np.asarray(e0, float))
+    g = []
+    for k in range(N):
+        g.append(ca.mtimes(ca.DM(UA), Fs[:, k]) - ca.DM(Ub))
+        e = euler_step(e, Fs[:, k], om, r, M, dl)
+    gT = terminal_set_constraints(terminal_set, e)
+    ts = terminal_set
+    scale = ca.DM(np.concatenate([np.asarray(ts["b"], float), [ts["e5_max"]] * 2]))
+    g.append(gT / scale - sig)
+    nlp = {"x": ca.vertcat(ca.vec(Fs), sig), "f": sig, "g": ca.vertcat(*g)}
+    solver = ca.nlpsol("k2_phase1", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False,
+                                                   "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+                                                   "ipopt.max_iter": 1000})
+    x0 = np.concatenate([np.asarray(F0, float).reshape(-1), [1.0]])     # vec(Fs) = rows of F0
+    res = solver(x0=x0, lbg=-np.inf, ubg=0.0, lbx=np.r_[np.full(3 * N, -np.inf), 0.0], ubx=np.inf)
+    return float(res["x"][-1]), solver.stats()["return_status"]
+
+
+def smallest_horizon(orbit_json, tuning, e0, n_lo=1, n_hi=None, progress=None):
+    """Smallest eMPC horizon N_hat with the kappa2 NMPC feasible from e0 (module docstring).
+
+    Returns a dict with N_hat, the per-horizon verdicts tried, and the cylinder/X_t,1 data."""
+    from . import cylinder as cyl
+    from .kappa2 import empc_problem, product_polytope, separable, upstream_inputs, e1_reach
+    up = upstream_inputs(orbit_json)
+    t = tuning
+    Abar, bbar = cyl.input_set_ucheck(up["A_U"], up["b_U"], up["M"], up["interpretation"])
+    geom = cyl.InputGeometry(Abar, bbar, up["omega0"], up["radius"], up["delta"], t.k_w)
+    cy = cyl.max_volume_cylinder(geom)
+    if not separable(t.empc_Q, t.empc_R, t.empc_state_box, t.k2_Q_e[:4, :4], t.polygon_sides):
+        raise DesignError("smallest_horizon: only the separable (square) eMPC is supported")
+    prob, _ = empc_problem(up["delta"], t.empc_Q, t.empc_R, t.empc_state_box, t.polygon_sides,
+                           cy["r_empc"], 1, "separable")
+    from .kappa2_certificate import polygon_vertices
+    Vt = polygon_vertices(*prob.terminal_set)
+    Hx, hx = prob.state_constraints
+    hu = prob.input_constraints[1]
+    cache = {}
+
+    def sets_upto(n):
+        if len(cache.get("sets", [])) <= n:
+            cache["sets"] = controllable_sets_2d(prob.A, prob.B, (-hu[1], hu[0]), Hx, hx, Vt, n)
+        return cache["sets"][n]
+
+    tried = {}
+
+    def feasible(n):
+        if n in tried:
+            return tried[n]["feasible"]
+        Aa, ba = polygon_hrep(sets_upto(n))
+        A4, b4 = product_polytope(Aa, ba)
+        ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": cy["e5_max"]}
+        ok, sigma, ver = nmpc_feasibility(orbit_json, t, ts, e0)
+        ok = ok and bool(ver and ver["ok"])
+        tried[n] = {"feasible": ok, "sigma": sigma, "verified": ver, "e1_reach": e1_reach(A4, b4), "ts": ts}
+        if progress is not None:
+            progress(f"N_hat = {n}: {'feasible' if ok else 'infeasible'} (sigma {sigma}, e1_reach "
+                     f"{tried[n]['e1_reach']:.4f})")
+        return ok
+
+    lo = n_lo
+    hi = n_hi or max(2 * lo, 16)
+    while not feasible(hi):
+        lo, hi = hi, 2 * hi
+        if hi > 4000:
+            raise DesignError("smallest_horizon: not feasible up to N_hat = 4000")
+    if feasible(lo):
+        hi = lo
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if feasible(mid):
+            hi = mid
+        else:
+            lo = mid
+    # confirm monotonicity locally, and re-test N_hat - 1 from N_hat's feasible plan (single shooting)
+    for n in (hi - 2, hi - 1, hi + 1):
+        if n >= 1:
+            feasible(n)
+    check = None
+    if hi - 1 >= 1 and tried[hi]["verified"]:
+        F0 = np.asarray(tried[hi]["verified"]["F"], float)
+        sig, st = phase1_from(orbit_json, tried[hi - 1]["ts"], e0, F0, t.k2_horizon)
+        check = {"N_hat_minus_1_sigma_from_N_hat_plan": sig, "status": st}
+        if progress is not None:
+            progress(f"N_hat - 1 = {hi - 1} from the N_hat plan: sigma {sig:.3g} ({st})")
+    for v in tried.values():
+        v.pop("ts", None)
+    return {"N_hat": hi, "e0": list(map(float, e0)), "cylinder": {k: cy[k] for k in ("u3_max", "r_empc", "e5_max")},
+            "tried": {int(k): v for k, v in sorted(tried.items())}, "independent_check": check}
+
+
+def main(argv=None):
+    """python -m design.kappa2_long CASE.yaml [--start c1 c2 c3 c4 omega alpha]: print N_hat."""
+    import argparse
+    import json
+    import sys
+    import tempfile
+    from pathlib import Path
+    from .case import load_case
+    from .orbit_stage import orbit_stage
+    p = argparse.ArgumentParser(prog="python -m design.kappa2_long", description=main.__doc__)
+    p.add_argument("case")
+    p.add_argument("--start", nargs=6, type=float, default=[5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
+                   help="centre state c = (c1, c2, c3, c4, omega, alpha) (default Sec. 6.2's start)")
+    a = p.parse_args(argv)
+    case = load_case(a.case)
+    from .artifacts import jsonable
+    orbit = jsonable(orbit_stage(case))
+    c = a.start
+    om = float(orbit["virtual_fault"]["omega0"])
+    e0 = [c[0], c[1], c[2], c[3], c[4] - om, c[5]]
+    res = smallest_horizon(orbit, case.tuning, e0, n_lo=1,
+                           progress=lambda m: print(m, file=sys.stderr, flush=True))
+    for v in res["tried"].values():
+        if v["verified"]:
+            v["verified"].pop("F", None)
+    print(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

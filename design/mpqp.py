@@ -1,0 +1,520 @@
+"""Explicit MPC by multi-parametric QP (Sec. 2.4, eq. (2.18)-(2.22); used for eq. (5.40)-(5.42)).
+
+Problem (fixed project convention). Parameter x = x_0. Minimise
+    sum_{k<N} (x_k' Q x_k + u_k' R u_k) + x_N' P x_N
+subject to x_{k+1} = A x_k + B u_k, H_x x_k <= h_x (k = 0..N-1), H_u u_k <= h_u (k = 0..N-1) and
+H_t x_N <= h_t. On each critical region {x : A_r x <= b_r}: u_0 = F x + g, V(x) = x'Hx + f'x + c.
+
+Algorithm: geometric exploration with exact KKT regions, lexicographic tie-breaking, and a facet
+covering test (Bemporad et al. 2002 [59], Fig. 2.2; Tondel, Johansen & Bemporad 2003; Spjotvold
+et al. 2006 for the facet-to-facet issue).
+
+1. Start at the x-part of the Chebyshev centre of the joint polytope {(x, U) : G U <= w + E x},
+   which lies in the interior of the feasible set.
+2. At a point, the condensed QP is solved by Clarabel (interior point, data updated in place). Its
+   solution only *identifies* the optimal active set: the law, cost and region come from the exact
+   KKT algebra of that set (design.mpqp_kkt), never from the solver's tolerance. When the
+   identified set is degenerate (LICQ fails, weakly active rows, a point within tolerance of a
+   boundary) subsets are searched, weakest multipliers first, for a linearly independent basis
+   whose region is full-dimensional and contains the point.
+3. Across each facet of a region the neighbour is first guessed combinatorially (drop the rows
+   whose multiplier vanishes on the facet, add the rows whose slack vanishes there; if an added
+   row depends linearly on the basis, the dual ratio test picks the row that leaves). The guess
+   needs no QP and is accepted when its region contains the facet point and lies across the
+   facet. Otherwise the QP at a point stepped a small distance across decides (step <= 1% of the
+   facet size; infeasible there means the facet is on the boundary of the feasible set, which for
+   a convex set holds for the whole facet). If the region found there does not reach back to the
+   facet point (a sliver thinner than the step lies in between, as at near-degenerate vertices of
+   the output-admissible terminal set), the segment back to the facet is walked through guessed
+   neighbours. Facets of parameter-only rows are on the boundary by construction.
+4. Covering: the neighbour must contain the whole facet; where it does not (no facet-to-facet
+   property), the uncovered pieces of the facet are explored in turn. With every facet either on
+   the boundary or covered, the union of the regions is the feasible set (no holes).
+5. Regions are keyed by their (lexicographically chosen) basis, so each is produced once, and bases
+   chosen by the lexicographic rule have disjoint interiors. Lower-dimensional regions (Chebyshev
+   radius <= 1e-10 x the half-width of the parameter box) are dropped.
+
+Why this method: it visits only the regions that exist (a combinatorial enumeration of active sets
+is hopeless at N = 150, with hundreds of constraints), most neighbours cost only linear algebra
+plus one exact polygon clip (n = 2) or one small LP and a Qhull call (n >= 3), and every accepted
+region is certified by its own KKT conditions. QPs are solved only where the combinatorial guess
+fails (about 2-5 % of the regions, mostly on the boundary of the feasible set); Clarabel's direct
+API is used because an interior-point solution is unbiased among near-active rows (a warm-started
+active-set QP would return the active set it started from, which is exactly what has to be found)
+and its data can be updated in place.
+
+Statistics (`Partition.stats`): regions, elapsed_s, qp_solves, region_builds (bases tried),
+guess_hits, boundary_facets, cover_pieces (non facet-to-facet pieces explored), walk_steps,
+subset_searches (degenerate points), and unresolved_facets / points_without_region, which should be
+0 (otherwise run verify_partition). Many small dense operations: run with OPENBLAS_NUM_THREADS=1.
+"""
+from __future__ import annotations
+
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from design.mpqp_kkt import (BasisLaw, CondensedQP, PointQP, basis_law, condense, region_rows,
+                             value_function)
+from design.polyhedra import (Polytope, bounding_box, chebyshev_ball, hull_hrep, minimal_polytope,
+                              normalize_rows)
+
+INFEASIBLE = -2
+MAX_COVER_DEPTH = 30
+MAX_BASIS_TRIES = 400
+
+
+def _array(v):
+    return np.atleast_2d(np.asarray(v, dtype=float))
+
+
+def _pair(v):
+    H, h = v
+    return _array(H), np.asarray(h, dtype=float).ravel()
+
+
+@dataclass(frozen=True, eq=False)
+class MPQPProblem:
+    """The eMPC problem (2.18)/(5.42) in the project convention (see module docstring)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+    N: int
+    state_constraints: tuple
+    input_constraints: tuple
+    terminal_set: tuple
+
+    def __post_init__(self):
+        for name in ("A", "B", "Q", "R", "P"):
+            object.__setattr__(self, name, _array(getattr(self, name)))
+        for name in ("state_constraints", "input_constraints", "terminal_set"):
+            object.__setattr__(self, name, _pair(getattr(self, name)))
+        object.__setattr__(self, "N", int(self.N))
+
+    @property
+    def n(self):
+        return self.A.shape[0]
+
+    @property
+    def m(self):
+        return self.B.shape[1]
+
+    def to_json(self):
+        """JSON-ready dict in the project's artifact format (lists of Python floats)."""
+        def poly(p):
+            return {"A": p[0].tolist(), "b": p[1].tolist()}
+        return {"A": self.A.tolist(), "B": self.B.tolist(), "Q": self.Q.tolist(),
+                "R": self.R.tolist(), "P": self.P.tolist(), "horizon": self.N,
+                "state_constraints": poly(self.state_constraints),
+                "input_constraints": poly(self.input_constraints),
+                "terminal_set": poly(self.terminal_set)}
+
+    @classmethod
+    def from_json(cls, d):
+        def poly(p):
+            return (p["A"], p["b"])
+        return cls(d["A"], d["B"], d["Q"], d["R"], d["P"], d["horizon"],
+                   poly(d["state_constraints"]), poly(d["input_constraints"]),
+                   poly(d["terminal_set"]))
+
+
+@dataclass(frozen=True, eq=False)
+class CriticalRegion:
+    """{x : A x <= b} (unit-norm, non-redundant rows) with u_0 = F x + g and V = x'Hx + f'x + c.
+
+    `active_set` lists the active constraints in the uncompressed row order of
+    design.mpqp_kkt.raw_constraints.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    F: np.ndarray
+    g: np.ndarray
+    H: np.ndarray
+    f: np.ndarray
+    c: float
+    active_set: tuple
+
+    def u0(self, x):
+        return self.F @ x + self.g
+
+    def value(self, x):
+        return float(x @ self.H @ x + self.f @ x + self.c)
+
+    def to_json(self):
+        return {"A": self.A.tolist(), "b": self.b.tolist(), "F": self.F.tolist(),
+                "g": self.g.tolist(), "H": self.H.tolist(), "f": self.f.tolist(),
+                "c": float(self.c), "active": [int(i) for i in self.active_set]}
+
+
+@dataclass(frozen=True, eq=False)
+class Partition:
+    """Critical regions (sorted by active set), the condensed QP and solver statistics."""
+
+    problem: MPQPProblem
+    qp: CondensedQP
+    regions: tuple
+    stats: dict
+    _stack: tuple = field(init=False, repr=False)
+
+    def __post_init__(self):
+        A = np.vstack([r.A for r in self.regions])
+        b = np.concatenate([r.b for r in self.regions])
+        starts = np.cumsum([0] + [len(r.b) for r in self.regions[:-1]])
+        object.__setattr__(self, "_stack", (A, b, starts))
+
+    def margins(self, x):
+        """max_i (A_r x - b_r)_i for every region r (<= 0 means x is in r)."""
+        A, b, starts = self._stack
+        return np.maximum.reduceat(A @ x - b, starts)
+
+    def to_json(self):
+        return {"problem": self.problem.to_json(),
+                "regions": [r.to_json() for r in self.regions],
+                "stats": {k: (float(v) if isinstance(v, float) else v)
+                          for k, v in self.stats.items()}}
+
+
+def locate(partition, x, tol=1e-9):
+    """Index of the region containing x (the deepest one, within tol), or -1."""
+    margins = partition.margins(np.asarray(x, float))
+    best = int(np.argmin(margins))
+    return best if margins[best] <= tol else -1
+
+
+def feasible_set(partition):
+    """Feasible set of the mpQP (the union of the regions, which is convex) as one non-redundant
+    H-polytope (A, b): the convex hull of all region vertices (X_t,1 of eq. (5.56))."""
+    qp = partition.qp
+    lo, hi = bounding_box(*normalize_rows(qp.par_A, qp.par_b)[:2])
+    outer = (lo - 1e-3 * (hi - lo) - 1e-9, hi + 1e-3 * (hi - lo) + 1e-9)
+    polys = (minimal_polytope(r.A, r.b, radius_tol=0.0, box=outer) for r in partition.regions)
+    pts = np.vstack([p.vertices for p in polys if p is not None])
+    if pts.shape[1] == 1:
+        return np.array([[-1.0], [1.0]]), np.array([-pts.min(), pts.max()])
+    return hull_hrep(pts)
+
+
+@dataclass(eq=False)
+class _Region:
+    law: BasisLaw
+    poly: Polytope
+    labels: list
+
+    def on_boundary(self, k):
+        """Facet k lies on a parameter-only row (boundary of the parameter set)."""
+        return any(kind == 0 for kind, _ in self.labels[k])
+
+
+class _Explorer:
+    """State of one geometric exploration (see module docstring, steps 1-5)."""
+
+    def __init__(self, qp, progress):
+        self.qp = qp
+        self.point_qp = PointQP(qp)
+        par_A, par_b, _, empty = normalize_rows(qp.par_A, qp.par_b)
+        if empty or par_A.shape[0] == 0:
+            raise ValueError("the parameter set (state constraints on x_0) is empty or missing")
+        self.lo, self.hi = bounding_box(par_A, par_b)
+        pad = 1e-3 * (self.hi - self.lo) + 1e-9
+        self.box = (self.lo - pad, self.hi + pad)
+        self.scale = float(np.max(self.hi - self.lo)) / 2.0
+        self.tol = 1e-10 * self.scale
+        self.regions, self.by_basis, self.done = [], {}, set()
+        self.queue = deque()
+        self.stats = Counter()
+        self.progress, self.t0, self.t_last = progress, time.perf_counter(), 0.0
+
+    def run(self):
+        start = self.start_point()
+        if self.region_at_point(start) < 0:
+            raise RuntimeError("no critical region found at the start point")
+        while self.queue:
+            task = self.queue.popleft()
+            if task[2] is None and task[:2] in self.done:
+                continue
+            self.process(*task)
+            self.report()
+        self.report(force=True)
+        return self.regions
+
+    def report(self, force=False):
+        now = time.perf_counter() - self.t0
+        if self.progress is not None and (force or now - self.t_last >= 0.25):
+            self.t_last = now
+            self.progress(len(self.regions), len(self.queue), now)
+
+    def start_point(self):
+        """x-part of the Chebyshev centre of {(x, U) : G U - E x <= w, par_A x <= par_b}."""
+        qp = self.qp
+        A = np.vstack([np.hstack([-qp.E, qp.G]),
+                       np.hstack([qp.par_A, np.zeros((len(qp.par_b), qp.G.shape[1]))])])
+        A, b, _, _ = normalize_rows(A, np.concatenate([qp.w, qp.par_b]))
+        center, radius = chebyshev_ball(A, b)
+        if center is None or radius <= 0:
+            raise ValueError("the mpQP has an empty or lower-dimensional feasible set")
+        return center[:qp.n_params]
+
+    # --- regions of bases -------------------------------------------------------------------
+    def region_of(self, S):
+        """Index of the region of basis S (building it on first use), or -1 if it has none."""
+        if S in self.by_basis:
+            return self.by_basis[S]
+        self.stats["region_builds"] += 1
+        idx = -1
+        law = basis_law(self.qp, S)
+        rows = None if law is None else region_rows(self.qp, law)
+        if rows is not None:
+            keep = self.prefilter(rows[0], rows[1])
+            poly = minimal_polytope(rows[0][keep], rows[1][keep], radius_tol=self.tol,
+                                    box=self.box)
+            if poly is not None:
+                idx = self.add(law, poly, self.facet_labels(rows, keep, poly))
+        self.by_basis[S] = idx
+        return idx
+
+    def prefilter(self, A, b):
+        """Rows that can bind inside the parameter bounding box (all parameter rows included)."""
+        nrm = np.linalg.norm(A, axis=1)
+        centre, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
+        reach = A @ centre + np.abs(A) @ half
+        keep = reach >= b - 1e-12 * np.maximum(nrm, 1.0)
+        keep[:len(self.qp.par_b)] = True
+        return np.flatnonzero(keep)
+
+    @staticmethod
+    def facet_labels(rows, keep, poly):
+        """Per facet, the labels (kind, index) of all region rows on the facet's hyperplane (a
+        multiplier and a slack can vanish on the same hyperplane; the neighbour toggles both)."""
+        A, b, _, _ = normalize_rows(rows[0][keep], rows[1][keep])
+        kind, index = rows[2][keep], rows[3][keep]
+        labels = []
+        for a_k, b_k in zip(poly.A, poly.b):
+            on = (np.abs(A - a_k).max(axis=1) < 1e-9) & (np.abs(b - b_k) < 1e-9 * max(1, abs(b_k)))
+            labels.append(tuple(zip(kind[on].tolist(), index[on].tolist())))
+        return labels
+
+    def add(self, law, poly, labels):
+        idx = len(self.regions)
+        self.regions.append(_Region(law, poly, labels))
+        self.queue.extend((idx, k, None, 0) for k, lab in enumerate(labels)
+                          if all(kind != 0 for kind, _ in lab))
+        return idx
+
+    def holds(self, idx, x, tol):
+        reg = self.regions[idx].poly
+        return bool(np.all(reg.A @ x <= reg.b + tol))
+
+    # --- regions at points ------------------------------------------------------------------
+    def region_at_point(self, x):
+        """Region containing x, found from the QP at x; INFEASIBLE, or -1 when none is found.
+
+        Candidate active sets, in order: rows whose IPM multiplier exceeds their slack (the
+        complementarity split z_i > s_i), rows with slack <= 1e-9 x scale, rows with slack <=
+        1e-7 x scale or z_i > s_i; then subsets of the last, removing weakest multipliers first.
+        """
+        qp = self.qp
+        if np.any(qp.par_A @ x > qp.par_b + 1e-12):
+            return INFEASIBLE
+        sol = self.point_qp.solve(x)
+        if sol is None:
+            return INFEASIBLE
+        U, z = sol
+        slack = qp.w + qp.E @ x - qp.G @ U
+        by_ratio = z > np.maximum(slack, 0.0)
+        loose = np.flatnonzero((slack <= 1e-7 * self.scale) | by_ratio)
+        tight = np.flatnonzero(slack <= 1e-9 * self.scale)
+        order = tuple(int(i) for i in loose[np.argsort(z[loose])])
+        first = [tuple(int(i) for i in s) for s in (np.flatnonzero(by_ratio), tight, loose)]
+        frontier, seen, tries = deque(first), set(), 0
+        while frontier and tries < MAX_BASIS_TRIES:
+            S = frontier.popleft()
+            if S in seen:
+                continue
+            seen.add(S)
+            tries += 1
+            if self.consistent_at(S, x):
+                idx = self.region_of(S)
+                if idx >= 0 and self.holds(idx, x, 2 * self.tol):
+                    self.stats["subset_searches"] += tries > len(first)
+                    return idx
+            frontier.extend(tuple(j for j in S if j != i) for i in order if i in S)
+        self.stats["points_without_region"] += 1
+        return -1
+
+    def consistent_at(self, S, x):
+        """Cheap test that basis S is KKT-feasible at x (multipliers and slacks >= -tol)."""
+        law = basis_law(self.qp, S)
+        if law is None:
+            return False
+        mu = law.Lmu @ x + law.lmu
+        if mu.size and mu.min() < -1e-8 * max(1.0, np.abs(mu).max()):
+            return False
+        U = law.FU @ x + law.gU
+        slack = self.qp.w + self.qp.E @ x - self.qp.G @ U
+        return slack.min() >= -1e-8 * max(1.0, self.scale)
+
+    # --- facets -----------------------------------------------------------------------------
+    def process(self, ri, k, extra, depth):
+        """Explore across facet k of region ri (restricted to the piece cut out by `extra`)."""
+        verts = self.facet_vertices(ri, k, extra)
+        if verts is None:
+            return
+        a = self.regions[ri].poly.A[k]
+        size = float(np.max(np.ptp(verts, axis=0))) if len(verts) > 1 else self.scale
+        step = max(min(1e-6 * self.scale, 1e-2 * size), 1e-11 * self.scale)
+        j = self.neighbour(ri, k, verts.mean(axis=0), a, (step, 1e-2 * step))
+        if j >= 0:
+            self.cover(ri, k, extra, depth, verts, j)
+
+    def neighbour(self, ri, k, c, a, steps):
+        """Region across facet k of ri at facet point c (stepping `steps` along the outer normal
+        a), or -1 (boundary of the feasible set, or unresolved)."""
+        b_k = self.regions[ri].poly.b[k]
+        guessed = [self.region_of(g) for g in self.guesses(ri, k, c)]
+        for j in guessed:
+            if j >= 0 and self.holds(j, c, 2 * self.tol) \
+                    and a @ self.regions[j].poly.center > b_k:
+                self.stats["guess_hits"] += 1
+                return j
+        no_candidate = max(guessed) < 0     # then one infeasible step decides "boundary"
+        infeasible = 0
+        for eps in steps:
+            x = c + eps * a
+            j = self.region_at_point(x)
+            infeasible += j == INFEASIBLE
+            if j >= 0 and j != ri:
+                j = self.walk_back(j, x, c)
+                if j >= 0 and j != ri:
+                    return j
+            if infeasible and no_candidate:
+                break
+        if infeasible and (infeasible == len(steps) or no_candidate):
+            self.stats["boundary_facets"] += 1
+        else:
+            self.stats["unresolved_facets"] += 1
+        return -1
+
+    def walk_back(self, j, x, c, max_steps=50):
+        """From region j containing x, walk along the segment x -> c through neighbours guessed
+        combinatorially until a region containing c is reached (regions thinner than the step,
+        e.g. slivers at near-degenerate vertices of the terminal set, are found this way)."""
+        d = c - x
+        for _ in range(max_steps):
+            if self.holds(j, c, 2 * self.tol):
+                return j
+            poly = self.regions[j].poly
+            rate = poly.A @ d
+            t = np.where(rate > 0, (poly.b - poly.A @ x) / np.where(rate > 0, rate, 1.0), np.inf)
+            r = int(np.argmin(t))
+            if self.regions[j].on_boundary(r):
+                return -1
+            x = x + t[r] * d
+            nxt = [g for g in map(self.region_of, self.guesses(j, r, x))
+                   if g >= 0 and self.holds(g, x, 2 * self.tol)]
+            if not nxt:
+                return -1
+            j = nxt[0]
+            self.stats["walk_steps"] += 1
+        return -1
+
+    def guesses(self, ri, k, c):
+        """Combinatorial neighbour bases across facet k, most likely first.
+
+        Drop the rows whose multiplier vanishes on the facet and add the rows whose slack
+        vanishes there. If an added row j depends linearly on the basis (G_j = sum alpha_i G_i,
+        LICQ would fail), one row must leave instead: the dual ratio test at the facet point c,
+        argmin over alpha_i > 0 of mu_i(c) / alpha_i, picks it (ties give several candidates).
+        """
+        reg = self.regions[ri]
+        drop = {i for kind, i in reg.labels[k] if kind == 1}
+        add = {i for kind, i in reg.labels[k] if kind == 2}
+        base = tuple(sorted((set(reg.law.S) - drop) | add))
+        if len(add) != 1 or drop or basis_law(self.qp, base) is not None:
+            return [base]
+        return [base] + self.pivots(reg.law, add.pop(), c)
+
+    def pivots(self, law, j, c):
+        """Bases S + j - i for the rows i of the dual ratio test (see `guesses`)."""
+        s = np.array(law.S, dtype=int)
+        if not s.size:
+            return []
+        alpha = np.linalg.lstsq(self.qp.M[np.ix_(s, s)], self.qp.M[s, j], rcond=None)[0]
+        mu = law.Lmu @ c + law.lmu
+        pos = alpha > 1e-9 * np.abs(alpha).max()
+        if not pos.any():
+            return []
+        ratio = np.where(pos, np.maximum(mu, 0.0) / np.where(pos, alpha, 1.0), np.inf)
+        best = np.flatnonzero(ratio <= ratio.min() * (1 + 1e-6) + 1e-12)
+        return [tuple(sorted(set(law.S) - {int(s[i])} | {j})) for i in best]
+
+    def facet_vertices(self, ri, k, extra):
+        """Vertices of facet k of region ri, intersected with the halfspaces `extra`."""
+        poly = self.regions[ri].poly
+        if extra is None:
+            return poly.vertices[[v for v, rows in enumerate(poly.vertex_rows) if k in rows]]
+        a, bk = poly.A[k], poly.b[k]
+        A = np.vstack([np.delete(poly.A, k, axis=0)] + [e[0][None] for e in extra])
+        b = np.concatenate([np.delete(poly.b, k)] + [[e[1]] for e in extra])
+        origin = a * bk
+        if poly.A.shape[1] == 1:
+            return origin[None] if np.all(A @ origin <= b + self.tol) else None
+        Z = np.linalg.svd(a[None])[2][1:].T
+        piece = minimal_polytope(A @ Z, b - A @ origin, radius_tol=self.tol)
+        return None if piece is None else origin + piece.vertices @ Z.T
+
+    def cover(self, ri, k, extra, depth, verts, j):
+        """Queue the pieces of the facet that neighbour j does not contain (step 4)."""
+        nb = self.regions[j].poly
+        bad = np.flatnonzero((nb.A @ verts.T - nb.b[:, None]).max(axis=1) > 2 * self.tol)
+        if bad.size == 0:
+            if extra is None:
+                self.mark_reverse(ri, k, j)
+            return
+        if depth >= MAX_COVER_DEPTH:
+            self.stats["cover_depth_exceeded"] += 1
+            return
+        self.stats["cover_pieces"] += bad.size
+        for r in bad:
+            self.queue.append((ri, k, (extra or ()) + ((-nb.A[r], -nb.b[r]),), depth + 1))
+
+    def mark_reverse(self, ri, k, j):
+        """Facet k of ri lies in j; if j's facet on the same hyperplane lies in ri, it is done."""
+        reg, nb = self.regions[ri].poly, self.regions[j].poly
+        match = np.flatnonzero((np.abs(nb.A + reg.A[k]).max(axis=1) < 1e-9)
+                               & (np.abs(nb.b + reg.b[k]) < 1e-9 * max(1.0, abs(reg.b[k]))))
+        for kk in match:
+            if self.regions[j].on_boundary(kk):
+                continue
+            verts = self.facet_vertices(j, kk, None)
+            if np.all(reg.A @ verts.T <= reg.b[:, None] + 2 * self.tol):
+                self.done.add((j, int(kk)))
+
+
+def solve_mpqp(problem, progress=None):
+    """Full critical-region partition of the feasible parameter set of `problem` (MPQPProblem).
+
+    `progress(regions_found, queue_length, elapsed_s)` is called at most 4 times per second.
+    """
+    t0 = time.perf_counter()
+    qp = condense(problem)
+    explorer = _Explorer(qp, progress)
+    found = explorer.run()
+    regions = sorted((_critical_region(qp, r) for r in found),
+                     key=lambda r: (len(r.active_set), r.active_set))
+    stats = dict(explorer.stats)
+    stats.update(regions=len(regions), elapsed_s=time.perf_counter() - t0,
+                 qp_solves=explorer.point_qp.solves, qp_rows=int(qp.G.shape[0]),
+                 parameter_rows=int(len(qp.par_b)))
+    return Partition(problem, qp, tuple(regions), stats)
+
+
+def _critical_region(qp, reg):
+    F, g, H, f, c = value_function(qp, reg.law)
+    active = tuple(sorted(int(qp.rows[i]) for i in reg.law.S))
+    return CriticalRegion(reg.poly.A, reg.poly.b, F, g, H, f, c, active)

@@ -1,0 +1,284 @@
+"""kappa2 (issue 6): cylinder partition, terminal ingredients, certificates (small eMPC horizons)."""
+import copy
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from design import cylinder as cyl  # noqa: E402
+from design.kappa2 import design_kappa2, upstream_inputs  # noqa: E402
+from design.kappa2_certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
+from design.kappa2_cost import (RegionSet, bound_quadratics, decrease_quadratics,  # noqa: E402
+                                min_over_regions_2d, min_quadratic_on_polytope, q_tilde)
+from design.kappa2_long import controllable_sets_2d, polygon_hrep  # noqa: E402
+from design.orbit_model import f_e5  # noqa: E402
+
+VF = ROOT / "artifacts" / "appendix_b" / "virtual_fault.json"
+N_SMALL = 5
+SAMPLES = 100_000
+
+
+@pytest.fixture(scope="module")
+def orbit():
+    return json.loads(VF.read_text())
+
+
+@pytest.fixture(scope="module")
+def tuning():
+    from design.case import load_case
+    return load_case(ROOT / "design" / "cases" / "appendix_b.yaml").tuning
+
+
+def _design(orbit, t, interpretation="adopted", horizon=N_SMALL, sides=None, samples=SAMPLES, certify=True):
+    up = upstream_inputs(orbit)
+    up["interpretation"] = interpretation
+    return design_kappa2(**up, k_w=t.k_w, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, empc_Q=t.empc_Q, empc_R=t.empc_R,
+                         empc_box=t.empc_state_box, empc_horizon=horizon,
+                         polygon_sides=sides or t.polygon_sides, n_samples=samples, certify=certify)
+
+
+@pytest.fixture(scope="module")
+def small(orbit, tuning):
+    return _design(orbit, tuning)
+
+
+def _geom(orbit, interpretation, k_w=0.1):
+    up = upstream_inputs(orbit)
+    A, b = cyl.input_set_ucheck(up["A_U"], up["b_U"], up["M"], interpretation)
+    return cyl.InputGeometry(A, b, up["omega0"], up["radius"], up["delta"], k_w)
+
+
+# ------------------------------------------------------------------------------ cylinder
+@pytest.mark.parametrize("interpretation", ["adopted", "thesis_literal"])
+def test_cylinder_ipopt_agrees_with_sweep(orbit, interpretation):
+    g = _geom(orbit, interpretation)
+    ip, sw = cyl.solve_ipopt(g), cyl.solve_sweep(g)
+    for k in ("u3_max", "r_empc"):
+        assert abs(ip[k] - sw[k]) <= 1e-6 * abs(sw[k])
+    res = cyl.max_volume_cylinder(g)
+    assert res["min_slack"] >= -1e-12
+    # the sweep's optimum is a maximum of the concave log-volume: neighbours are worse
+    u = res["u3_max"]
+    for du in (-1e-4, 1e-4):
+        r = cyl.radius_for(g, u * (1 + du))
+        assert cyl.log_volume(r, u * (1 + du)) < res["log_volume"]
+
+
+def test_fblin_disk_bound(orbit):
+    """(5.53): |f(e5)| <= (|e5| + 2 omega0)|e5| r <= rho(u3_max) on X_t,2, tight at +e5_max."""
+    g = _geom(orbit, "adopted")
+    u3 = 0.07
+    e5m = g.e5_max(u3)
+    assert e5m == pytest.approx(g.delta * u3 / g.k_w)
+    e5 = np.linspace(-e5m, e5m, 20001)
+    f = np.abs(f_e5(e5, g.omega0, g.radius))
+    assert np.all(f <= (np.abs(e5) + 2 * g.omega0) * np.abs(e5) * g.radius + 1e-15)
+    assert f.max() <= g.rho(u3) * (1 + 1e-12)
+    assert f.max() == pytest.approx(g.rho(u3), rel=1e-12)
+
+
+def test_cylinder_plus_fblin_inside_input_set(orbit):
+    """Cylinder (+) U_fblin lies in U_bar = M.U: all extreme combinations satisfy the facets."""
+    g = _geom(orbit, "adopted")
+    res = cyl.max_volume_cylinder(g)
+    r, u, rho = res["r_empc"], res["u3_max"], res["rho_fblin"]
+    th = np.linspace(0, 2 * np.pi, 721)
+    circ = np.column_stack([np.cos(th), np.sin(th)])
+    pts = []
+    for s3 in (-u, u):
+        for c in circ[::8]:
+            for d in circ[::8]:
+                pts.append([r * c[0] + rho * d[0], r * c[1] + rho * d[1], s3])
+    pts = np.array(pts)
+    assert np.max(pts @ g.A.T - g.b) <= 1e-12
+
+
+def test_regular_polygon():
+    A, b, V = cyl.regular_polygon(4, 2.0)
+    assert np.allclose(np.abs(A).sum(axis=1), 1.0) and np.allclose(b, 2.0 / np.sqrt(2))
+    for n in (3, 4, 6, 7):
+        A, b, V = cyl.regular_polygon(n, 1.5)
+        assert np.allclose(np.linalg.norm(V, axis=1), 1.5)
+        assert np.max(V @ A.T - b) <= 1e-12           # vertices on the polygon
+        assert np.sum(np.abs(V @ A.T - b) < 1e-12) == 2 * n
+
+
+# ------------------------------------------------------------------------------ exact minima
+def test_exact_min_of_quadratic_on_polygons():
+    """The vectorised 2-D minimiser equals the generic face enumeration and is below dense samples."""
+    rng = np.random.default_rng(3)
+    regs = []
+    for _ in range(25):
+        pts = rng.normal(size=(7, 2))
+        from scipy.spatial import ConvexHull
+        h = ConvexHull(pts)
+        A, b = h.equations[:, :2], -h.equations[:, 2]
+        nrm = np.linalg.norm(A, axis=1)
+        regs.append({"A": A / nrm[:, None], "b": b / nrm, "F": [[0.0, 0.0]], "g": [0.0],
+                     "H": np.zeros((2, 2)), "f": [0.0, 0.0], "c": 0.0})
+    rs = RegionSet.from_regions(regs)
+    S = rng.normal(size=(25, 2, 2))
+    S = S + S.transpose(0, 2, 1)                     # indefinite, definite, whatever
+    s, s0 = rng.normal(size=(25, 2)), rng.normal(size=25)
+    val, arg = min_over_regions_2d(rs, S, s, s0)
+    for i in range(25):
+        v2, _ = min_quadratic_on_polytope(S[i], s[i], s0[i], rs.A[i], rs.b[i])
+        assert val[i] == pytest.approx(v2, abs=1e-10)
+        X = rng.uniform(-3, 3, size=(20000, 2))
+        X = X[np.all(X @ rs.A[i].T <= rs.b[i], axis=1)]
+        q = np.einsum("ki,ij,kj->k", X, S[i], X) + X @ s[i] + s0[i]
+        assert val[i] <= q.min() + 1e-12
+        assert np.all(rs.A[i] @ arg[i] <= rs.b[i] + 1e-9)
+
+
+def test_exact_min_in_3d_against_samples():
+    rng = np.random.default_rng(5)
+    A = np.vstack([np.eye(3), -np.eye(3), rng.normal(size=(4, 3))])
+    A /= np.linalg.norm(A, axis=1)[:, None]
+    b = np.concatenate([np.ones(6), 0.8 * np.ones(4)])
+    for _ in range(5):
+        S = rng.normal(size=(3, 3))
+        S = S + S.T
+        s = rng.normal(size=3)
+        v, x = min_quadratic_on_polytope(S, s, 0.0, A, b)
+        X = rng.uniform(-1, 1, size=(200000, 3))
+        X = X[np.all(X @ A.T <= b, axis=1)]
+        q = np.einsum("ki,ij,kj->k", X, S, X) + X @ s
+        assert v <= q.min() + 1e-12 and v >= q.min() - 0.05 * (1 + abs(q.min()))
+
+
+# ------------------------------------------------------------------------------ eMPC + P_bar
+def test_feasible_set_equals_union_of_regions(small):
+    d, part = small
+    prob = part.problem
+    hu = prob.input_constraints[1]
+    V = controllable_sets_2d(prob.A, prob.B, (-hu[1], hu[0]), *prob.state_constraints,
+                             polygon_vertices(*prob.terminal_set), prob.N)[prob.N]
+    A, b = polygon_hrep(V)
+    rs = RegionSet.from_regions(part.regions)
+    P0, P1, _ = rs.edges_2d()
+    assert np.max(np.vstack([P0, P1]) @ A.T - b) <= 1e-9
+    # area of the union of the regions equals the area of the polygon (no holes)
+    def area(P):
+        x, y = P[:, 0], P[:, 1]
+        return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    total = sum(area(polygon_vertices(Ar, br)) for Ar, br in zip(rs.A, rs.b))
+    assert total == pytest.approx(area(V), rel=1e-9)
+    assert d["X_t1"]["e1_reach"] == pytest.approx(max(V[:, 0][np.abs(V[:, 1]) < 1e-12].max(initial=-np.inf),
+                                                      _reach(A, b)), rel=1e-9)
+
+
+def _reach(A, b):
+    pos = A[:, 0] > 1e-12
+    return float(np.min(b[pos] / A[pos, 0]))
+
+
+def test_P_bar_bounds_V_on_every_region_independently(small, orbit, tuning):
+    """Independent check of the certified conditions at region vertices and random points."""
+    d, part = small
+    P = np.asarray(d["P_bar"]["axis_block"])
+    rng = np.random.default_rng(11)
+    lam = d["P_bar"]["lambda_q"]
+    Qs = np.asarray(d["P_bar"]["Q_s"])
+    A, B = part.problem.A, part.problem.B
+    worst_b, worst_d = np.inf, np.inf
+    for reg in part.regions:
+        V = polygon_vertices(reg.A, reg.b)
+        w = rng.dirichlet(np.ones(len(V)), size=40)
+        X = np.vstack([V, w @ V])
+        for x in X:
+            Vx = reg.value(x)
+            mu = reg.u0(x)
+            y = A @ x + B @ mu
+            bnd = x @ P @ x - Vx
+            dec = x @ P @ x - y @ P @ y - x @ Qs @ x - lam * float(mu @ mu)
+            worst_b = min(worst_b, bnd / max(Vx, 1e-12))
+            worst_d = min(worst_d, dec / max(x @ Qs @ x + lam * float(mu @ mu), 1e-12))
+    assert worst_b >= 0.0 and worst_d >= 0.0
+    # the thesis' assumption Q_hat_u >= Q~_u (Sec. 5.3.2) fails for Appendix B: m^2 q_u1 = 21.0 > 10
+    a = d["assumption_thesis_Q_u"]
+    assert not a["holds"] and a["lambda_max_Q_tilde_u12"] == pytest.approx(14.5 ** 2 * 0.1)
+    assert lam == pytest.approx(np.linalg.eigvalsh(q_tilde(orbit["M"], tuning.k2_Q_u)[:2, :2]).max())
+
+
+def test_P_bar_exact_certificate_rejects_halved_matrix(small):
+    d, part = small
+    rs = RegionSet.from_regions(part.regions)
+    P = 0.5 * np.asarray(d["P_bar"]["axis_block"])
+    lam, Qs = d["P_bar"]["lambda_q"], np.asarray(d["P_bar"]["Q_s"])
+    S, s, s0 = decrease_quadratics(P, rs, part.problem.A, part.problem.B, Qs, lam)
+    assert min_over_regions_2d(rs, S, s, s0)[0].min() < 0
+    S, s, s0 = bound_quadratics(0.3 * np.asarray(d["P_bar"]["axis_block"]), rs)
+    assert min_over_regions_2d(rs, S, s, s0)[0].min() < 0
+
+
+def test_e5_terms_telescoping(small):
+    """T(e5) - T((1 - k_w) e5) = h_bar(e5) exactly, and h_bar >= the e5 part of the stage cost."""
+    d, _ = small
+    e5t = d["e5_terms"]
+    a = np.array(e5t["coefficients"])
+    h = np.array(e5t["h_bar"])
+    lam = e5t["lambda"]
+    e5 = np.linspace(-0.2, 0.2, 401)
+    T = lambda z: a[0] * abs(z) + a[1] * z ** 2 + a[2] * z ** 3 + a[3] * z ** 4
+    hb = h[0] * np.abs(e5) + h[1] * e5 ** 2 + h[2] * e5 ** 3 + h[3] * e5 ** 4
+    assert np.allclose([T(z) - T(lam * z) for z in e5], hb, rtol=1e-12, atol=1e-15)
+    assert np.all(hb >= -1e-15)
+
+
+# ------------------------------------------------------------------------------ certificate
+def test_certificate_passes_small_horizon(small):
+    d, _ = small
+    c = d["certificate"]
+    assert c["samples"] >= SAMPLES and c["passed"]
+    assert all(v == 0 for v in c["violations"].values())
+    assert c["worst_decrease_margin"] >= 0 and c["worst_bound_margin"] >= 0
+    assert c["worst_input_margin"] > -1e-9          # the cylinder touches U's facets: tight
+    ts = d["terminal_set"]
+    assert ts["kind"] == "polytope_interval" and ts["e5_max"] == pytest.approx(d["cylinder"]["u3_max"])
+
+
+def _recertify(d, part, orbit, tuning, tc=None, ts=None, n=20000):
+    up = upstream_inputs(orbit)
+    rs = RegionSet.from_regions(part.regions)
+    ax = (np.asarray(d["X_t1"]["axis"]["A"]), np.asarray(d["X_t1"]["axis"]["b"]))
+    return kappa2_certificate(up, tuning.k_w, tc or d["terminal_cost"], ts or d["terminal_set"], "separable",
+                              Locator(rs), ax, tuning.k2_Q_e, tuning.k2_Q_u, n_samples=n, seed=7,
+                              raise_on_violation=False)
+
+
+def test_tampered_P_bar_fails(small, orbit, tuning):
+    d, part = small
+    tc = copy.deepcopy(d["terminal_cost"])
+    W = np.asarray(tc["W"], float)
+    W[:4, :4] *= 0.5
+    tc["W"] = W
+    c = _recertify(d, part, orbit, tuning, tc=tc)
+    assert c["violations"]["bound"] > 0 or c["violations"]["decrease"] > 0
+
+
+def test_tampered_e5_max_fails(small, orbit, tuning):
+    d, part = small
+    ts = dict(d["terminal_set"], e5_max=2 * d["terminal_set"]["e5_max"])
+    c = _recertify(d, part, orbit, tuning, ts=ts)
+    assert c["violations"]["input"] > 0
+
+
+def test_untampered_recertification_passes(small, orbit, tuning):
+    d, part = small
+    c = _recertify(d, part, orbit, tuning)
+    assert not any(c["violations"].values())
+
+
+# ------------------------------------------------------------------------------ thesis_literal
+def test_thesis_literal_reproduces_5m_and_fails_inputs(orbit, tuning):
+    d, _ = _design(orbit, tuning, "thesis_literal", horizon=3, samples=20000)
+    assert d["X_t1"]["e1_reach"] == pytest.approx(5.0, abs=1e-9)       # Sec. 6.1: "over 5 m"
+    assert 0.12 < d["X_t2"]["e5_max"] < 0.14                           # Sec. 6.1: +-0.129 rad
+    c = d["certificate"]
+    assert not c["passed"] and c["violations"]["input"] > 0            # M^-1.U is not U
