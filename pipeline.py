@@ -126,7 +126,6 @@ def run_stages(case, folder, names):
             raise InputError(case.path, "-", f"stage {name} needs {', '.join(STAGE_FILES[u] for u in missing)}"
                              f" in {folder.name}/: run those stages first")
         upstream = {u: read_json(folder / STAGE_FILES[u]) for u in ups}
-        print(f"{case.name}: stage {name}", file=sys.stderr)
         for fname, content in fn(case, upstream).items():
             if isinstance(content, (bytes, str)):
                 write_atomic(folder / fname, content)

@@ -37,6 +37,9 @@ def jsonable(obj):
     return obj
 
 
+SIM_DIR = "sim"
+
+
 def provenance(inputs_sha256):
     return {"inputs_sha256": inputs_sha256, "tool_version": TOOL_VERSION}
 
@@ -75,10 +78,12 @@ def sha256_file(path):
 
 
 def write_manifest(folder, inputs_sha256):
-    """``manifest.json``: every file of the folder (but itself) with its sha256."""
+    """``manifest.json``: every design file of the folder (but itself) with its sha256.
+    Simulation runs (``sim/``) are outputs of ``pipeline.py simulate``, not of the design
+    stages, and carry their own provenance in their metrics.json."""
     folder = Path(folder)
     files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "manifest.json"
-                   and not p.name.startswith("."))
+                   and not p.name.startswith(".") and p.relative_to(folder).parts[0] != SIM_DIR)
     entries = {p.relative_to(folder).as_posix(): sha256_file(p) for p in files}
     write_json(folder / "manifest.json", {"provenance": provenance(inputs_sha256), "files": entries})
 

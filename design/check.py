@@ -5,12 +5,16 @@ Strings, integers, booleans, the structure of JSON and the non-numeric text of
 generated C/Markdown must match exactly; floating-point numbers (JSON floats and
 numeric literals in text) may differ by |a - b| <= ABS_TOL + REL_TOL * max(|a|, |b|)
 because solvers differ in their last digits across machines. Binary files (PNG)
-must exist in both. Each drift is printed as one readable line.
+must exist in both. Simulation runs (``sim/``) are not regenerated here: they are
+outputs of ``pipeline.py simulate`` (with wall-clock solve times) rebuilt by
+``make artifacts``. Each drift is printed as one readable line.
 """
 
 import json
 import re
 from pathlib import Path
+
+from .artifacts import SIM_DIR
 
 REL_TOL = 1e-6
 ABS_TOL = 1e-9
@@ -70,7 +74,7 @@ def diff_text(a, b, where, out):
 def diff_folders(committed, regenerated, label):
     committed, regenerated = Path(committed), Path(regenerated)
     files_a = {p.relative_to(committed).as_posix() for p in committed.rglob("*") if p.is_file()
-               and not p.name.startswith(".")}
+               and not p.name.startswith(".") and p.relative_to(committed).parts[0] != SIM_DIR}
     files_b = {p.relative_to(regenerated).as_posix() for p in regenerated.rglob("*") if p.is_file()
                and not p.name.startswith(".")}
     out = [f"{label}/{f}: only in the committed artifacts" for f in sorted(files_a - files_b)]

@@ -336,13 +336,18 @@ def _sec_solve(cases, lines):
         rows.append([f"`{name}` {NAMES[m['controller']]}", f"{th} s (mean)", _fmt(st.get("mean")),
                      _fmt(st["median"]), _fmt(st["p95"]), _fmt(st["max"]),
                      _fmt([m["iterations"]["median"], m["iterations"]["max"]])])
+    over = [r[0] for r in rows if float(r[5]) > 0.1]
     if rows:
         lines += _table(["run", "thesis", "ours: mean (s)", "median", "p95", "max", "IPOPT iterations median, max"], rows)
     else:
         lines += ["*No NMPC point-stabilisation run in the artifacts yet.*"]
     lines += ["", "Machine-dependent: the thesis measured on an AMD Ryzen 7 5700U laptop (casadi); ours are wall-clock "
               "times of IPOPT (MUMPS) through casadi on the machine that made the committed artifacts, warm-started "
-              "from the shifted previous solution (design/nmpc.py). Both are below the sampling time δ = 0.1 s.", ""]
+              "from the shifted previous solution (design/nmpc.py; the first step is a cold start). Means and "
+              "medians are below the sampling time δ = 0.1 s"
+              + (f"; the slowest single step exceeds it in {', '.join(over)}" if over else ", and so is every step")
+              + ". The simulation applies each input at its sampling instant (computation delay is not modelled).",
+              ""]
 
 
 def _sec_ch6(cases, lines):
@@ -377,8 +382,12 @@ def _sec_ch6(cases, lines):
                    if ttc is not None else "**does not converge**")
         if m.get("terminal_guarantee_covers_reference") is False:
             cmp += "; terminal ingredients designed for point stabilisation only (READINGS S.10)"
+        key = {"k1": "kappa1", "k2": "kappa2"}.get(m["controller"])
+        cert = _get(cases[name]["summary"], key, "certificate", "passed") if key else None
         if reading == "thesis_literal":
             cmp += "; thesis_literal terminal set: uncertified (READINGS K2.9)"
+        elif cert is False:
+            cmp += f"; the {NAMES[m['controller']]} certificate of this case fails (see its summary.json)"
         rows.append([f"`{name}`", NAMES.get(m["controller"], m["controller"]), m["task"], _fmt(m["start"]), thesis,
                      "never" if ttc is None else f"{ttc:g} s of {m['seconds']:g} s",
                      _fmt(m["final_error"]), _fmt(m["final_distance_to_reference"]),
@@ -399,7 +408,8 @@ def _sec_ch6(cases, lines):
                   "The thesis states no rate; its published code uses 2π/30 rad/s (READINGS S.1). The terminal "
                   "ingredients of κ1 and κ2 are designed for point stabilisation (trajectory acceleration 0): for the "
                   "circle their guarantee does not cover the reference "
-                  "(`terminal_guarantee_covers_reference` in metrics.json), as in the thesis' own Fig. 6.4.", ""]
+                  "(`terminal_guarantee_covers_reference` in metrics.json); the thesis does not say which "
+                  "acceleration its terminal sets assume for Fig. 6.4.", ""]
     for name, run, m in _sims(cases):
         if m.get("infeasible_start"):
             continue

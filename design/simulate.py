@@ -264,7 +264,8 @@ def load_terminal(path):
 
 def _design_acceleration(data):
     """The trajectory acceleration the terminal ingredients were designed for, if stated."""
-    for key in ("max_accel", "nominal_radius", "trajectory_max_acceleration", "max_trajectory_acceleration", "trajectory_acceleration",
+    for key in ("max_accel", "nominal_radius", "trajectory_max_acceleration", "max_trajectory_acceleration",
+                "trajectory_acceleration",
                 "chi_ddot_max", "a_max"):
         v = _find(data, key)
         if isinstance(v, (int, float)):
