@@ -62,7 +62,40 @@ $(CASES:%=case-%): case-%: artifacts/%/manifest.json
 artifacts/%/scenarios.json: design/robots/%.yaml $(ORBIT_SRC) design/scenarios.py | $(STAMP)
 	$(PY) pipeline.py scenarios --robot $< > /dev/null
 
-artifacts: $(CASES:%=case-%) $(ROBOTS:%=artifacts/%/scenarios.json)
+# --- closed-loop simulations (Ch. 6) and the reproduction report ---------------------
+# name | case | simulate options. Starts the thesis uses but our feasible sets exclude
+# exit 3 by design (reported in their metrics.json); those rules accept status 3.
+SIM_SRC := $(COMMON) design/simulate.py design/nmpc.py design/plant.py design/sim_plots.py \
+           design/kappa_fb.py design/allocator.py design/terminal.py design/orbit_model.py
+SIMS := appendix_b/kfb_point appendix_b/k1_point appendix_b/k1_point_inside appendix_b/k1_point_5m \
+        appendix_b/k1_circle appendix_b/k2_point appendix_b/k2_point_inside \
+        appendix_b_long/k2_point appendix_b_long/k2_circle appendix_b_long/k2_circle_inside \
+        appendix_b_literal/k2_point appendix_b_literal/k2_circle
+SIM_OPTS_appendix_b/kfb_point := --controller kfb --task point --seconds 80
+SIM_OPTS_appendix_b/k1_point := --controller k1 --task point
+SIM_OPTS_appendix_b/k1_point_inside := --controller k1 --task point --start 0.4,0.16,0.08,-0.08,0.5,0
+SIM_OPTS_appendix_b/k1_point_5m := --controller k1 --task point --start 5,5,0.1,0,0,0
+SIM_OPTS_appendix_b/k1_circle := --controller k1 --task circle
+SIM_OPTS_appendix_b/k2_point := --controller k2 --task point
+SIM_OPTS_appendix_b/k2_point_inside := --controller k2 --task point --start 2.5,2.5,0.05,0,0.25,0
+SIM_OPTS_appendix_b_long/k2_point := --controller k2 --task point
+SIM_OPTS_appendix_b_long/k2_circle := --controller k2 --task circle
+SIM_OPTS_appendix_b_long/k2_circle_inside := --controller k2 --task circle --start 3.5,3.5,0.2,0.3,0.5,0
+SIM_OPTS_appendix_b_literal/k2_point := --controller k2 --task point
+SIM_OPTS_appendix_b_literal/k2_circle := --controller k2 --task circle
+
+define SIM_RULE
+artifacts/$(1)/sim/$(2)/metrics.json: artifacts/$(1)/manifest.json $(SIM_SRC)
+	$(PY) pipeline.py simulate design/cases/$(1).yaml $(SIM_OPTS_$(1)/$(2)) --quiet \
+	    --out artifacts/$(1)/sim/$(2) || test $$$$? -eq 3
+endef
+$(foreach s,$(SIMS),$(eval $(call SIM_RULE,$(word 1,$(subst /, ,$(s))),$(word 2,$(subst /, ,$(s))))))
+
+artifacts/REPORT.md: $(foreach s,$(SIMS),artifacts/$(word 1,$(subst /, ,$(s)))/sim/$(word 2,$(subst /, ,$(s)))/metrics.json) $(ROBOTS:%=artifacts/%/scenarios.json) \
+                     $(CASES:%=artifacts/%/manifest.json) design/report.py
+	$(PY) pipeline.py report
+
+artifacts: $(CASES:%=case-%) $(ROBOTS:%=artifacts/%/scenarios.json) artifacts/REPORT.md
 
 # --- tests ---------------------------------------------------------------------------
 # The unit tests and the regeneration check run side by side (2 cores).
