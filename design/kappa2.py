@@ -139,7 +139,7 @@ def axis_feasible_set(prob, rs, tol=1e-9):
         raise DesignError(f"kappa2: X_t,1 by backward recursion and the partition's union disagree "
                           f"(region vertices outside by {out:.3g}, set vertices outside the regions by "
                           f"{missing:.3g})")
-    return A, b, {"method": "backward recursion S_k = X ∩ A^-1 (S_(k-1) (+) (-B U)), S_0 = X_t "
+    return A, b, {"method": "backward recursion S_k = X cap A^-1 (S_(k-1) (+) (-B U)), S_0 = X_t "
                             "(design/kappa2_long.py), checked against the partition's region vertices",
                   "region_vertices_outside": out, "set_vertices_outside_regions": missing}
 
@@ -263,9 +263,11 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
         "P_bar": {"matrix": P4, "axis_block": P_ax if axes == "separable" else None,
                   "trace": float(np.trace(P4)), "eigenvalues": np.linalg.eigvalsh(P4),
                   "lambda_q": lam, "Q_s": Qs, "eps": P_eps, "certificate": pb["certificate"],
-                  "certified": (f"on every region, exactly (face enumeration): x'P_bar x - V_i(x) >= "
-                                f"{P_eps / 2:g} V_i(x) and x'P_bar x - y'P_bar y - x'Q_s x - lambda_q |mu|^2 "
-                                f">= {P_eps / 2:g} (x'Q_s x + lambda_q |mu|^2)"),
+                  "certified": ("on every region, exactly (face enumeration): "
+                                + " and ".join({"bound": f"x'P_bar x - V_i(x) >= {P_eps / 2:g} V_i(x)",
+                                                "decrease": f"x'P_bar x - y'P_bar y - x'Q_s x - lambda_q |mu|^2 "
+                                                            f">= {P_eps / 2:g} (x'Q_s x + lambda_q |mu|^2)"}[k]
+                                               for k in pb["certificate"])),
                   "conditions_binding": binding, "decrease_certified": decrease_certified,
                   "decrease_not_certifiable": why,
                   "quadratic_lyapunov_margin_bound": theta,

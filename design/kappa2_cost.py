@@ -246,18 +246,90 @@ def min_quadratic_on_polytope(S, s, s0, A, b, vertices=None, vertex_rows=None, t
 
 
 def min_over_regions(rs, S, s, s0, geometry=None):
-    """Exact min over every region (2-D: vectorised; otherwise per region with face enumeration)."""
+    """Exact min over every region (2-D: vectorised edges; otherwise the vectorised face table)."""
     if rs.n == 2:
         return min_over_regions_2d(rs, S, s, s0)
-    from .polyhedra import minimal_polytope
     if geometry is None:
-        geometry = [minimal_polytope(A, b, radius_tol=0.0) for A, b in zip(rs.A, rs.b)]
-    best = np.empty(len(rs))
-    arg = np.zeros((len(rs), rs.n))
-    for i, poly in enumerate(geometry):
-        best[i], arg[i] = min_quadratic_on_polytope(S[i], s[i], s0[i], poly.A, poly.b, poly.vertices,
-                                                    poly.vertex_rows)
-    return best, arg
+        geometry = region_geometry(rs)
+    table = getattr(rs, "_faces", None)
+    if table is None:
+        table = FaceTable(rs, geometry)
+        rs._faces = table
+    return table.minimise(S, s, s0)
+
+
+class FaceTable:
+    """All faces of all regions (n > 2) for the exact minimisation, precomputed once: per face a point
+    x0 of its affine hull and an orthonormal basis Z of the hull's directions (the empty face set is
+    the interior, Z = I; vertices are kept as points). The face argument of min_quadratic_on_polytope,
+    vectorised over faces of equal dimension."""
+
+    def __init__(self, rs, geometry, tol=1e-9):
+        n = rs.n
+        self.n, self.R = n, len(rs)
+        rows = max(len(b) for b in rs.b)
+        self.Ap = np.zeros((self.R, rows, n))
+        self.bp = np.ones((self.R, rows))
+        V, VR = [], []
+        groups = {d: ([], [], []) for d in range(1, n + 1)}
+        for i, poly in enumerate(geometry):
+            A, b = poly.A, poly.b
+            self.Ap[i, :len(b)], self.bp[i, :len(b)] = A, b
+            V.append(poly.vertices)
+            VR.append(np.full(len(poly.vertices), i))
+            faces = {()}
+            for vr in poly.vertex_rows:
+                vr = tuple(sorted(vr))
+                for size in range(1, n):
+                    faces.update(itertools.combinations(vr, size))
+            for E in faces:
+                if E:
+                    AE, bE = A[list(E)], b[list(E)]
+                    u, sv, vt = np.linalg.svd(AE)
+                    if sv.min() < 1e-10 * max(1.0, sv.max()):
+                        continue
+                    x0 = vt[:len(E)].T @ ((u.T @ bE) / sv)
+                    Z = vt[len(E):].T
+                else:
+                    x0, Z = np.zeros(n), np.eye(n)
+                g = groups[Z.shape[1]]
+                g[0].append(x0)
+                g[1].append(Z)
+                g[2].append(i)
+        self.V, self.VR = np.vstack(V), np.concatenate(VR)
+        self.groups = {d: (np.array(g[0]), np.array(g[1]), np.array(g[2], dtype=int))
+                       for d, g in groups.items() if g[0]}
+        self.tol = tol * max(1.0, float(np.abs(self.bp).max()))
+
+    def minimise(self, S, s, s0):
+        best = np.full(self.R, np.inf)
+        arg = np.zeros((self.R, self.n))
+
+        def offer(vals, pts, regs):
+            order = np.lexsort((vals, regs))
+            regs_s, vals_s, pts_s = regs[order], vals[order], pts[order]
+            first = np.ones(len(regs_s), bool)
+            first[1:] = regs_s[1:] != regs_s[:-1]
+            r, v, p = regs_s[first], vals_s[first], pts_s[first]
+            better = v < best[r]
+            best[r[better]] = v[better]
+            arg[r[better]] = p[better]
+
+        offer(_qval(S[self.VR], s[self.VR], s0[self.VR], self.V), self.V, self.VR)
+        for d, (X0, Z, reg) in self.groups.items():
+            Sr = np.einsum("fia,fij,fjb->fab", Z, S[reg], Z)
+            w = np.linalg.eigvalsh(0.5 * (Sr + Sr.transpose(0, 2, 1)))
+            pd = w[:, 0] > 1e-13 * np.maximum(1.0, np.abs(w).max(axis=1))
+            if not np.any(pd):
+                continue
+            Z, X0, reg, Sr = Z[pd], X0[pd], reg[pd], Sr[pd]
+            rhs = -0.5 * np.einsum("fia,fi->fa", Z, 2.0 * np.einsum("fij,fj->fi", S[reg], X0) + s[reg])
+            z = np.linalg.solve(Sr, rhs[..., None])[..., 0]
+            X = X0 + np.einsum("fia,fa->fi", Z, z)
+            ok = np.max(np.einsum("frn,fn->fr", self.Ap[reg], X) - self.bp[reg], axis=1) <= self.tol
+            if np.any(ok):
+                offer(_qval(S[reg[ok]], s[reg[ok]], s0[reg[ok]], X[ok]), X[ok], reg[ok])
+        return best, arg
 
 
 def region_vertices(rs, geometry=None):

@@ -136,6 +136,29 @@ def test_exact_min_of_quadratic_on_polygons():
         assert np.all(rs.A[i] @ arg[i] <= rs.b[i] + 1e-9)
 
 
+def test_face_table_matches_single_polytope_minimiser():
+    """The vectorised n-D face table (coupled eMPC) agrees with the per-polytope face enumeration."""
+    from design.kappa2_cost import min_over_regions, region_geometry
+    rng = np.random.default_rng(8)
+    regs = []
+    for _ in range(12):
+        A = np.vstack([np.eye(4), -np.eye(4), rng.normal(size=(4, 4))])
+        A /= np.linalg.norm(A, axis=1)[:, None]
+        regs.append({"A": A, "b": rng.uniform(0.5, 1.5, 12), "F": np.zeros((2, 4)), "g": np.zeros(2),
+                     "H": np.zeros((4, 4)), "f": np.zeros(4), "c": 0.0})
+    rs = RegionSet.from_regions(regs)
+    geo = region_geometry(rs)
+    S = rng.normal(size=(12, 4, 4))
+    S = S + S.transpose(0, 2, 1)
+    S[:4] = np.einsum("rij,rkj->rik", S[:4], S[:4])          # some convex ones (interior minima)
+    s, s0 = rng.normal(size=(12, 4)), rng.normal(size=12)
+    val, arg = min_over_regions(rs, S, s, s0, geo)
+    for i, g in enumerate(geo):
+        v, _ = min_quadratic_on_polytope(S[i], s[i], s0[i], g.A, g.b, g.vertices, g.vertex_rows)
+        assert val[i] == pytest.approx(v, abs=1e-10)
+        assert float(arg[i] @ S[i] @ arg[i] + s[i] @ arg[i] + s0[i]) == pytest.approx(v, abs=1e-10)
+
+
 def test_exact_min_in_3d_against_samples():
     rng = np.random.default_rng(5)
     A = np.vstack([np.eye(3), -np.eye(3), rng.normal(size=(4, 3))])
@@ -169,13 +192,8 @@ def test_feasible_set_equals_union_of_regions(small):
         return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
     total = sum(area(polygon_vertices(Ar, br)) for Ar, br in zip(rs.A, rs.b))
     assert total == pytest.approx(area(V), rel=1e-9)
-    assert d["X_t1"]["e1_reach"] == pytest.approx(max(V[:, 0][np.abs(V[:, 1]) < 1e-12].max(initial=-np.inf),
-                                                      _reach(A, b)), rel=1e-9)
-
-
-def _reach(A, b):
     pos = A[:, 0] > 1e-12
-    return float(np.min(b[pos] / A[pos, 0]))
+    assert d["X_t1"]["e1_reach"] == pytest.approx(float(np.min(b[pos] / A[pos, 0])), rel=1e-9)
 
 
 def test_P_bar_bounds_V_on_every_region_independently(small, orbit, tuning):
@@ -282,3 +300,48 @@ def test_thesis_literal_reproduces_5m_and_fails_inputs(orbit, tuning):
     assert 0.12 < d["X_t2"]["e5_max"] < 0.14                           # Sec. 6.1: +-0.129 rad
     c = d["certificate"]
     assert not c["passed"] and c["violations"]["input"] > 0            # M^-1.U is not U
+
+
+# ------------------------------------------------------------------------------ no quadratic exists
+def test_fallback_when_no_quadratic_decreases(orbit, tuning):
+    """A coarse sampling time (delta = 1 s, N_hat = 10) has no quadratic Lyapunov function along the
+    eMPC loop: the stage publishes the bound-only P_bar, records the quadratic's decrease violations
+    and certifies the exact scaled eMPC value cost instead (READINGS K2.7)."""
+    up = upstream_inputs(orbit)
+    up["delta"] = 1.0
+    t = tuning
+    with pytest.warns(UserWarning, match="no quadratic terminal cost"):
+        d, _ = design_kappa2(**up, k_w=t.k_w, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, empc_Q=t.empc_Q, empc_R=t.empc_R,
+                             empc_box=t.empc_state_box, empc_horizon=10, polygon_sides=4, n_samples=20000)
+    pb, c = d["P_bar"], d["certificate"]
+    assert not pb["decrease_certified"] and pb["quadratic_lyapunov_margin_bound"] <= 0
+    assert c["violations"]["decrease"] > 0
+    for k in ("input", "invariance", "bound", "located", "decrease_alternative"):
+        assert c["violations"][k] == 0
+    assert d["terminal_cost_alternative"]["scale"] == pytest.approx(14.5 ** 2 * 0.1 / 10)
+
+
+# ------------------------------------------------------------------------------ appendix_b_long
+def test_appendix_b_long_horizon_threshold(orbit, tuning):
+    """N_hat = 89 (design/cases/appendix_b_long.yaml) is feasible for the NMPC from c = (5, 5, 0.1, 0,
+    0, 0), verified by an Euler rollout; N_hat = 88 is not (IPOPT phase 1)."""
+    from design.case import load_case
+    from design.kappa2 import empc_problem, product_polytope
+    from design.kappa2_long import nmpc_feasibility
+    long = load_case(ROOT / "design" / "cases" / "appendix_b_long.yaml").tuning
+    assert long.empc_horizon == 89
+    g = _geom(orbit, "adopted")
+    cy = cyl.max_volume_cylinder(g)
+    prob, _ = empc_problem(g.delta, tuning.empc_Q, tuning.empc_R, tuning.empc_state_box, 4, cy["r_empc"], 1,
+                           "separable")
+    hu = prob.input_constraints[1]
+    sets = controllable_sets_2d(prob.A, prob.B, (-hu[1], hu[0]), *prob.state_constraints,
+                                polygon_vertices(*prob.terminal_set), 89)
+    e0 = [5.0, 5.0, 0.1, 0.0, -orbit["virtual_fault"]["omega0"], 0.0]
+    verdict = {}
+    for n in (88, 89):
+        A4, b4 = product_polytope(*polygon_hrep(sets[n]))
+        ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": cy["e5_max"]}
+        ok, sigma, ver = nmpc_feasibility(orbit, tuning, ts, e0)
+        verdict[n] = ok and ver["ok"] if ok else False
+    assert verdict == {88: False, 89: True}

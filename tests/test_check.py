@@ -1,0 +1,53 @@
+"""Issue 5: `pipeline.py check` passes on the committed artifacts and fails, with a
+readable diff, when a committed artifact is edited by hand (robot tables and the
+orbit/kappa1 stages: fast; the full check runs in `make test`)."""
+import json
+import shutil
+
+from conftest import ROOT, run_cli
+
+
+def _copy(tmp_path, name):
+    dst = tmp_path / "artifacts" / name
+    shutil.copytree(ROOT / "artifacts" / name, dst)
+    return dst
+
+
+def test_check_passes_then_flags_hand_edits(tmp_path):
+    folder = _copy(tmp_path, "kth_freeflyer")
+    art = tmp_path / "artifacts"
+    r = run_cli("check", "--artifacts", art)
+    assert r.returncode == 0, r.stdout + r.stderr
+    data = json.loads((folder / "scenarios.json").read_text())
+    data["by_failures"][2]["unique"] = 7             # a combinatorial number: exact
+    data["group"][1]["Q"][0][1] += 1e-3              # a float beyond tolerance
+    (folder / "scenarios.json").write_text(json.dumps(data, indent=1))
+    r = run_cli("check", "--artifacts", art)
+    assert r.returncode == 1
+    assert "scenarios.json/by_failures[2]/unique: committed 7, regenerated 6" in r.stdout
+    assert "group[1]/Q[0][1]" in r.stdout and "beyond tolerance" in r.stdout
+
+
+def test_check_float_tolerance_and_missing_files(tmp_path):
+    folder = _copy(tmp_path, "kth_freeflyer")
+    data = json.loads((folder / "scenarios.json").read_text())
+    q = data["group"][1]["Q"][0][1]
+    data["group"][1]["Q"][0][1] = q * (1 + 1e-9) if q else 1e-12   # within tolerance
+    (folder / "scenarios.json").write_text(json.dumps(data, indent=1))
+    (folder / "extra.json").write_text("{}")
+    r = run_cli("check", "--artifacts", tmp_path / "artifacts")
+    assert r.returncode == 1
+    assert "extra.json: only in the committed artifacts" in r.stdout
+    assert "Q[0][1]" not in r.stdout
+
+
+def test_check_c_text_drift(tmp_path):
+    from design.check import diff_text
+    out = []
+    diff_text("static const double a = 1.0;\n", "static const double a = 1.0000000000000002;\n", "f.c", out)
+    assert out == []
+    diff_text("static const double a = 1.0;\n", "static const float a = 1.0;\n", "f.c", out)
+    assert len(out) == 1 and "f.c:1" in out[0]
+    out = []
+    diff_text("x = 1.0;\n", "x = 1.1;\n", "f.c", out)
+    assert out and "beyond tolerance" in out[0]
