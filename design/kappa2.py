@@ -139,7 +139,7 @@ def axis_feasible_set(prob, rs, tol=1e-9):
         raise DesignError(f"kappa2: X_t,1 by backward recursion and the partition's union disagree "
                           f"(region vertices outside by {out:.3g}, set vertices outside the regions by "
                           f"{missing:.3g})")
-    return A, b, {"method": "backward recursion S_k = X cap A^-1 (S_(k-1) (+) (-B U)), S_0 = X_t "
+    return A, b, {"method": "backward recursion S_k = X ∩ A^-1 (S_(k-1) (+) (-B U)), S_0 = X_t "
                             "(design/kappa2_long.py), checked against the partition's region vertices",
                   "region_vertices_outside": out, "set_vertices_outside_regions": missing}
 
