@@ -179,7 +179,7 @@ def cmd_verify(args):
     partition = Partition(problem, condense(problem), regions, {})
     report = verify_partition(problem, partition, samples=args.samples, seed=args.seed)
     print(json.dumps(report, indent=1, default=float))
-    ok = report.get("passed", False)
+    ok = bool(report.get("ok", False))
     print(f"verify {case.name}: {'passed' if ok else 'FAILED'} ({len(partition.regions)} regions, "
           f"{args.samples} samples)", file=sys.stderr)
     return 0 if ok else 1

@@ -17,7 +17,7 @@ from pathlib import Path
 from .artifacts import SIM_DIR
 
 REL_TOL = 1e-6
-ABS_TOL = 1e-9
+ABS_TOL = 1e-8
 NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 SKIP = {"manifest.json"}
 

@@ -324,6 +324,14 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
     _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u)
     report = cert.margin_report([cert.Margin(k, v, MARGIN_SCALES[k]) for k, v in values.items()],
                                 S, CERT_TOL)
+    # The input margin is 0 in exact arithmetic on whole faces (the cylinder touches U), so the argmin
+    # is decided by rounding noise; report the FIRST sample within CERT_TOL / 2 of the minimum, which
+    # does not move when the last digits do (artifacts are compared across machines).
+    for k, v in values.items():
+        v = np.asarray(v, float)
+        if np.all(np.isfinite(v)):
+            i = int(np.flatnonzero(v <= v.min() + 0.5 * CERT_TOL)[0])
+            report[k]["worst_sample"] = [float(x) for x in S[i]]
     must = {k: r_ for k, r_ in report.items() if raise_on is None or k in raise_on}
     cert.require_nonnegative(must, "kappa2")
     return {"samples": int(len(S)), "seed": int(seed),
