@@ -252,7 +252,11 @@ def build_parser():
 
     r = sub.add_parser("run", help="run the design stages of a case file",
                        description="Run the design stages of CASE and write OUT/<case name>/ "
-                       "(stage JSON, summary.json, manifest.json). Nothing is written on error.")
+                       "(stage JSON, summary.json, manifest.json). Nothing is written on error. "
+                       "The kappa2 stage solves the eMPC (5.42) as an mpQP: with the default square input "
+                       "set (tuning.kappa2.empc.polygon_sides: 4) it is two copies of one 2-state problem; "
+                       "other side counts give the coupled 4-state mpQP, whose partition grows very fast "
+                       "with the eMPC horizon (already thousands of regions at horizon 1-2).")
     r.add_argument("case", help="case YAML (robot, faults, tuning)")
     r.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
     r.add_argument("--stage", choices=[s for s in STAGE_FILES if s != "empc"] + ["summary"],
