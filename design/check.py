@@ -3,7 +3,7 @@ and compare them with ``artifacts/``.
 
 Strings, integers, booleans, the structure of JSON and the non-numeric text of
 generated C/Markdown must match exactly; floating-point numbers (JSON floats and
-numeric literals in text) may differ by |a - b| <= ABS_TOL + REL_TOL * max(|a|, |b|)
+numeric literals in text) may differ by |a - b| <= 1e-8 + 1e-6 * max(|a|, |b|)
 because solvers differ in their last digits across machines. Binary files (PNG)
 must exist in both. Simulation runs (``sim/``) are not regenerated here: they are
 outputs of ``pipeline.py simulate`` (with wall-clock solve times) rebuilt by
