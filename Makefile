@@ -31,8 +31,8 @@ COMMON := pipeline.py design/__init__.py design/artifacts.py design/case.py desi
           design/validate.py design/errors.py
 ORBIT_SRC := $(COMMON) design/orbit_stage.py design/virtual_fault.py design/input_sets.py \
              design/symmetry.py design/kappa_fb.py design/allocator.py design/orbit_model.py
-K1_SRC := $(COMMON) design/kappa1.py design/certificate.py design/terminal.py design/orbit_model.py
-K2_SRC := $(COMMON) $(wildcard design/kappa2*.py design/mpqp*.py) design/cylinder.py \
+K1_SRC := $(COMMON) design/orbit_stage.py design/kappa1.py design/certificate.py design/terminal.py design/orbit_model.py
+K2_SRC := $(COMMON) design/orbit_stage.py $(wildcard design/kappa2*.py design/mpqp*.py) design/cylinder.py \
           design/polyhedra.py design/output_admissible.py design/certificate.py design/terminal.py
 CG_SRC := $(COMMON) $(wildcard design/codegen*.py) $(TEMPLATES)
 RUN = $(PY) pipeline.py run design/cases/$*.yaml --stage

@@ -43,6 +43,7 @@ from . import terminal
 from .artifacts import provenance
 from .errors import DesignError
 from .orbit_model import euler_step, f_e5, rot3
+from .orbit_stage import orbit_inputs
 
 RES_TOL = 1e-9          # relative residual of Riccati / Lyapunov equations, decoupling
 SDP_TOL = 1e-7          # relative feasibility residual of the SDP solution
@@ -381,12 +382,7 @@ def design_kappa1(M, omega0, radius, delta, A_U, b_U, Q_e, Q_u, Q_lin, R_lin, ma
 
 def upstream_inputs(orbit):
     """M, omega0, radius, delta, A_U, b_U from virtual_fault.json (not live objects)."""
-    U = orbit["sets"]["U"]
-    if U.get("E") or int(U.get("dim", 3)) != 3:
-        raise DesignError("kappa1: U has no interior (equality rows): no terminal set")
-    return dict(M=np.array(orbit["M"], float), omega0=float(orbit["virtual_fault"]["omega0"]),
-                radius=float(orbit["virtual_fault"]["radius"]), delta=float(orbit["delta"]),
-                A_U=np.array(U["A"], float), b_U=np.array(U["b"], float))
+    return orbit_inputs(orbit, "kappa1")
 
 
 def kappa1_stage(case, upstream, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):

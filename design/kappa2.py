@@ -39,6 +39,7 @@ from .errors import DesignError
 from .kappa2_certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, kappa2_certificate
 from .kappa2_cost import (NoQuadratic, RegionSet, design_P_bar, e5_terms, lyapunov_margin_bound,
                           q_tilde, region_geometry)
+from .orbit_stage import orbit_inputs
 
 AX1, AX2 = [0, 2], [1, 3]
 AGREE_TOL = 1e-6
@@ -49,13 +50,7 @@ AGREE_TOL = 1e-6
 # --------------------------------------------------------------------------------------------
 def upstream_inputs(orbit):
     """M, omega0, radius, delta, A_U, b_U, interpretation from virtual_fault.json."""
-    U = orbit["sets"]["U"]
-    if U.get("E") or int(U.get("dim", 3)) != 3:
-        raise DesignError("kappa2: U has no interior (equality rows): no terminal set")
-    return dict(M=np.array(orbit["M"], float), omega0=float(orbit["virtual_fault"]["omega0"]),
-                radius=float(orbit["virtual_fault"]["radius"]), delta=float(orbit["delta"]),
-                A_U=np.array(U["A"], float), b_U=np.array(U["b"], float),
-                interpretation=str(orbit.get("interpretation", "adopted")))
+    return dict(orbit_inputs(orbit, "kappa2"), interpretation=str(orbit.get("interpretation", "adopted")))
 
 
 def _progress(progress, msg):

@@ -37,6 +37,19 @@ from scipy.optimize import linprog
 
 from .errors import DesignError
 
+def _offer_min(best, arg, vals, pts, regs):
+    """Per-region running minimum: for each region in ``regs`` keep the smallest of
+    ``vals`` (and its point) if it beats ``best`` (updated in place with ``arg``)."""
+    order = np.lexsort((vals, regs))
+    regs_s, vals_s, pts_s = regs[order], vals[order], pts[order]
+    first = np.ones(len(regs_s), bool)
+    first[1:] = regs_s[1:] != regs_s[:-1]
+    r, v, p = regs_s[first], vals_s[first], pts_s[first]
+    better = v < best[r]
+    best[r[better]] = v[better]
+    arg[r[better]] = p[better]
+
+
 class NoQuadratic(DesignError):
     """The cutting-plane LP is infeasible: no P_bar meets the conditions at the cut points (which are
     points of X_t,1, so none meets them on X_t,1 either)."""
@@ -167,14 +180,7 @@ def min_over_regions_2d(rs, S, s, s0):
     arg = np.zeros((R, 2))
 
     def offer(vals, pts, regs):
-        order = np.lexsort((vals, regs))
-        regs_s, vals_s, pts_s = regs[order], vals[order], pts[order]
-        first = np.ones(len(regs_s), bool)
-        first[1:] = regs_s[1:] != regs_s[:-1]
-        r, v, p = regs_s[first], vals_s[first], pts_s[first]
-        better = v < best[r]
-        best[r[better]] = v[better]
-        arg[r[better]] = p[better]
+        _offer_min(best, arg, vals, pts, regs)
 
     Sr, sr, s0r = S[reg], s[reg], s0[reg]
     q0 = _qval(Sr, sr, s0r, P0)
@@ -306,14 +312,7 @@ class FaceTable:
         arg = np.zeros((self.R, self.n))
 
         def offer(vals, pts, regs):
-            order = np.lexsort((vals, regs))
-            regs_s, vals_s, pts_s = regs[order], vals[order], pts[order]
-            first = np.ones(len(regs_s), bool)
-            first[1:] = regs_s[1:] != regs_s[:-1]
-            r, v, p = regs_s[first], vals_s[first], pts_s[first]
-            better = v < best[r]
-            best[r[better]] = v[better]
-            arg[r[better]] = p[better]
+            _offer_min(best, arg, vals, pts, regs)
 
         offer(_qval(S[self.VR], s[self.VR], s0[self.VR], self.V), self.V, self.VR)
         for d, (X0, Z, reg) in self.groups.items():

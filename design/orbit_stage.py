@@ -5,7 +5,7 @@ import numpy as np
 
 from .allocator import pair_allocator
 from .artifacts import provenance
-from .errors import InputError, NotApplicable
+from .errors import DesignError, InputError, NotApplicable
 from .kappa_fb import lqr_gains
 from .symmetry import canonical_scenario, congruence_classes, symmetry_group
 from .virtual_fault import micro_orbit
@@ -25,6 +25,17 @@ def allocator_json(robot, faults):
     return {"kind": "pairs", "explicit": {
         "pairs": [list(p) for p in pa.pairs], "V": pa.V, "V_pinv": pa.V_pinv, "null": pa.null,
         "lo": pa.lo, "hi": pa.hi, "F_fault": pa.F_fault, "stuck": pa.stuck}}
+
+
+def orbit_inputs(orbit, stage):
+    """M, omega0, radius, delta, A_U, b_U from virtual_fault.json (not live objects), as
+    the downstream stages (kappa1, kappa2) need them; U must have an interior."""
+    U = orbit["sets"]["U"]
+    if U.get("E") or int(U.get("dim", 3)) != 3:
+        raise DesignError(f"{stage}: U has no interior (equality rows): no terminal set")
+    return dict(M=np.array(orbit["M"], float), omega0=float(orbit["virtual_fault"]["omega0"]),
+                radius=float(orbit["virtual_fault"]["radius"]), delta=float(orbit["delta"]),
+                A_U=np.array(U["A"], float), b_U=np.array(U["b"], float))
 
 
 def orbit_stage(case):
