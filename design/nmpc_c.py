@@ -1,0 +1,264 @@
+"""The NMPC (5.12) of kappa1/kappa2 in the fixed C runtime (templates/runtime/fsmpc_nmpc*.c),
+called through ctypes (READINGS N1-N6).
+
+  nmpc_table(data, precision)   the constant fsmpc_nmpc_data of one NMPC as plain numbers (the
+                                codegen stage writes it as C, the harness builds it in memory)
+  runtime_library(precision)    the runtime compiled with the strict flags into build/nmpc/
+  CNMPC(data)                   the same interface as ``nmpc.NMPC`` (start, step, fallback_steps),
+                                solving with the compiled C solver; an infeasible start is
+                                diagnosed by the Python NMPC's phase-1 problem (READINGS S.7)
+
+The solver options are SOLVER (tolerance, iteration bounds); they are part of the generated
+data, so the C code of a case states its own bounds.
+"""
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DesignError
+from .nmpc import InfeasibleStart, NMPC, Solution
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNTIME = ROOT / "templates" / "runtime"
+BUILD = ROOT / "build" / "nmpc"
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
+# READINGS N5: KKT tolerance 1e-9 (tighter than IPOPT's 1e-8, so that agreement measures
+# IPOPT's error); a warm-started solve gets 60 iterations, a cold one 300.
+SOLVER = {"double": {"tol": 1e-9, "max_iter": 60, "max_iter_cold": 300, "mu_warm": 1e-4},
+          "float": {"tol": 2e-4, "max_iter": 60, "max_iter_cold": 300, "mu_warm": 1e-3}}
+SOLVED, MAX_ITER, NUMERICAL, NOT_RUN = 0, 1, 2, 3
+SOURCES = {0: None, 1: "shifted", 2: "kappa_fb"}
+ELLIPSOID, POLYTOPE_INTERVAL = 0, 1
+VERSION = 1
+
+
+def nmpc_table(d, precision="double"):
+    """fsmpc_nmpc_data of an ``NMPCData`` as a dict of numbers (field -> int, float or list)."""
+    if d.state_box is not None:
+        raise DesignError("the C NMPC runtime has no state constraint X (--state-box): "
+                          "use --runtime python")
+    ts, tc = d.terminal_set, d.terminal_cost
+    M = np.asarray(d.M, float)
+    sym = lambda Q: (0.5 * (np.asarray(Q, float) + np.asarray(Q, float).T)).ravel().tolist()
+    opts = SOLVER[precision]
+    t = {"version": VERSION, "horizon": int(d.horizon), "u_rows": len(d.U_b),
+         "max_iter": opts["max_iter"], "max_iter_cold": opts["max_iter_cold"],
+         "delta": d.delta, "mass": d.mass, "omega0": d.omega0, "radius": d.radius,
+         "M": M.ravel().tolist(), "M_inv": np.linalg.inv(M).ravel().tolist(),
+         "Q_e": sym(np.diag(d.Q_e) if np.ndim(d.Q_e) == 1 else d.Q_e),
+         "Q_u": sym(np.diag(d.Q_u) if np.ndim(d.Q_u) == 1 else d.Q_u),
+         "kfb": [d.gains.k1, d.gains.k2, d.gains.k3],
+         "U_A": np.asarray(d.U_A, float).ravel().tolist(), "U_b": np.asarray(d.U_b, float).tolist(),
+         "W": sym(tc["W"]), "e5_abs": float(tc["e5_abs"]), "e5_poly": [float(v) for v in tc["e5_poly"]],
+         "P": [0.0] * 25, "beta": 0.0, "T_A": [], "T_b": [], "e5_max": 0.0,
+         "tol": opts["tol"], "mu_warm": opts["mu_warm"]}
+    if ts["kind"] == "ellipsoid":
+        t.update(terminal_kind=ELLIPSOID, terminal_rows=0, P=sym(ts["P"]), beta=float(ts["beta"]))
+    elif ts["kind"] == "polytope_interval":
+        A = np.asarray(ts["A"], float)
+        t.update(terminal_kind=POLYTOPE_INTERVAL, terminal_rows=len(A), T_A=A.ravel().tolist(),
+                 T_b=np.asarray(ts["b"], float).tolist(), e5_max=float(ts["e5_max"]))
+    else:
+        raise DesignError(f"the C NMPC runtime has no terminal set of kind {ts['kind']!r}")
+    return t
+
+
+def work_len(t):
+    """Reals of the work array (mirrors fsmpc_nmpc_layout_of; tested against the C function)."""
+    N, m = t["horizon"], t["u_rows"]
+    mt = (1 if t["terminal_kind"] == ELLIPSOID else t["terminal_rows"] + 2) + (2 if t["e5_abs"] else 0)
+    plan = 6 * (N + 1) + 3 * N + 1 + 6 * N + 2 * m * N + 2 * mt
+    trial = 6 * (N + 1) + 3 * N + 1 + m * N + mt
+    direction = 6 * (N + 1) + 3 * N + 1 + 6 * N + 2 * m * N + 2 * mt
+    lin = 36 * N + 18 * N + 81 * N + 9 * N + 49 + 7 + 2 * m * N + mt + 7 * mt + 9 * N + 7 + 6 * N
+    ric = 36 * (N + 1) + 6 * (N + 1) + 18 * N + 3 * N
+    return plan + 3 * N + plan + trial + direction + lin + ric
+
+
+# ---------------------------------------------------------------------- ctypes
+def _struct(real):
+    R = real
+    fields = [("version", ctypes.c_int), ("horizon", ctypes.c_int), ("u_rows", ctypes.c_int),
+              ("terminal_kind", ctypes.c_int), ("terminal_rows", ctypes.c_int), ("max_iter", ctypes.c_int),
+              ("max_iter_cold", ctypes.c_int),
+              ("delta", R), ("mass", R), ("omega0", R), ("radius", R),
+              ("M", R * 9), ("M_inv", R * 9), ("Q_e", R * 25), ("Q_u", R * 9), ("kfb", R * 3),
+              ("U_A", ctypes.POINTER(R)), ("U_b", ctypes.POINTER(R)),
+              ("W", R * 25), ("e5_abs", R), ("e5_poly", R * 3), ("P", R * 25), ("beta", R),
+              ("T_A", ctypes.POINTER(R)), ("T_b", ctypes.POINTER(R)), ("e5_max", R),
+              ("tol", R), ("mu_warm", R)]
+    return type("fsmpc_nmpc_data", (ctypes.Structure,), {"_fields_": fields})
+
+
+class Memory(ctypes.Structure):
+    _fields_ = [("has_plan", ctypes.c_int), ("plan_age", ctypes.c_int)]
+
+
+def _info(real):
+    fields = [("solver", ctypes.c_int), ("source", ctypes.c_int), ("iterations", ctypes.c_int),
+              ("cold", ctypes.c_int), ("regularised", ctypes.c_int), ("cost", real),
+              ("kkt_stationarity", real), ("kkt_equality", real), ("kkt_inequality", real),
+              ("kkt_complementarity", real)]
+    return type("fsmpc_nmpc_info", (ctypes.Structure,), {"_fields_": fields})
+
+
+def runtime_sources():
+    return sorted(RUNTIME.glob("fsmpc_nmpc*.[ch]")) + [types_header()]
+
+
+def types_header():
+    """fsmpc_types.h: the fixed runtime's copy if there is one, else rendered from its template."""
+    fixed = RUNTIME / "fsmpc_types.h"
+    if fixed.exists():
+        return fixed
+    from .codegen import TYPES_VERSION, environment
+    text = environment().get_template("fsmpc_types.h.j2").render(types_version=TYPES_VERSION)
+    out = BUILD / "include" / "fsmpc_types.h"
+    if not out.exists() or out.read_text() != text:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(text)
+        os.replace(tmp, out)
+    return out
+
+
+def runtime_library(precision="double", extra_flags=()):
+    """Compile the runtime (strict flags, -O2) into build/nmpc/ once per source content."""
+    srcs = runtime_sources()
+    h = hashlib.sha256(("|".join([precision, *extra_flags])).encode())
+    for p in srcs:
+        h.update(p.read_bytes())
+    lib = BUILD / f"libfsmpc_nmpc_{precision}_{h.hexdigest()[:16]}.so"
+    if not lib.exists():
+        BUILD.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=BUILD, suffix=".so")
+        os.close(fd)
+        cmd = ["cc", *STRICT, "-O2", "-fPIC", "-shared", f"-DFSMPC_REAL_IS_FLOAT={int(precision == 'float')}",
+               f"-I{types_header().parent}", f"-I{RUNTIME}", *extra_flags, "-o", tmp,
+               *[str(p) for p in srcs if p.suffix == ".c"], "-lm"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode:
+            os.unlink(tmp)
+            raise DesignError(f"compiling the NMPC runtime failed:\n{r.stderr}")
+        os.replace(tmp, lib)
+    return lib
+
+
+class CRuntime:
+    """One NMPC's data, memory and work array in the compiled runtime."""
+
+    def __init__(self, table, precision="double"):
+        self.precision = precision
+        self.real = ctypes.c_float if precision == "float" else ctypes.c_double
+        self.np_real = np.float32 if precision == "float" else np.float64
+        self.lib = ctypes.CDLL(str(runtime_library(precision)))
+        self.Info = _info(self.real)
+        self.table = table
+        self.N = table["horizon"]
+        self._keep = {k: np.ascontiguousarray(table[k], dtype=self.np_real) for k in ("U_A", "U_b", "T_A", "T_b")}
+        S = _struct(self.real)
+        ptr = lambda k: self._keep[k].ctypes.data_as(ctypes.POINTER(self.real)) if len(self._keep[k]) else None
+        vals = {}
+        for name, typ in S._fields_:
+            if name in self._keep:
+                vals[name] = ptr(name)
+            elif isinstance(table[name], list):
+                vals[name] = typ(*table[name])
+            else:
+                vals[name] = table[name]
+        self.data = S(**vals)
+        for fn in ("fsmpc_nmpc_work_len",):
+            getattr(self.lib, fn).restype = ctypes.c_size_t
+        self.n_work = int(self.lib.fsmpc_nmpc_work_len(ctypes.byref(self.data)))
+        if self.n_work == 0:
+            raise DesignError("the C NMPC runtime rejects the data (fsmpc_nmpc_work_len = 0)")
+        self.work = np.zeros(self.n_work, dtype=self.np_real)
+        self.mem = Memory(0, 0)
+
+    def _vec(self, v):
+        a = np.ascontiguousarray(v, dtype=self.np_real)
+        return a, a.ctypes.data_as(ctypes.POINTER(self.real))
+
+    def call(self, fn, e, accs, *extra):
+        """fsmpc_nmpc_solve (extra = (cold,)) or fsmpc_nmpc_step; returns (status, F, info, seconds)."""
+        e_a, e_p = self._vec(e)
+        acc_a, acc_p = self._vec(np.asarray(accs, float).reshape(-1))
+        F = np.zeros(3, dtype=self.np_real)
+        info = self.Info()
+        args = [ctypes.byref(self.data), e_p, acc_p, *[ctypes.c_int(x) for x in extra], ctypes.byref(self.mem),
+                self.work.ctypes.data_as(ctypes.POINTER(self.real)), ctypes.c_size_t(self.n_work),
+                F.ctypes.data_as(ctypes.POINTER(self.real)), ctypes.byref(info)]
+        t0 = time.perf_counter()
+        st = getattr(self.lib, fn)(*args)
+        dt = time.perf_counter() - t0
+        return st, F.astype(float), info, dt
+
+    def plan(self):
+        E = np.zeros((self.N + 1) * 6, dtype=self.np_real)
+        F = np.zeros(self.N * 3, dtype=self.np_real)
+        st = self.lib.fsmpc_nmpc_plan(ctypes.byref(self.data), ctypes.byref(self.mem),
+                                      self.work.ctypes.data_as(ctypes.POINTER(self.real)),
+                                      ctypes.c_size_t(self.n_work), E.ctypes.data_as(ctypes.POINTER(self.real)),
+                                      F.ctypes.data_as(ctypes.POINTER(self.real)))
+        if st:
+            raise DesignError(f"fsmpc_nmpc_plan: status {st}")
+        return E.reshape(self.N + 1, 6).astype(float), F.reshape(self.N, 3).astype(float)
+
+
+class CNMPC:
+    """``nmpc.NMPC``'s interface on the C runtime (the fallback chain runs in C)."""
+
+    def __init__(self, data, precision="double"):
+        self.d = data
+        self.rt = CRuntime(nmpc_table(data, precision), precision)
+        self.fallback_steps = 0
+        self.phase1_result = None
+        self._py = None
+
+    def python(self):
+        if self._py is None:
+            self._py = NMPC(self.d)
+        return self._py
+
+    def _solution(self, info, dt, accs):
+        E, F = self.rt.plan()
+        m = self.d.mass
+        u_nom = np.array([np.array([[np.cos(a), np.sin(a), 0], [-np.sin(a), np.cos(a), 0], [0, 0, 1]])
+                          @ (m * np.array([acc[0], acc[1], 0.0])) for a, acc in zip(E[:-1, 5], accs)])
+        return Solution(F, F - u_nom, u_nom, E, float(info.cost), int(info.iterations), dt, "Solve_Succeeded")
+
+    def start(self, e0, accs):
+        self.rt.mem.has_plan = 0
+        st, F, info, dt = self.rt.call("fsmpc_nmpc_solve", e0, accs, 1)
+        if st:
+            raise DesignError(f"fsmpc_nmpc_solve: status {st}")
+        if info.solver != SOLVED:
+            py = self.python()
+            py.start(e0, accs)                 # raises InfeasibleStart with the phase-1 diagnosis
+            self.phase1_result = py.phase1_result
+            raise DesignError(f"the C NMPC failed at the start (solver status {info.solver} after "
+                              f"{info.iterations} iterations) where IPOPT converged")
+        return self._solution(info, dt, accs)
+
+    def feasible_extent(self, e0, accs, iters=14):
+        return self.python().feasible_extent(e0, accs, iters)
+
+    def step(self, e0, accs):
+        st, F, info, dt = self.rt.call("fsmpc_nmpc_step", e0, accs)
+        if st:
+            raise DesignError(f"fsmpc_nmpc_step: status {st}")
+        kind = SOURCES[info.source]
+        if kind is not None:
+            self.fallback_steps += 1
+            return None, F, kind, int(info.iterations), dt
+        return self._solution(info, dt, accs), F, None, int(info.iterations), dt
+
+
+__all__ = ["CNMPC", "CRuntime", "InfeasibleStart", "nmpc_table", "runtime_library", "work_len"]
