@@ -129,7 +129,7 @@ def types_header():
     return out
 
 
-def runtime_library(precision="double", extra_flags=()):
+def runtime_library(precision="double", extra_flags=tuple(os.environ.get("FSMPC_NMPC_CFLAGS", "").split())):
     """Compile the runtime (strict flags, -O2) into build/nmpc/ once per source content."""
     srcs = runtime_sources()
     h = hashlib.sha256(("|".join([precision, *extra_flags])).encode())

@@ -57,6 +57,7 @@ CIRCLE_PERIOD = 30.0                 # s (READINGS S.1)
 CONVERGED = 0.1                      # ||(e1..e4)|| threshold of time_to_converge
 EXIT_INFEASIBLE = 3
 CONTROLLERS = ("kfb", "k1", "k2")
+RUNTIMES = ("python", "c")
 THESIS_STARTS = {                    # Sec. 6.2 / 6.3, Fig. 6.2-6.4
     ("kfb", "point"): (5.0, 5.0, 0.1, 0.0, 0.0, 0.0),
     ("k2", "point"): (5.0, 5.0, 0.1, 0.0, 0.0, 0.0),
@@ -284,7 +285,7 @@ def _get_path(d, *keys):
     return d
 
 
-def build_controller(kind, case, vf, folder, state_box=None):
+def build_controller(kind, case, vf, folder, state_box=None, runtime="python"):
     t = case.tuning
     U = _Poly(vf["sets"]["U"]["A"], vf["sets"]["U"]["b"])
     M = np.asarray(vf["M"], float)
@@ -308,6 +309,9 @@ def build_controller(kind, case, vf, folder, state_box=None):
     nd = NMPCData(horizon=horizon, Q_e=Q_e, Q_u=Q_u, delta=t.delta, mass=case.robot.mass, omega0=omega0,
                   radius=radius, M=M, U_A=U.A, U_b=U.b, terminal_cost=tc, terminal_set=ts, gains=gains,
                   state_box=None if state_box is None else np.asarray(state_box, float))
+    if runtime == "c":                       # the compiled C runtime (issue 12, READINGS N1)
+        from .nmpc_c import CNMPC
+        return NMPCController(kind, CNMPC(nd)), data
     return NMPCController(kind, NMPC(nd)), data
 
 
@@ -385,7 +389,7 @@ def default_start(controller, task):
 
 
 def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_dir, progress=True,
-             circle_period=CIRCLE_PERIOD, state_box=None):
+             circle_period=CIRCLE_PERIOD, state_box=None, runtime="python"):
     """Run one closed-loop simulation and write log.csv, path.png, states.png and
     metrics.json into ``out_dir``. ``case`` is a Case or a path; ``task`` is "point",
     "circle" or a CSV path; ``start`` is c = (c1, c2, c3, c4, omega, alpha).
@@ -396,6 +400,10 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
         case = load_case(case)
     if controller not in CONTROLLERS:
         raise InputError("--controller", "-", f"must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+    if runtime not in RUNTIMES:
+        raise InputError("--runtime", "-", f"must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+    if runtime == "c" and state_box is not None:
+        raise InputError("--state-box", "-", "the C NMPC runtime has no state constraint X: use --runtime python")
     if not (isinstance(seconds, (int, float)) and seconds > 0 and math.isfinite(seconds)):
         raise InputError("--seconds", "-", f"must be a positive number, got {seconds!r}")
     start = tuple(float(v) for v in start)
@@ -413,7 +421,7 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
                          f"the reference is not dynamically feasible: its peak acceleration "
                          f"{a_ref:.4g} m/s^2 needs m|chi''| = {mass * a_ref:.4g} N, but U holds a disk of "
                          f"only {rho:.4g} N at zero torque (Sec. 2.3.2, (a2))")
-    ctrl, tdata = build_controller(controller, case, vf, folder, state_box)
+    ctrl, tdata = build_controller(controller, case, vf, folder, state_box, runtime)
     omega0 = float(vf["virtual_fault"]["omega0"])
     radius = float(vf["virtual_fault"]["radius"])
     fa = float(vf["virtual_fault"]["frame_angle"])
@@ -424,7 +432,7 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
     out_dir = Path(out_dir)
     names = case.robot.names
     design_acc = _design_acceleration(tdata) if tdata is not None else None
-    meta = {"case": case.name, "controller": controller, "task": ref.name, "reference": ref.describe(),
+    meta = {"case": case.name, "controller": controller, "runtime": runtime, "task": ref.name, "reference": ref.describe(),
             "start": list(start), "seconds": round(K * delta, 9), "seed": seed, "delta": delta,
             "delta_env": t.delta_env, "noise_position": t.noise_position,
             "noise_orientation": t.noise_orientation, "horizon": ctrl.horizon if controller != "kfb" else None,
@@ -514,6 +522,7 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
         "iterations": None if controller == "kfb" else
         {"median": float(np.median(its)), "max": int(np.max(its))},
         "solve_time": dict(_stats(times), machine_dependent=True, unit="s"),
+        "solve_times": {"values": [float(v) for v in times], "machine_dependent": True, "unit": "s"},
         "impulse_working_thrusters": impulse,
         "definitions": {
             "time_to_converge": f"first sample time after which ||(e1..e4)|| < {CONVERGED} at every "
@@ -522,6 +531,9 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
             "constraint_violations": f"controller steps whose demand left U by more than {U_TOL} N or "
                                      "could not be allocated within the thruster bounds",
             "solve_time": "wall-clock seconds per controller evaluation; machine-dependent",
+            "solve_times": "the same for every controller step, in order",
+            "runtime": "python: casadi + IPOPT (design/nmpc.py); c: the compiled C runtime "
+                       "(templates/runtime/fsmpc_nmpc*.c via ctypes; solve_time includes the ctypes call)",
             "impulse_working_thrusters": "sum over working thrusters of F_ij * delta (N s)",
         },
     })
@@ -572,6 +584,9 @@ Controllers:
   k2    NMPC (5.12) with kappa2's terminal ingredients (artifacts/<case>/kappa2.json)
   The NMPCs use the case's horizon and weights, the Euler model (5.10), F in U at
   every step and the nominal input (5.11); IPOPT via casadi, built once per run.
+  --runtime c solves the same NMPC with the compiled C runtime (interior point,
+  templates/runtime/fsmpc_nmpc*.c, through ctypes; fallback chain in C); metrics.json
+  then says runtime "c". --runtime python (default): casadi + IPOPT.
 
 Tasks:
   point    stabilise the orbit centre at the origin
@@ -620,7 +635,8 @@ def cmd_simulate(args):
             raise InputError("--state-box", "-", "expected five positive numbers e1,e2,e3,e4,e5")
     try:
         m = simulate(case, args.artifacts, args.controller, task, start, seconds, args.seed, out,
-                     progress=not args.quiet, circle_period=args.circle_period, state_box=box)
+                     progress=not args.quiet, circle_period=args.circle_period, state_box=box,
+                     runtime=args.runtime)
     except InfeasibleStartError as exc:
         print(f"error: infeasible start: {exc}", file=sys.stderr)
         print(f"(diagnosis written to {out / 'metrics.json'})", file=sys.stderr)
@@ -651,6 +667,8 @@ def register(subparsers):
                    help=f"period of the circle task in s (default {CIRCLE_PERIOD:g})")
     p.add_argument("--state-box", metavar="e1,e2,e3,e4,e5",
                    help="optional state constraint X of (5.12): |e_i| <= value (NMPC only)")
+    p.add_argument("--runtime", choices=RUNTIMES, default="python",
+                   help="NMPC solver: python (casadi + IPOPT, default) or c (the compiled C runtime)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
     return p

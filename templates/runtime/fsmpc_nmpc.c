@@ -10,7 +10,17 @@
  *   phi = f - mu sum log t + nu (|c|_1 + |g + t|_1).
  * mu follows the complementarity (LOQO rule). Converged when the KKT residuals are below tol.
  */
+#include <float.h>
+#ifdef FSMPC_NMPC_DEBUG
+#include <stdio.h>
+#endif
 #include "fsmpc_nmpc_kkt.h"
+
+#if FSMPC_REAL_IS_FLOAT
+#define NMPC_EPS FLT_EPSILON
+#else
+#define NMPC_EPS DBL_EPSILON
+#endif
 
 #define NMPC_TAU_MIN ((fsmpc_real)0.99)     /* fraction to the boundary */
 #define NMPC_ARMIJO ((fsmpc_real)1e-4)
@@ -18,6 +28,7 @@
 #define NMPC_SLACK_WARM ((fsmpc_real)1e-6)  /* smallest initial slack of a warm start */
 #define NMPC_MU_COLD ((fsmpc_real)0.1)
 #define NMPC_REG_FIRST ((fsmpc_real)1e-8)
+#define NMPC_LOCAL ((fsmpc_real)1e-6)      /* KKT error below which full steps are taken */
 #define NMPC_LAM_KAPPA ((fsmpc_real)1e10)   /* lam t stays within [mu / kappa, kappa mu] */
 
 static fsmpc_real nmpc_max(fsmpc_real a, fsmpc_real b) { return a > b ? a : b; }
@@ -417,7 +428,7 @@ static fsmpc_real line_search(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout 
                               fsmpc_real a_max)
 {
     nmpc_values v0, v;
-    fsmpc_real phi0, D, a = a_max, f;
+    fsmpc_real phi0, phi, D, a = a_max, f;
     int it;
     merit_parts(l, w, l->TS, l->TT, &v0);
     phi0 = f0 - mu * v0.logt + nu * (v0.c1 + v0.g1);
@@ -426,7 +437,9 @@ static fsmpc_real line_search(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout 
         trial_point(l, w, a);
         eval_point(d, l, w, l->X2, l->U2, l->S2, acc, 0, &f);
         merit_parts(l, w, l->TS2, l->TT2, &v);
-        if (isfinite(f) && f - mu * v.logt + nu * (v.c1 + v.g1) <= phi0 + NMPC_ARMIJO * a * nmpc_min(D, 0)) {
+        phi = f - mu * v.logt + nu * (v.c1 + v.g1);
+        if (isfinite(phi) && (phi <= phi0 + NMPC_ARMIJO * a * nmpc_min(D, 0) ||
+                              phi - phi0 <= 10 * NMPC_EPS * FSMPC_FABS(phi0))) {   /* roundoff level */
             break;
         }
         if (it + 1 < FSMPC_NMPC_LS_LIMIT) {
@@ -623,8 +636,17 @@ static int ip_loop(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_r
         tau = nmpc_max(NMPC_TAU_MIN, 1 - mu);
         slack_directions(d, l, w, mu, tau, &ap, &ad);
         nu = nmpc_max(nu, (fsmpc_real)1.1 * multiplier_norm(l, w, l->YN));
-        a = line_search(d, l, w, acc, mu, nu, f, ap);
+        if (nmpc_max(r.stat / dual_scale(l, w), nmpc_max(r.eq, r.ineq)) <= NMPC_LOCAL) {
+            trial_point(l, w, ap);                      /* local phase: Newton steps, no line search */
+            a = ap;
+        } else {
+            a = line_search(d, l, w, acc, mu, nu, f, ap);
+        }
         accept(l, w, a, ad, mu);
+#ifdef FSMPC_NMPC_DEBUG
+        fprintf(stderr, "it %d mu %.3g ap %.3g a %.3g ad %.3g stat %.3g eq %.3g ineq %.3g comp %.3g\n", it, (double)mu,
+                (double)ap, (double)a, (double)ad, (double)r.stat, (double)r.eq, (double)r.ineq, (double)r.comp);
+#endif
     }
     return FSMPC_NMPC_MAX_ITER;
 }
