@@ -29,6 +29,8 @@
 #define NMPC_MU_COLD ((fsmpc_real)0.1)
 #define NMPC_REG_FIRST ((fsmpc_real)1e-8)
 #define NMPC_LOCAL ((fsmpc_real)1e-6)      /* KKT error below which full steps are taken */
+#define NMPC_KAPPA_EPS ((fsmpc_real)10)
+#define NMPC_KAPPA_MU ((fsmpc_real)0.2)
 #define NMPC_LAM_KAPPA ((fsmpc_real)1e10)   /* lam t stays within [mu / kappa, kappa mu] */
 
 static fsmpc_real nmpc_max(fsmpc_real a, fsmpc_real b) { return a > b ? a : b; }
@@ -585,6 +587,37 @@ static void init_warm(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmp
 }
 
 /* ------------------------------------------------------------------ the interior-point loop */
+/* largest |lam t - mu| */
+static fsmpc_real barrier_complementarity(const fsmpc_nmpc_layout *l, const fsmpc_real *w, fsmpc_real mu)
+{
+    const size_t ms = (size_t)l->m * (size_t)l->N, mt = (size_t)l->mt;
+    fsmpc_real v = 0;
+    size_t i;
+    for (i = 0; i < ms; ++i) {
+        v = nmpc_max(v, FSMPC_FABS(w[l->LS + i] * w[l->TS + i] - mu));
+    }
+    for (i = 0; i < mt; ++i) {
+        v = nmpc_max(v, FSMPC_FABS(w[l->LT + i] * w[l->TT + i] - mu));
+    }
+    return v;
+}
+
+/* monotone barrier rule (Fiacco-McCormick, as IPOPT): decrease mu while the barrier problem of the
+ * current mu is solved to 10 mu; mu <- max(tol / 10, min(0.2 mu, mu^1.5)) */
+static fsmpc_real barrier_update(const fsmpc_nmpc_layout *l, const fsmpc_real *w, const nmpc_kkt *r,
+                                 fsmpc_real mu, fsmpc_real tol)
+{
+    const fsmpc_real e = nmpc_max(r->stat / dual_scale(l, w), nmpc_max(r->eq, r->ineq));
+    int j;
+    for (j = 0; j < 40 && mu > tol / 10; ++j) {
+        if (nmpc_max(e, barrier_complementarity(l, w, mu)) > NMPC_KAPPA_EPS * mu) {
+            break;
+        }
+        mu = nmpc_max(tol / 10, nmpc_min(NMPC_KAPPA_MU * mu, mu * FSMPC_NMPC_SQRT(mu)));
+    }
+    return mu;
+}
+
 static int factorise(const fsmpc_nmpc_layout *l, fsmpc_real *w, int *regularised)
 {
     fsmpc_real reg = 0;
@@ -624,11 +657,7 @@ static int ip_loop(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_r
             break;
         }
         ++info->iterations;
-        if (it > 0 || mu <= 0) {                        /* LOQO rule on the complementarity */
-            const fsmpc_real xi = r.comp_min / nmpc_max(r.comp_avg, (fsmpc_real)1e-300);
-            const fsmpc_real sg = nmpc_min((fsmpc_real)0.05 * (1 - xi) / nmpc_max(xi, (fsmpc_real)1e-12), 2);
-            mu = nmpc_max((fsmpc_real)0.1 * sg * sg * sg * r.comp_avg, d->tol / 10);
-        }
+        mu = barrier_update(l, w, &r, mu, d->tol);
         build_newton(d, l, w, acc, mu);
         if (!factorise(l, w, &info->regularised)) {
             return FSMPC_NMPC_NUMERICAL;
