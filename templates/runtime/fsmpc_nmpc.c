@@ -6,8 +6,7 @@
  * iteration linearises (5.12) at the iterate (exact Hessian of the Lagrangian, model file),
  * solves the Newton system by the Riccati recursion (kkt file; the Hessian is regularised by
  * reg I until the reduced Hessian is positive definite), keeps t and lam positive by the
- * fraction-to-boundary rule and backtracks on the l1 merit function
- *   phi = f - mu sum log t + nu (|c|_1 + |g + t|_1).
+ * fraction-to-boundary rule and backtracks with IPOPT's filter acceptance tests (see line_search).
  * mu follows the complementarity (LOQO rule). Converged when the KKT residuals are below tol.
  */
 #include <float.h>
@@ -31,6 +30,7 @@
 #define NMPC_LOCAL ((fsmpc_real)1e-6)      /* KKT error below which full steps are taken */
 #define NMPC_KAPPA_EPS ((fsmpc_real)10)
 #define NMPC_KAPPA_MU ((fsmpc_real)0.2)
+#define NMPC_GAMMA ((fsmpc_real)1e-5)       /* sufficient decrease of theta or phi */
 #define NMPC_LAM_KAPPA ((fsmpc_real)1e10)   /* lam t stays within [mu / kappa, kappa mu] */
 
 static fsmpc_real nmpc_max(fsmpc_real a, fsmpc_real b) { return a > b ? a : b; }
@@ -424,24 +424,35 @@ static void trial_point(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real a)
     }
 }
 
-/* backtracking on the l1 merit function; leaves the accepted trial point in X2.. and returns its step */
+/* backtracking with IPOPT's acceptance tests against the current iterate (a filter of one entry,
+ * theta = |c|_1 + |g + t|_1, phi = f - mu sum log t): Armijo on phi when the step is a descent
+ * step for phi that dominates the infeasibility (switching condition), else a sufficient decrease
+ * of theta or of phi, with theta <= theta_max. Leaves the accepted trial point in X2.. */
 static fsmpc_real line_search(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
-                              const fsmpc_real *acc, fsmpc_real mu, fsmpc_real nu, fsmpc_real f0,
+                              const fsmpc_real *acc, fsmpc_real mu, fsmpc_real theta_max, fsmpc_real f0,
                               fsmpc_real a_max)
 {
     nmpc_values v0, v;
-    fsmpc_real phi0, phi, D, a = a_max, f;
+    fsmpc_real phi0, theta0, D, a = a_max, f;
     int it;
     merit_parts(l, w, l->TS, l->TT, &v0);
-    phi0 = f0 - mu * v0.logt + nu * (v0.c1 + v0.g1);
-    D = dir_derivative(l, w, mu) - nu * (v0.c1 + v0.g1);
+    phi0 = f0 - mu * v0.logt;
+    theta0 = v0.c1 + v0.g1;
+    D = dir_derivative(l, w, mu);
     for (it = 0; it < FSMPC_NMPC_LS_LIMIT; ++it) {
+        fsmpc_real phi, theta;
+        int ok;
         trial_point(l, w, a);
         eval_point(d, l, w, l->X2, l->U2, l->S2, acc, 0, &f);
         merit_parts(l, w, l->TS2, l->TT2, &v);
-        phi = f - mu * v.logt + nu * (v.c1 + v.g1);
-        if (isfinite(phi) && (phi <= phi0 + NMPC_ARMIJO * a * nmpc_min(D, 0) ||
-                              phi - phi0 <= 10 * NMPC_EPS * FSMPC_FABS(phi0))) {   /* roundoff level */
+        phi = f - mu * v.logt;
+        theta = v.c1 + v.g1;
+        if (D < 0 && a * D * D > theta0) {              /* switching condition: f-type step */
+            ok = phi <= phi0 + NMPC_ARMIJO * a * D || phi - phi0 <= 10 * NMPC_EPS * FSMPC_FABS(phi0);
+        } else {
+            ok = theta <= theta_max && (theta <= (1 - NMPC_GAMMA) * theta0 || phi <= phi0 - NMPC_GAMMA * theta0);
+        }
+        if (isfinite(phi) && isfinite(theta) && ok) {
             break;
         }
         if (it + 1 < FSMPC_NMPC_LS_LIMIT) {
@@ -473,23 +484,6 @@ static void accept(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real a, fsmp
         *lam += ad * w[(st ? l->DLS : l->DLT) + r];
         *lam = nmpc_max(nmpc_min(*lam, NMPC_LAM_KAPPA * mu / *t), mu / (NMPC_LAM_KAPPA * *t));
     }
-}
-
-static fsmpc_real multiplier_norm(const fsmpc_nmpc_layout *l, const fsmpc_real *w, size_t Y)
-{
-    const size_t N = (size_t)l->N, ms = (size_t)l->m * N, mt = (size_t)l->mt;
-    fsmpc_real v = 0;
-    size_t i;
-    for (i = 0; i < 6 * N; ++i) {
-        v = nmpc_max(v, FSMPC_FABS(w[Y + i]));
-    }
-    for (i = 0; i < ms; ++i) {
-        v = nmpc_max(v, FSMPC_FABS(w[l->LS + i] + w[l->DLS + i]));
-    }
-    for (i = 0; i < mt; ++i) {
-        v = nmpc_max(v, FSMPC_FABS(w[l->LT + i] + w[l->DLT + i]));
-    }
-    return v;
 }
 
 /* dual scaling of the stationarity test (IPOPT's s_d with s_max = 100) */
@@ -635,7 +629,7 @@ static int factorise(const fsmpc_nmpc_layout *l, fsmpc_real *w, int *regularised
 static int ip_loop(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w, const fsmpc_real *acc,
                    int max_iter, fsmpc_real mu, fsmpc_nmpc_info *info)
 {
-    fsmpc_real nu = 1, f = 0;
+    fsmpc_real theta_max = -1, f = 0;
     nmpc_kkt r;
     int it;
     for (it = 0; it <= max_iter; ++it) {
@@ -664,12 +658,16 @@ static int ip_loop(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_r
         }
         tau = nmpc_max(NMPC_TAU_MIN, 1 - mu);
         slack_directions(d, l, w, mu, tau, &ap, &ad);
-        nu = nmpc_max(nu, (fsmpc_real)1.1 * multiplier_norm(l, w, l->YN));
+        if (theta_max < 0) {
+            nmpc_values v;
+            merit_parts(l, w, l->TS, l->TT, &v);
+            theta_max = 1e4 * nmpc_max(1, v.c1 + v.g1);
+        }
         if (nmpc_max(r.stat / dual_scale(l, w), nmpc_max(r.eq, r.ineq)) <= NMPC_LOCAL) {
             trial_point(l, w, ap);                      /* local phase: Newton steps, no line search */
             a = ap;
         } else {
-            a = line_search(d, l, w, acc, mu, nu, f, ap);
+            a = line_search(d, l, w, acc, mu, theta_max, f, ap);
         }
         accept(l, w, a, ad, mu);
 #ifdef FSMPC_NMPC_DEBUG
