@@ -200,6 +200,21 @@ class CRuntime:
         dt = time.perf_counter() - t0
         return st, F.astype(float), info, dt
 
+    def plan_arrays(self):
+        """The plan section of the work array (the layout of fsmpc_nmpc_layout_of): primal e (N+1 x 6),
+        ub (N x 3), s, dynamics multipliers y (N x 6), stage multipliers and slacks (N x u_rows),
+        terminal multipliers and slacks (terminal rows, then the two rows s >= +-e5 if present)."""
+        t, N = self.table, self.N
+        m = t["u_rows"]
+        mt = (1 if t["terminal_kind"] == ELLIPSOID else t["terminal_rows"] + 2) + (2 if t["e5_abs"] else 0)
+        out, o = {}, 0
+        for name, shape in (("e", (N + 1, 6)), ("ub", (N, 3)), ("s", (1,)), ("y", (N, 6)), ("lam", (N, m)),
+                            ("t", (N, m)), ("lam_T", (mt,)), ("t_T", (mt,))):
+            n = int(np.prod(shape))
+            out[name] = self.work[o:o + n].astype(float).reshape(shape)
+            o += n
+        return out
+
     def plan(self):
         E = np.zeros((self.N + 1) * 6, dtype=self.np_real)
         F = np.zeros(self.N * 3, dtype=self.np_real)

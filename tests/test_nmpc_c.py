@@ -1,0 +1,192 @@
+"""Issue 12: the NMPC (5.12) in the C runtime (templates/runtime/fsmpc_nmpc*.c) against casadi +
+IPOPT (design/nmpc.py): derivatives, agreement on feasible states, fallback chain, bad data."""
+import ctypes
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from conftest import ROOT
+from design.case import load_case
+from design.nmpc import SUCCESS
+from design.nmpc_c import CNMPC, CRuntime, nmpc_table, work_len
+from design.orbit_model import euler_step, rot3
+from design.simulate import _check_artifacts, build_controller
+
+N_STATES = 100          # per case for kappa2 (2 cases: 200 states), twice that for kappa1
+
+
+def _nmpc(case_name, kind):
+    case = load_case(ROOT / "design" / "cases" / f"{case_name}.yaml")
+    folder = ROOT / "artifacts" / case.name
+    ctrl, _ = build_controller(kind, case, _check_artifacts(case, folder), folder)
+    return ctrl.nmpc
+
+
+@pytest.fixture(scope="module", params=[("appendix_b", "k1"), ("appendix_b", "k2"), ("appendix_b_long", "k2")],
+                ids=lambda p: f"{p[0]}-{p[1]}")
+def pair(request):
+    py = _nmpc(*request.param)
+    return request.param, py, CNMPC(py.d)
+
+
+def _input_bound(d):
+    """max |F_i| over U, per component (the scale of the input error)."""
+    out = []
+    for i in range(3):
+        c = np.zeros(3)
+        c[i] = -1.0
+        hi = -linprog(c, A_ub=d.U_A, b_ub=d.U_b, bounds=[(None, None)] * 3).fun
+        lo = linprog(-c, A_ub=d.U_A, b_ub=d.U_b, bounds=[(None, None)] * 3).fun
+        out.append(max(abs(hi), abs(lo)))
+    return np.array(out)
+
+
+def _accs(rng, N, delta, circle):
+    """chi'' of a circle of radius 2 m and period 30 s from a random phase, or zero (point)."""
+    if not circle:
+        return np.zeros((N, 2))
+    w, phase = 2 * np.pi / 30.0, rng.uniform(0, 2 * np.pi)
+    t = phase / w + delta * np.arange(N)
+    return -2.0 * w * w * np.stack([np.cos(w * t), np.sin(w * t)], axis=1)
+
+
+def _sample(rng, kind, omega0):
+    scale = np.array([0.4, 0.4, 0.1, 0.1]) if kind == "k1" else np.array([4.0, 4.0, 0.3, 0.3])
+    e = np.empty(6)
+    e[:4] = scale * rng.uniform(-1, 1, 4) * rng.uniform(0, 1) ** 0.5
+    e[4] = rng.uniform(-0.1, 0.1) if kind == "k1" else rng.uniform(-omega0, 0.3)
+    e[5] = rng.uniform(-np.pi, np.pi)
+    return e
+
+
+def _ipopt(py, e, accs):
+    p = py._params(e, accs)
+    res, status, it, dt = py._solve(py.solver, py._guess_fb(e, accs), p)
+    return (py._solution(res, p, status, it, dt) if status in SUCCESS else None)
+
+
+def _ipopt_at_c_point(py, c, e, accs):
+    """IPOPT warm-started at the C solution with the C multipliers (READINGS N6): its cost, and
+    its number of iterations (a KKT point of (5.12) is accepted in a few)."""
+    a = c.rt.plan_arrays()
+    x0 = np.concatenate([a["e"].ravel(), a["ub"].ravel(), a["s"] if py.has_abs else []])
+    lam = [np.zeros(6)]
+    for k in range(py.d.horizon):
+        lam += [a["y"][k], a["lam"][k]]
+    lam_T = a["lam_T"]
+    if py.has_abs:                  # C rows e5 - s <= 0, -e5 - s <= 0; casadi: s -+ e5 >= 0
+        lam += [-lam_T[-2:]]
+        lam_T = lam_T[:-2]
+    lam += [lam_T]
+    res, status, it, _ = py._solve(py.solver_warm, x0, py._params(e, accs),
+                                   (np.zeros(len(x0)), np.concatenate(lam)))
+    return float(res["f"]), status, it
+
+
+def test_agreement_with_ipopt(pair):
+    """On N_STATES states where IPOPT solves (5.12) from the kappa_fb rollout (random e, alpha;
+    every second one with a circle's chi''): first input within 1e-5 of the input bound and cost
+    within 1e-6 relative. (5.12) is nonconvex (rotation by alpha, a3 e5^3): where the two local
+    solvers reach different local optima, IPOPT warm-started at the C point must accept it as
+    a solution at the same cost (READINGS N6); at most 5 % of the states may differ so."""
+    (name, kind), py, c = pair
+    rng = np.random.default_rng(12)
+    bound = _input_bound(py.d)
+    n_states = 2 * N_STATES if kind == "k1" else N_STATES
+    n, tried, other_optimum = 0, 0, []
+    while n < n_states and tried < 6 * n_states:
+        tried += 1
+        e = _sample(rng, kind, py.d.omega0)
+        accs = _accs(rng, py.d.horizon, py.d.delta, circle=tried % 2 == 0)
+        ref = _ipopt(py, e, accs)
+        if ref is None:
+            continue
+        n += 1
+        st, F, info, _ = c.rt.call("fsmpc_nmpc_solve", e, accs, 1)
+        assert st == 0 and info.solver == 0, (e, accs[0], info.solver, info.iterations)
+        dF = np.max(np.abs(F - ref.F[0]) / bound)
+        dJ = abs(info.cost - ref.cost) / max(abs(ref.cost), 1e-12)
+        if dF <= 1e-5 and dJ <= 1e-6:
+            continue
+        cost, status, it = _ipopt_at_c_point(py, c, e, accs)
+        assert status in SUCCESS and abs(cost - info.cost) <= 1e-6 * abs(info.cost), \
+            (name, kind, e.tolist(), dF, dJ, info.cost, ref.cost, cost, status)
+        other_optimum.append((info.cost - ref.cost) / ref.cost)
+    assert n == n_states, f"only {n} feasible states in {tried} samples"
+    assert len(other_optimum) <= 0.05 * n_states, other_optimum
+
+
+def test_model_derivatives_against_casadi(pair):
+    """Phi, A, B and the stage Hessian of the Lagrangian (hand-derived in C) against casadi."""
+    (_, kind), py, c = pair
+    d, lib, R = py.d, c.rt.lib, c.rt.real
+    rng = np.random.default_rng(3)
+    x, u, a = ca.SX.sym("x", 6), ca.SX.sym("u", 3), ca.SX.sym("a", 2)
+    y, lam = ca.SX.sym("y", 6), ca.SX.sym("lam", len(d.U_b))
+    F = u + ca.mtimes(rot3(x[5]).T, d.mass * ca.vertcat(a[0], a[1], 0))
+    phi = euler_step(x, F, d.omega0, d.radius, d.M, d.delta, (a[0], a[1]))
+    z = ca.vertcat(x, u)
+    Qe, Qu = (np.asarray(Q, float) if np.ndim(Q) == 2 else np.diag(Q) for Q in (d.Q_e, d.Q_u))
+    L = ca.mtimes([x[:5].T, Qe, x[:5]]) + ca.mtimes([u.T, Qu, u]) - ca.dot(y, phi) + \
+        ca.dot(lam, ca.mtimes(ca.DM(d.U_A), F) - ca.DM(d.U_b))
+    fun = ca.Function("f", [x, u, a, y, lam], [phi, ca.jacobian(phi, z), ca.hessian(L, z)[0]])
+    ptr = lambda v: v.ctypes.data_as(ctypes.POINTER(R))
+    for _ in range(20):
+        xv, uv, av = rng.normal(size=6), rng.normal(size=3), rng.normal(size=2) * 0.1
+        yv, lv = rng.normal(size=6), rng.uniform(0, 2, len(d.U_b))
+        xn, A, B, H = np.zeros(6), np.zeros(36), np.zeros(18), np.zeros(81)
+        lib.fsmpc_nmpc_model_step(ctypes.byref(c.rt.data), ptr(xv), ptr(uv), ptr(av), ptr(xn), ptr(A), ptr(B))
+        zv = np.concatenate([xv, uv])
+        lib.fsmpc_nmpc_stage_hessian(ctypes.byref(c.rt.data), ptr(zv), ptr(av), ptr(yv), ptr(lv), ptr(H))
+        p_ref, J_ref, H_ref = (np.asarray(v) for v in fun(xv, uv, av, yv, lv))
+        np.testing.assert_allclose(xn, p_ref.ravel(), atol=1e-13)
+        np.testing.assert_allclose(np.hstack([A.reshape(6, 6), B.reshape(6, 3)]), J_ref, atol=1e-13)
+        np.testing.assert_allclose(H.reshape(9, 9), H_ref, atol=1e-12)
+
+
+def test_work_len_and_bad_data(pair):
+    (_, _), py, c = pair
+    t = nmpc_table(py.d)
+    assert c.rt.n_work == work_len(t)
+    e, accs = np.zeros(6), np.zeros((py.d.horizon, 2))
+    e_bad = e.copy()
+    e_bad[2] = np.nan
+    assert c.rt.call("fsmpc_nmpc_step", e_bad, accs)[0] == 3                   # FSMPC_NONFINITE_INPUT
+    for field, value in (("horizon", 0), ("version", 99), ("tol", float("nan")), ("max_iter", 100000)):
+        rt = CRuntime(t)
+        setattr(rt.data, field, value)
+        st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
+        assert st == 16 and info.source == 3 and not F.any(), field          # FSMPC_NMPC_BAD_DATA
+    rt = CRuntime(t)
+    rt.n_work -= 1
+    assert rt.call("fsmpc_nmpc_step", e, accs)[0] == 16
+
+
+def test_fallback_chain():
+    """A solve that cannot converge (iteration bound 1) applies the plan's next inputs, then
+    kappa_fb (5.2) truncated into U, and says so in info.source."""
+    py = _nmpc("appendix_b", "k1")
+    t = nmpc_table(py.d)
+    rt = CRuntime(t)
+    e = np.array([0.1, 0.05, 0.02, -0.02, 0.1, 0.3])
+    accs = np.zeros((py.d.horizon, 2))
+    st, F0, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
+    assert st == 0 and info.source == 0
+    _, F_plan = rt.plan()
+    np.testing.assert_allclose(F0, F_plan[0], atol=1e-15)
+    rt.data.max_iter = rt.data.max_iter_cold = 1
+    for k in range(1, py.d.horizon + 2):
+        st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
+        assert st == 0 and info.solver == 1
+        if k < py.d.horizon:
+            assert info.source == 1
+            np.testing.assert_allclose(F, F_plan[k], atol=1e-15)
+        else:
+            assert info.source == 2
+            from design.kappa_fb import kappa_fb
+            ref, _, _ = kappa_fb(e, py.d.gains, py.d.omega0, py.d.radius, py.d.M, py.U, chi_ddot=(0, 0))
+            np.testing.assert_allclose(F, ref, atol=1e-12)
+            assert np.all(py.U.A @ F <= py.U.b + 1e-12)
