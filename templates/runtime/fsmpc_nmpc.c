@@ -25,7 +25,7 @@
 #define NMPC_ARMIJO ((fsmpc_real)1e-4)
 #define NMPC_SLACK_COLD ((fsmpc_real)1e-2)  /* smallest initial slack of a cold start */
 #define NMPC_SLACK_WARM ((fsmpc_real)1e-6)  /* smallest initial slack of a warm start */
-#define NMPC_MU_COLD ((fsmpc_real)0.1)
+#define NMPC_MU_COLD ((fsmpc_real)1)
 #define NMPC_REG_FIRST ((fsmpc_real)1e-8)
 #define NMPC_LOCAL ((fsmpc_real)1e-6)      /* KKT error below which full steps are taken */
 #define NMPC_KAPPA_EPS ((fsmpc_real)10)
@@ -519,8 +519,9 @@ static void init_slacks(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real fl
     }
 }
 
+/* cold start from a rollout on (5.10) of kappa_fb (use_fb != 0) or of the nominal input alone (ub = 0) */
 static void init_cold(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
-                      const fsmpc_real e[6], const fsmpc_real *acc)
+                      const fsmpc_real e[6], const fsmpc_real *acc, int use_fb)
 {
     const size_t N = (size_t)l->N;
     fsmpc_real F[3], ut[3], f;
@@ -531,10 +532,12 @@ static void init_cold(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmp
     }
     for (k = 0; k < N; ++k) {                            /* kappa_fb rollout on (5.10) */
         fsmpc_real *x = w + l->X + 6 * k, *u = w + l->U + 3 * k, zero[3] = {0, 0, 0};
-        (void)fsmpc_nmpc_kappa_fb(d, x, acc + 2 * k, F);
         fsmpc_nmpc_model_input(d, x[5], zero, acc + 2 * k, ut);
+        if (use_fb) {
+            (void)fsmpc_nmpc_kappa_fb(d, x, acc + 2 * k, F);
+        }
         for (i = 0; i < 3; ++i) {
-            u[i] = F[i] - ut[i];
+            u[i] = use_fb ? F[i] - ut[i] : 0;
         }
         fsmpc_nmpc_model_step(d, x, u, acc + 2 * k, x + 6, NULL, NULL);
     }
@@ -713,7 +716,7 @@ fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC
                               fsmpc_nmpc_info *info)
 {
     fsmpc_nmpc_layout l;
-    int st;
+    int st, guess;
     size_t i;
     if (info != NULL) {
         info_clear(info);
@@ -732,9 +735,9 @@ fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC
         init_warm(d, &l, work, e, chi_ddot);
         st = ip_loop(d, &l, work, chi_ddot, d->max_iter, d->mu_warm, info);
     }
-    if (st != FSMPC_NMPC_SOLVED) {                       /* cold, or the warm start failed */
+    for (guess = 1; guess >= 0 && st != FSMPC_NMPC_SOLVED; --guess) {   /* cold: kappa_fb, then ub = 0 */
         info->cold = 1;
-        init_cold(d, &l, work, e, chi_ddot);
+        init_cold(d, &l, work, e, chi_ddot, guess);
         st = ip_loop(d, &l, work, chi_ddot, d->max_iter_cold, NMPC_MU_COLD, info);
     }
     info->solver = st;
