@@ -105,6 +105,24 @@ class NMPCData:
     state_box: np.ndarray = None  # (5,) bounds |e_i| <= box_i on e1..e5, or None
 
 
+def nmpc_data(kind, case, vf, terminal_cost, terminal_set, state_box=None):
+    """NMPCData of kappa1 (kind "k1") or kappa2 ("k2") from the case, virtual_fault.json and the
+    terminal ingredients of kappa{1,2}.json (design/terminal.py form)."""
+    t = case.tuning
+    g = vf["kappa_fb"]
+    if kind == "k1":
+        horizon, Q_e, Q_u = t.k1_horizon, t.k1_Q_e, t.k1_Q_u
+    else:
+        horizon, Q_e, Q_u = t.k2_horizon, t.k2_Q_e, t.k2_Q_u
+    return NMPCData(horizon=horizon, Q_e=Q_e, Q_u=Q_u, delta=t.delta, mass=case.robot.mass,
+                    omega0=float(vf["virtual_fault"]["omega0"]), radius=float(vf["virtual_fault"]["radius"]),
+                    M=np.asarray(vf["M"], float), U_A=np.asarray(vf["sets"]["U"]["A"], float),
+                    U_b=np.asarray(vf["sets"]["U"]["b"], float), terminal_cost=terminal_cost,
+                    terminal_set=terminal_set,
+                    gains=FeedbackGains(float(g["k1"]), float(g["k2"]), float(g["k3"])),
+                    state_box=None if state_box is None else np.asarray(state_box, float))
+
+
 class _Poly:
     def __init__(self, A, b):
         self.A, self.b = A, b

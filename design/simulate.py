@@ -46,7 +46,7 @@ from .artifacts import StagingDir, read_json, sha256_file, write_json, write_tex
 from .case import load_case
 from .errors import InputError
 from .kappa_fb import FeedbackGains, kappa_fb
-from .nmpc import NMPC, InfeasibleStart, NMPCData
+from .nmpc import NMPC, InfeasibleStart, nmpc_data
 from .orbit_model import centre_state, error_state, robot_state, rot3
 from .plant import Plant, U_TOL
 
@@ -286,7 +286,6 @@ def _get_path(d, *keys):
 
 
 def build_controller(kind, case, vf, folder, state_box=None, runtime="python"):
-    t = case.tuning
     U = _Poly(vf["sets"]["U"]["A"], vf["sets"]["U"]["b"])
     M = np.asarray(vf["M"], float)
     omega0, radius = float(vf["virtual_fault"]["omega0"]), float(vf["virtual_fault"]["radius"])
@@ -302,13 +301,7 @@ def build_controller(kind, case, vf, folder, state_box=None, runtime="python"):
                          f"`pipeline.py run {case.source}` first")
     data, tc, ts = load_terminal(path)
     data = dict(data, _file={"file": fname, "sha256": sha256_file(path)})
-    if kind == "k1":
-        horizon, Q_e, Q_u = t.k1_horizon, t.k1_Q_e, t.k1_Q_u
-    else:
-        horizon, Q_e, Q_u = t.k2_horizon, t.k2_Q_e, t.k2_Q_u
-    nd = NMPCData(horizon=horizon, Q_e=Q_e, Q_u=Q_u, delta=t.delta, mass=case.robot.mass, omega0=omega0,
-                  radius=radius, M=M, U_A=U.A, U_b=U.b, terminal_cost=tc, terminal_set=ts, gains=gains,
-                  state_box=None if state_box is None else np.asarray(state_box, float))
+    nd = nmpc_data(kind, case, vf, tc, ts, state_box)
     if runtime == "c":                       # the compiled C runtime (issue 12, READINGS N1)
         from .nmpc_c import CNMPC
         return NMPCController(kind, CNMPC(nd)), data

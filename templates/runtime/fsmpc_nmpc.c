@@ -664,7 +664,7 @@ static int ip_loop(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_r
         if (theta_max < 0) {
             nmpc_values v;
             merit_parts(l, w, l->TS, l->TT, &v);
-            theta_max = 1e4 * nmpc_max(1, v.c1 + v.g1);
+            theta_max = (fsmpc_real)1e4 * nmpc_max(1, v.c1 + v.g1);
         }
         if (nmpc_max(r.stat / dual_scale(l, w), nmpc_max(r.eq, r.ineq)) <= NMPC_LOCAL) {
             trial_point(l, w, ap);                      /* local phase: Newton steps, no line search */

@@ -25,6 +25,10 @@
 #include <stddef.h>
 #include "fsmpc_types.h"
 
+#if defined(__FAST_MATH__)
+#error "fsmpc_nmpc needs IEEE arithmetic (NaN/inf checks, round-off tests): do not compile with -ffast-math"
+#endif
+
 #ifdef __cplusplus
 extern "C" {
 #endif
