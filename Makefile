@@ -15,7 +15,7 @@ ROBOTS := $(sort $(basename $(notdir $(wildcard design/robots/*.yaml))))
 SRC := pipeline.py $(wildcard design/*.py)
 TEMPLATES := $(wildcard templates/*)
 
-.PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-pointloc clean $(CASES:%=case-%)
+.PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc clean $(CASES:%=case-%)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -112,11 +112,15 @@ check: $(STAMP)
 	$(PY) pipeline.py check
 
 # --- benchmarks (not part of the tests) ----------------------------------------------
-bench: bench-empc bench-pointloc
+bench: bench-empc bench-mpqp bench-pointloc
 	$(PY) bench/bench_scenarios.py
 
 bench-empc: $(STAMP)
 	bash bench/run_empc.sh
+
+# our mpQP solver against its pre-issue-11 revision (same run; partitions compared)
+bench-mpqp: $(STAMP)
+	$(PY) bench/bench_mpqp.py
 
 bench-pointloc: artifacts/appendix_b/empc_partition.json | $(STAMP)
 	$(PY) bench/bench_pointloc.py

@@ -21,7 +21,9 @@ et al. 2006 for the facet-to-facet issue).
    whose multiplier vanishes on the facet, add the rows whose slack vanishes there; if an added
    row depends linearly on the basis, the dual ratio test picks the row that leaves). The guess
    needs no QP and is accepted when its region contains the facet point and lies across the
-   facet. Otherwise the QP at a point stepped a small distance across decides (step <= 1% of the
+   facet (for a piece left uncovered by a neighbour j, j's neighbours across the cutting facet are
+   guessed too). Otherwise, when the facet's hyperplane supports the feasible set (one LP per
+   direction, design.mpqp_kkt.SupportLP, cached), the facet is on the boundary; otherwise the QP at a point stepped a small distance across decides (step <= 1% of the
    facet size; infeasible there means the facet is on the boundary of the feasible set, which for
    a convex set holds for the whole facet). If the region found there does not reach back to the
    facet point (a sliver thinner than the step lies in between, as at near-degenerate vertices of
@@ -51,19 +53,20 @@ subset_searches (degenerate points), and unresolved_facets / points_without_regi
 from __future__ import annotations
 
 import time
-from collections import Counter, deque
+from collections import Counter, OrderedDict, deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from design.mpqp_kkt import (BasisLaw, CondensedQP, PointQP, basis_law, condense, region_rows,
-                             value_function)
+from design.mpqp_kkt import (BasisLaw, CondensedQP, PointQP, SupportLP, basis_law, condense,
+                             region_rows, value_function)
 from design.polyhedra import (Polytope, bounding_box, chebyshev_ball, hull_hrep, minimal_polytope,
                               normalize_rows)
 
 INFEASIBLE = -2
 MAX_COVER_DEPTH = 30
 MAX_BASIS_TRIES = 400
+LAW_CACHE = 256
 
 
 def _array(v):
@@ -226,6 +229,8 @@ class _Explorer:
         self.scale = float(np.max(self.hi - self.lo)) / 2.0
         self.tol = 1e-10 * self.scale
         self.regions, self.by_basis, self.done = [], {}, set()
+        self.laws = OrderedDict()          # LRU cache of basis_law (a basis is often asked twice)
+        self.support = SupportLP(qp)
         self.queue = deque()
         self.stats = Counter()
         self.progress, self.t0, self.t_last = progress, time.perf_counter(), 0.0
@@ -261,13 +266,23 @@ class _Explorer:
         return center[:qp.n_params]
 
     # --- regions of bases -------------------------------------------------------------------
+    def law(self, S):
+        """basis_law(qp, S), cached (least recently used; the factors are |S| x |S|)."""
+        if S in self.laws:
+            self.laws.move_to_end(S)
+            return self.laws[S]
+        law = self.laws[S] = basis_law(self.qp, S)
+        if len(self.laws) > LAW_CACHE:
+            self.laws.popitem(last=False)
+        return law
+
     def region_of(self, S):
         """Index of the region of basis S (building it on first use), or -1 if it has none."""
         if S in self.by_basis:
             return self.by_basis[S]
         self.stats["region_builds"] += 1
         idx = -1
-        law = basis_law(self.qp, S)
+        law = self.law(S)
         rows = None if law is None else region_rows(self.qp, law)
         if rows is not None:
             keep = self.prefilter(rows[0], rows[1])
@@ -349,7 +364,7 @@ class _Explorer:
 
     def consistent_at(self, S, x):
         """Cheap test that basis S is KKT-feasible at x (multipliers and slacks >= -tol)."""
-        law = basis_law(self.qp, S)
+        law = self.law(S)
         if law is None:
             return False
         mu = law.Lmu @ x + law.lmu
@@ -360,28 +375,36 @@ class _Explorer:
         return slack.min() >= -1e-8 * max(1.0, self.scale)
 
     # --- facets -----------------------------------------------------------------------------
-    def process(self, ri, k, extra, depth):
-        """Explore across facet k of region ri (restricted to the piece cut out by `extra`)."""
+    def process(self, ri, k, extra, depth, hint=None):
+        """Explore across facet k of region ri (restricted to the piece cut out by `extra`;
+        `hint` = (j, r): the piece lies beyond facet r of region j, whose neighbours across r are
+        guessed too)."""
         verts = self.facet_vertices(ri, k, extra)
         if verts is None:
             return
         a = self.regions[ri].poly.A[k]
         size = float(np.max(np.ptp(verts, axis=0))) if len(verts) > 1 else self.scale
         step = max(min(1e-6 * self.scale, 1e-2 * size), 1e-11 * self.scale)
-        j = self.neighbour(ri, k, verts.mean(axis=0), a, (step, 1e-2 * step))
+        j = self.neighbour(ri, k, verts.mean(axis=0), a, (step, 1e-2 * step), hint)
         if j >= 0:
             self.cover(ri, k, extra, depth, verts, j)
 
-    def neighbour(self, ri, k, c, a, steps):
+    def neighbour(self, ri, k, c, a, steps, hint=None):
         """Region across facet k of ri at facet point c (stepping `steps` along the outer normal
         a), or -1 (boundary of the feasible set, or unresolved)."""
         b_k = self.regions[ri].poly.b[k]
-        guessed = [self.region_of(g) for g in self.guesses(ri, k, c)]
+        bases = self.guesses(ri, k, c)
+        if hint is not None and not self.regions[hint[0]].on_boundary(hint[1]):
+            bases += [g for g in self.guesses(*hint, c) if g not in bases]
+        guessed = [self.region_of(g) for g in bases]
         for j in guessed:
             if j >= 0 and self.holds(j, c, 2 * self.tol) \
                     and a @ self.regions[j].poly.center > b_k:
                 self.stats["guess_hits"] += 1
                 return j
+        if self.support.max(a) <= b_k + 10 * self.tol:
+            self.stats["boundary_facets"] += 1     # the hyperplane supports the feasible set
+            return -1
         no_candidate = max(guessed) < 0     # then one infeasible step decides "boundary"
         infeasible = 0
         for eps in steps:
@@ -435,7 +458,7 @@ class _Explorer:
         drop = {i for kind, i in reg.labels[k] if kind == 1}
         add = {i for kind, i in reg.labels[k] if kind == 2}
         base = tuple(sorted((set(reg.law.S) - drop) | add))
-        if len(add) != 1 or drop or basis_law(self.qp, base) is not None:
+        if len(add) != 1 or drop or self.law(base) is not None:
             return [base]
         return [base] + self.pivots(reg.law, add.pop(), c)
 
@@ -481,7 +504,7 @@ class _Explorer:
             return
         self.stats["cover_pieces"] += bad.size
         for r in bad:
-            self.queue.append((ri, k, (extra or ()) + ((-nb.A[r], -nb.b[r]),), depth + 1))
+            self.queue.append((ri, k, (extra or ()) + ((-nb.A[r], -nb.b[r]),), depth + 1, (j, r)))
 
     def mark_reverse(self, ri, k, j):
         """Facet k of ri lies in j; if j's facet on the same hyperplane lies in ri, it is done."""
@@ -509,7 +532,8 @@ def solve_mpqp(problem, progress=None):
                      key=lambda r: (len(r.active_set), r.active_set))
     stats = dict(explorer.stats)
     stats.update(regions=len(regions), elapsed_s=time.perf_counter() - t0,
-                 qp_solves=explorer.point_qp.solves, qp_rows=int(qp.G.shape[0]),
+                 qp_solves=explorer.point_qp.solves,
+                 support_lps=explorer.support.solves, qp_rows=int(qp.G.shape[0]),
                  parameter_rows=int(len(qp.par_b)))
     return Partition(problem, qp, tuple(regions), stats)
 

@@ -37,6 +37,9 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import cho_factor, cho_solve
+from scipy.optimize import linprog
+
+from design.polyhedra import LP_OPTIONS
 
 ROW_ZERO = 1e-10   # |G_i| below this (relative) makes a row a parameter-only constraint
 AFFINE_ZERO = 1e-9  # relative size below which a region row's x-dependence counts as zero
@@ -162,7 +165,7 @@ class BasisLaw:
         """eps-coefficients of mu_S[i] (coordinates S, i.e. ordered by row index)."""
         e = np.zeros(len(self.S))
         e[i] = 1.0
-        return -cho_solve(self.factor, e)
+        return -cho_solve(self.factor, e, check_finite=False)
 
 
 def basis_law(qp, S):
@@ -174,13 +177,13 @@ def basis_law(qp, S):
     s = np.array(S)
     Mss = qp.M[np.ix_(s, s)]
     try:
-        fac = cho_factor(Mss, lower=True)
+        fac = cho_factor(Mss, lower=True, check_finite=False)
     except np.linalg.LinAlgError:
         return None
     diag = np.abs(np.diag(fac[0]))
     if diag.min() <= LI_TOL * np.sqrt(np.max(np.diag(Mss))):
         return None
-    rhs = -cho_solve(fac, np.hstack([qp.T[s], qp.w[s, None]]))
+    rhs = -cho_solve(fac, np.hstack([qp.T[s], qp.w[s, None]]), check_finite=False)
     Lmu, lmu = rhs[:, :-1], rhs[:, -1]
     GtL = qp.G[s].T @ rhs
     FgU = -qp.Hinv @ (np.hstack([qp.C, np.zeros((qp.C.shape[0], 1))]) + GtL)
@@ -229,7 +232,7 @@ def region_rows(qp, law):
 def _slack_lex_coef(M_js, law, s, j):
     """eps-coefficients of slack_j = eps_j + M_jS mu_S(eps), ordered by row index."""
     coords = np.concatenate([s, [j]])
-    vals = np.concatenate([-cho_solve(law.factor, M_js) if s.size else [], [1.0]])
+    vals = np.concatenate([-cho_solve(law.factor, M_js, check_finite=False) if s.size else [], [1.0]])
     return vals[np.argsort(coords)]
 
 
@@ -287,3 +290,35 @@ class PointQP:
         if str(res.status) not in ("Solved", "AlmostSolved"):
             return None
         return np.array(res.x), np.array(res.z)
+
+
+class SupportLP:
+    """Support function h(a) = max {a'x : G U <= w + E x, par_A x <= par_b} of the feasible
+    parameter set, by one LP (HiGHS) per direction, cached by direction (rounded to 1e-12).
+
+    A facet {a'x = b} of a critical region lies on the boundary of the feasible set exactly when
+    h(a) <= b: the region is inside the feasible set, so the hyperplane then supports it. Facets
+    of one edge of the feasible set share their direction, so most tests cost no LP.
+    """
+
+    def __init__(self, qp):
+        n, nu = qp.n_params, qp.G.shape[1]
+        self.n = n
+        self.A_ub = np.vstack([np.hstack([-qp.E, qp.G]),
+                               np.hstack([qp.par_A, np.zeros((len(qp.par_b), nu))])])
+        self.b_ub = np.concatenate([qp.w, qp.par_b])
+        self.bounds = [(None, None)] * (n + nu)
+        self.cache = {}
+        self.solves = 0
+
+    def max(self, a):
+        key = tuple(np.round(np.asarray(a, float), 12).tolist())
+        if key not in self.cache:
+            c = np.concatenate([-np.asarray(key), np.zeros(self.A_ub.shape[1] - self.n)])
+            res = linprog(c, A_ub=self.A_ub, b_ub=self.b_ub, bounds=self.bounds, method="highs",
+                          options=LP_OPTIONS)
+            self.solves += 1
+            if res.status == 2:
+                raise ValueError("the mpQP has an empty feasible set")
+            self.cache[key] = np.inf if res.status != 0 else float(-res.fun)
+        return self.cache[key]

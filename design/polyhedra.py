@@ -7,6 +7,7 @@ the low parameter dimensions (n = 1..6) that explicit MPC lives in.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -150,51 +151,57 @@ def _facet_rows(verts, tight, n):
 
 
 def _polygon(A, b, box, radius_tol, source):
-    """2-D case of minimal_polytope: clip the box by the rows that cut the current polygon."""
-    (x0, y0), (x1, y1) = np.asarray(box[0], float), np.asarray(box[1], float)
-    V = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    edge = np.full(4, -1)                 # edge i joins V[i] and V[i+1]; -1 = box side
+    """2-D case of minimal_polytope: clip the box by the rows that cut the current polygon, the
+    most violated row first (the clipping itself is plain float arithmetic: a polygon has a few
+    vertices, for which numpy's per-call overhead dominates)."""
+    (x0, y0), (x1, y1) = (tuple(float(v) for v in corner) for corner in box)
+    V = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    edge = [-1] * 4                       # edge i joins V[i] and V[i+1]; -1 = box side
     live = np.arange(len(b))
-    scale = max(1.0, float(np.abs(V).max()))
+    tol = 1e-13 * max(1.0, abs(x0), abs(y0), abs(x1), abs(y1))
     while live.size:
-        D = A[live] @ V.T - b[live, None]
-        cut = D.max(axis=1) > 1e-13 * scale
+        worst = (A[live] @ np.array(V).T - b[live, None]).max(axis=1)
+        cut = worst > tol
         if not cut.any():
             break
         live = live[cut]
-        i = live[np.argmax(D[cut].max(axis=1))]
-        V, edge = _clip(V, edge, A[i], b[i], i, 1e-13 * scale)
+        i = int(live[np.argmax(worst[cut])])
+        V, edge = _clip(V, edge, float(A[i, 0]), float(A[i, 1]), float(b[i]), i, tol)
         if len(V) < 3:
             return None
         live = live[live != i]
-    if np.any(edge < 0):
+    if min(edge) < 0:
         raise ValueError("polygon touches the bounding box: box too small or set unbounded")
-    return _polygon_result(A, b, V, edge, radius_tol, source)
+    return _polygon_result(A, b, np.array(V), np.array(edge, dtype=int), radius_tol, source)
 
 
-def _clip(V, edge, a, b, row, tol):
+def _clip(V, edge, a0, a1, b, row, tol):
     """Sutherland-Hodgman step: V ∩ {a x <= b}, tracking which row made each edge."""
-    d = V @ a - b
-    inside = d <= tol
+    d = [a0 * x + a1 * y - b for x, y in V]
+    n = len(V)
     out_V, out_e = [], []
-    for i in range(len(V)):
-        j = (i + 1) % len(V)
-        if inside[i]:
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        inside_i, inside_j = d[i] <= tol, d[j] <= tol
+        if inside_i:
             out_V.append(V[i])
             out_e.append(edge[i])
-        if inside[i] != inside[j]:
-            out_V.append(V[i] + d[i] / (d[i] - d[j]) * (V[j] - V[i]))
-            out_e.append(row if inside[i] else edge[i])
-    V, e = np.array(out_V).reshape(-1, 2), np.array(out_e, dtype=int)
-    if len(V) >= 3:
-        V, e = _drop_short_edges(V, e, tol)
-    return V, e
+        if inside_i != inside_j:
+            t = d[i] / (d[i] - d[j])
+            (xi, yi), (xj, yj) = V[i], V[j]
+            out_V.append((xi + t * (xj - xi), yi + t * (yj - yi)))
+            out_e.append(row if inside_i else edge[i])
+    if len(out_V) >= 3:
+        return _drop_short_edges(out_V, out_e, tol)
+    return out_V, out_e
 
 
 def _drop_short_edges(V, e, tol):
     """Merge vertices joined by edges shorter than tol (the shorter edge's row is redundant)."""
-    keep = np.linalg.norm(np.roll(V, -1, axis=0) - V, axis=1) > tol
-    return V[keep], e[keep]
+    n = len(V)
+    keep = [math.hypot(V[(i + 1) % n][0] - V[i][0], V[(i + 1) % n][1] - V[i][1]) > tol
+            for i in range(n)]
+    return [v for v, k in zip(V, keep) if k], [r for r, k in zip(e, keep) if k]
 
 
 def _polygon_result(A, b, V, edge, radius_tol, source):
