@@ -34,7 +34,8 @@ ORBIT_SRC := $(COMMON) design/orbit_stage.py design/virtual_fault.py design/inpu
 K1_SRC := $(COMMON) design/orbit_stage.py design/kappa1.py design/certificate.py design/terminal.py design/orbit_model.py
 K2_SRC := $(COMMON) design/orbit_stage.py $(wildcard design/kappa2*.py design/mpqp*.py) design/cylinder.py \
           design/polyhedra.py design/output_admissible.py design/certificate.py design/terminal.py
-CG_SRC := $(COMMON) $(wildcard design/codegen*.py) $(TEMPLATES)
+CG_SRC := $(COMMON) $(wildcard design/codegen*.py) $(TEMPLATES) design/nmpc_codegen.py design/nmpc_c.py \
+          design/nmpc.py $(wildcard templates/runtime/fsmpc_nmpc*)
 RUN = $(PY) pipeline.py run design/cases/$*.yaml --stage
 
 build/deps/%.mk: design/cases/%.yaml | $(STAMP)

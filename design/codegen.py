@@ -354,6 +354,10 @@ def codegen_stage(case, upstream):
     name = case.name
     precision = case.tuning.precision
     files, ctx = render(name, precision, upstream)
+    from .nmpc_codegen import nmpc_files          # issue 12: data of the online NMPC (5.12)
+    nmpc, nmpc_symbols = nmpc_files(case, upstream, precision, environment())
+    files.update(nmpc)
+    ctx["symbols"] = ctx["symbols"] + nmpc_symbols
     meta = {
         "stage": "codegen",
         "case": name,
@@ -362,7 +366,8 @@ def codegen_stage(case, upstream):
         "sha256": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
         "symbols": ctx["symbols"],
         "parts": {"allocator": ctx["allocator"] is not None, "empc": ctx["empc"] is not None,
-                  "kappa1": ctx["kappa1"] is not None, "kappa2": ctx["kappa2"] is not None},
+                  "kappa1": ctx["kappa1"] is not None, "kappa2": ctx["kappa2"] is not None,
+                  "nmpc": [s[len(f"fsmpc_{name}_"):-len("_nmpc")] for s in nmpc_symbols]},
         "tolerances": {"empc_membership": ctx["empc"]["tol"] if ctx["empc"] else None,
                        "allocator_feasibility": ctx["alloc_tol"]},
         "point_location": None if ctx["empc"] is None else {
