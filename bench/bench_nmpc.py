@@ -1,0 +1,177 @@
+#!/usr/bin/env python3
+"""Step time of the NMPC (5.12) in C (templates/runtime/fsmpc_nmpc*.c, through ctypes) against
+Python + casadi + IPOPT (design/nmpc.py), on the same states, in one run (issue 12).
+
+States: the closed-loop states of a committed Python simulation (artifacts/<case>/sim/<run>/log.csv),
+replayed in order through both controllers, each warm-started from its own previous plan (the
+first state solves cold). Wall-clock per call (perf_counter around the Python call; ctypes
+overhead included for C): median, worst, ratio; the worst C step against delta = 0.1 s.
+Instructions per step (valgrind callgrind, fsmpc_nmpc_step only, a C driver compiled with -O2 on
+the case's generated data, repeatable to the instruction) and the work-array size in bytes.
+
+    .venv/bin/python bench/bench_nmpc.py [--runs appendix_b/k1_point_inside ...] [--json OUT]
+
+The machine may be loaded by other jobs: wall-clock numbers are indicative, the ratio is
+measured in one run, the instruction counts are exact.
+"""
+import argparse
+import csv
+import json
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from design.case import load_case  # noqa: E402
+from design.codegen import environment  # noqa: E402
+from design.nmpc_c import CNMPC, STRICT, types_header  # noqa: E402
+from design.nmpc_codegen import nmpc_files  # noqa: E402
+from design.simulate import CircleReference, _check_artifacts, build_controller  # noqa: E402
+
+RUNS = ("appendix_b/k1_point_inside", "appendix_b/k1_circle", "appendix_b_long/k2_point",
+        "appendix_b_long/k2_circle_inside")
+DRIVER = r"""
+#include <stdio.h>
+#include "%(p)s_nmpc.h"
+#include "states.h"
+
+static %(p)s_%(key)s_workspace ws;
+
+int main(void)
+{
+    int k, bad = 0;
+    for (k = 0; k < N_STATES; ++k) {
+        fsmpc_real F[3];
+        fsmpc_nmpc_info info;
+        if (%(p)s_%(key)s_step(states[k], accs[k], &ws, F, &info) != FSMPC_OK || info.source != 0) {
+            ++bad;
+        }
+    }
+    printf("%%d\n", bad);
+    return 0;
+}
+"""
+
+
+def replay_states(case, run):
+    """(e per step, chi'' over the horizon per step) of a committed simulation log."""
+    folder = ROOT / "artifacts" / case.name / "sim" / run
+    metrics = json.loads((folder / "metrics.json").read_text())
+    rows = [r for r in csv.DictReader(open(folder / "log.csv")) if r.get("status")]
+    E = np.array([[float(r[k]) for k in ("e1", "e2", "e3", "e4", "e5", "alpha")] for r in rows])
+    N, delta = metrics["horizon"], metrics["delta"]
+    ref = metrics["reference"]
+    if ref["kind"] == "circle":
+        circ = CircleReference(radius=ref["radius"], period=ref["period"])
+        acc = lambda t: circ(t)[2]
+    else:
+        acc = lambda t: np.zeros(2)
+    A = np.array([[acc(float(r["t"]) + j * delta) for j in range(N)] for r in rows])
+    return E, A
+
+
+def time_controller(nmpc, E, A):
+    times, its = [], []
+    for k, (e, a) in enumerate(zip(E, A)):
+        t0 = time.perf_counter()
+        if k == 0:
+            sol = nmpc.start(e, a)
+            it = sol.iterations
+        else:
+            _, _, _, it, _ = nmpc.step(e, a)
+        times.append(time.perf_counter() - t0)
+        its.append(it)
+    return np.array(times), np.array(its)
+
+
+def callgrind(case, kind, E, A, tmp):
+    """Instructions per fsmpc_nmpc_step call of the compiled C on the same states."""
+    if shutil.which("valgrind") is None:
+        return None
+    key = {"k1": "kappa1", "k2": "kappa2"}[kind]
+    folder = ROOT / "artifacts" / case.name
+    up = {"orbit": json.loads((folder / "virtual_fault.json").read_text())}
+    up[key] = json.loads((folder / f"{key}.json").read_text())
+    files, _ = nmpc_files(case, up, "double", environment())
+    cdir = Path(tmp) / f"{case.name}_{kind}"
+    cdir.mkdir(parents=True)
+    for name, text in files.items():
+        (cdir / Path(name).name).write_text(text)
+    shutil.copy(types_header(), cdir / "fsmpc_types.h")
+    fmt = lambda v: repr(float(v))
+    states = ",\n".join("{" + ", ".join(fmt(v) for v in e) + "}" for e in E)
+    accs = ",\n".join("{" + ", ".join(fmt(v) for v in a.ravel()) + "}" for a in A)
+    (cdir / "states.h").write_text(f"#define N_STATES {len(E)}\nstatic const fsmpc_real states[{len(E)}][6] = "
+                                   f"{{\n{states}\n}};\nstatic const fsmpc_real accs[{len(E)}][{A[0].size}] = "
+                                   f"{{\n{accs}\n}};\n")
+    (cdir / "driver.c").write_text(DRIVER % {"p": f"fsmpc_{case.name}", "key": key})
+    srcs = ["driver.c", f"fsmpc_{case.name}_nmpc.c"] + sorted(p.name for p in cdir.glob("fsmpc_nmpc*.c"))
+    subprocess.run(["cc", *STRICT, "-O2", "-o", "driver", *srcs, "-lm"], cwd=cdir, check=True)
+    out = cdir / "callgrind.out"
+    r = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                        "--toggle-collect=fsmpc_nmpc_step", "./driver"], cwd=cdir, capture_output=True,
+                       text=True, check=True)
+    bad = int(r.stdout.strip())
+    m = re.search(r"^summary:\s+(\d+)", out.read_text(), re.M)
+    return {"instructions_per_step": int(m.group(1)) / len(E), "steps": len(E), "steps_not_solved": bad}
+
+
+def bench_run(spec, tmp):
+    case_name, run = spec.split("/")
+    case = load_case(ROOT / "design" / "cases" / f"{case_name}.yaml")
+    kind = run.split("_")[0]
+    folder = ROOT / "artifacts" / case.name
+    vf = _check_artifacts(case, folder)
+    E, A = replay_states(case, run)
+    py = build_controller(kind, case, vf, folder)[0].nmpc
+    c = CNMPC(py.d)
+    tp, ip = time_controller(py, E, A)
+    tc, ic = time_controller(c, E, A)
+    delta = case.tuning.delta
+    res = {"run": spec, "steps": len(E), "horizon": py.d.horizon,
+           "python_ipopt": {"median_s": float(np.median(tp)), "worst_s": float(tp.max()),
+                            "iterations_median": float(np.median(ip)), "iterations_max": int(ip.max())},
+           "c": {"median_s": float(np.median(tc)), "worst_s": float(tc.max()),
+                 "iterations_median": float(np.median(ic)), "iterations_max": int(ic.max()),
+                 "fallback_steps": int(c.fallback_steps),
+                 "work_bytes": int(c.rt.n_work * 8), "memory_bytes": 8},
+           "speedup_median": float(np.median(tp) / np.median(tc)),
+           "speedup_worst": float(tp.max() / tc.max()),
+           "c_worst_margin_to_delta": float(delta / tc.max())}
+    res["c"]["callgrind"] = callgrind(case, kind, E, A, tmp)
+    return res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", nargs="+", default=list(RUNS), help="case/run of artifacts/<case>/sim/<run>")
+    ap.add_argument("--json", help="write the results to this file")
+    args = ap.parse_args(argv)
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for spec in args.runs:
+            r = bench_run(spec, tmp)
+            out.append(r)
+            cg = r["c"]["callgrind"]
+            print(f"{spec}: {r['steps']} states; median C {r['c']['median_s'] * 1e3:.3f} ms vs Python+IPOPT "
+                  f"{r['python_ipopt']['median_s'] * 1e3:.3f} ms ({r['speedup_median']:.1f}x); worst C "
+                  f"{r['c']['worst_s'] * 1e3:.3f} ms vs {r['python_ipopt']['worst_s'] * 1e3:.3f} ms "
+                  f"(delta / worst C = {r['c_worst_margin_to_delta']:.0f}x); work {r['c']['work_bytes']} B; "
+                  + (f"callgrind {cg['instructions_per_step']:.0f} Ir/step" if cg else "no valgrind"))
+    text = json.dumps({"machine_dependent": "wall-clock times (loaded machine); callgrind counts are exact",
+                       "results": out}, indent=1)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
