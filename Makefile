@@ -15,7 +15,7 @@ ROBOTS := $(sort $(basename $(notdir $(wildcard design/robots/*.yaml))))
 SRC := pipeline.py $(wildcard design/*.py)
 TEMPLATES := $(wildcard templates/*)
 
-.PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc clean $(CASES:%=case-%)
+.PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc bench-nmpc clean $(CASES:%=case-%)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -113,7 +113,7 @@ check: $(STAMP)
 	$(PY) pipeline.py check
 
 # --- benchmarks (not part of the tests) ----------------------------------------------
-bench: bench-empc bench-mpqp bench-pointloc
+bench: bench-empc bench-mpqp bench-pointloc bench-nmpc
 	$(PY) bench/bench_scenarios.py
 
 bench-empc: $(STAMP)
@@ -125,6 +125,12 @@ bench-mpqp: $(STAMP)
 
 bench-pointloc: artifacts/appendix_b/empc_partition.json | $(STAMP)
 	$(PY) bench/bench_pointloc.py
+
+# issue 12: C NMPC vs Python + IPOPT on the states of the committed simulations (callgrind Ir/step)
+NMPC_BENCH_RUNS := appendix_b/k1_point_inside appendix_b/k1_circle appendix_b_long/k2_point \
+                   appendix_b_long/k2_circle_inside
+bench-nmpc: $(foreach s,$(NMPC_BENCH_RUNS),artifacts/$(word 1,$(subst /, ,$(s)))/sim/$(word 2,$(subst /, ,$(s)))/metrics.json) | $(STAMP)
+	$(PY) bench/bench_nmpc.py --runs $(NMPC_BENCH_RUNS) --json bench/bench_nmpc.json
 
 clean:
 	rm -rf build
