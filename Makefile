@@ -67,11 +67,14 @@ artifacts/%/scenarios.json: design/robots/%.yaml $(ORBIT_SRC) design/scenarios.p
 # name | case | simulate options. Starts the thesis uses but our feasible sets exclude
 # exit 3 by design (reported in their metrics.json); those rules accept status 3.
 SIM_SRC := $(COMMON) design/simulate.py design/nmpc.py design/plant.py design/sim_plots.py \
-           design/kappa_fb.py design/allocator.py design/terminal.py design/orbit_model.py
+           design/kappa_fb.py design/allocator.py design/terminal.py design/orbit_model.py \
+           design/nmpc_c.py $(wildcard templates/runtime/fsmpc_nmpc*)
 SIMS := appendix_b/kfb_point appendix_b/k1_point appendix_b/k1_point_inside appendix_b/k1_point_5m \
         appendix_b/k1_circle appendix_b/k2_point appendix_b/k2_point_inside \
         appendix_b_long/k2_point appendix_b_long/k2_circle appendix_b_long/k2_circle_inside \
-        appendix_b_literal/k2_point appendix_b_literal/k2_circle
+        appendix_b_literal/k2_point appendix_b_literal/k2_circle \
+        appendix_b/k1_point_inside_c appendix_b/k1_circle_c appendix_b_long/k2_point_c \
+        appendix_b_long/k2_circle_inside_c
 SIM_OPTS_appendix_b/kfb_point := --controller kfb --task point --seconds 80
 SIM_OPTS_appendix_b/k1_point := --controller k1 --task point
 SIM_OPTS_appendix_b/k1_point_inside := --controller k1 --task point --start 0.4,0.16,0.08,-0.08,0.5,0
@@ -84,6 +87,11 @@ SIM_OPTS_appendix_b_long/k2_circle := --controller k2 --task circle
 SIM_OPTS_appendix_b_long/k2_circle_inside := --controller k2 --task circle --start 3.5,3.5,0.2,0.3,0.5,0
 SIM_OPTS_appendix_b_literal/k2_point := --controller k2 --task point
 SIM_OPTS_appendix_b_literal/k2_circle := --controller k2 --task circle
+# issue 12: the same runs with the NMPC in the compiled C runtime
+SIM_OPTS_appendix_b/k1_point_inside_c := $(SIM_OPTS_appendix_b/k1_point_inside) --runtime c
+SIM_OPTS_appendix_b/k1_circle_c := $(SIM_OPTS_appendix_b/k1_circle) --runtime c
+SIM_OPTS_appendix_b_long/k2_point_c := $(SIM_OPTS_appendix_b_long/k2_point) --runtime c
+SIM_OPTS_appendix_b_long/k2_circle_inside_c := $(SIM_OPTS_appendix_b_long/k2_circle_inside) --runtime c
 
 define SIM_RULE
 artifacts/$(1)/sim/$(2)/metrics.json: artifacts/$(1)/manifest.json $(SIM_SRC)
@@ -93,7 +101,7 @@ endef
 $(foreach s,$(SIMS),$(eval $(call SIM_RULE,$(word 1,$(subst /, ,$(s))),$(word 2,$(subst /, ,$(s))))))
 
 artifacts/REPORT.md: $(foreach s,$(SIMS),artifacts/$(word 1,$(subst /, ,$(s)))/sim/$(word 2,$(subst /, ,$(s)))/metrics.json) $(ROBOTS:%=artifacts/%/scenarios.json) \
-                     $(CASES:%=artifacts/%/manifest.json) design/report.py
+                     $(CASES:%=artifacts/%/manifest.json) design/report.py design/report_nmpc.py
 	$(PY) pipeline.py report
 
 artifacts: $(CASES:%=case-%) $(ROBOTS:%=artifacts/%/scenarios.json) artifacts/REPORT.md

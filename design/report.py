@@ -333,12 +333,13 @@ def _sec_solve(cases, lines):
             continue
         st = m["solve_time"]
         th = THESIS_SEC_6_1["k1_solve" if m["controller"] == "k1" else "k2_solve"]
-        rows.append([f"`{name}` {NAMES[m['controller']]}", f"{th} s (mean)", _fmt(st.get("mean")),
+        rt = "C runtime" if m.get("runtime") == "c" else "Python + IPOPT"
+        rows.append([f"`{name}` {NAMES[m['controller']]} ({rt}, `{run}`)", f"{th} s (mean)", _fmt(st.get("mean")),
                      _fmt(st["median"]), _fmt(st["p95"]), _fmt(st["max"]),
                      _fmt([m["iterations"]["median"], m["iterations"]["max"]])])
     over = [r[0] for r in rows if float(r[5]) > 0.1]
     if rows:
-        lines += _table(["run", "thesis", "ours: mean (s)", "median", "p95", "max", "IPOPT iterations median, max"], rows)
+        lines += _table(["run", "thesis", "ours: mean (s)", "median", "p95", "max", "iterations median, max"], rows)
     else:
         lines += ["*No NMPC point-stabilisation run in the artifacts yet.*"]
     lines += ["", "Machine-dependent: the thesis measured on an AMD Ryzen 7 5700U laptop (casadi); ours are wall-clock "
@@ -346,8 +347,12 @@ def _sec_solve(cases, lines):
               "from the shifted previous solution (design/nmpc.py; the first step is a cold start). Means and "
               "medians are below the sampling time δ = 0.1 s"
               + (f"; the slowest single step exceeds it in {', '.join(over)}" if over else ", and so is every step")
-              + ". The simulation applies each input at its sampling instant (computation delay is not modelled).",
+              + ". The simulation applies each input at its sampling instant (computation delay is not modelled). "
+              "*C runtime* rows solve the same NMPC with the compiled C interior-point solver "
+              "(templates/runtime/fsmpc_nmpc*.c, through ctypes; READINGS N1-N7); see the section below.",
               ""]
+    from .report_nmpc import section_c_runtime      # issue 12
+    section_c_runtime(_sims(cases), lines, _table, _fmt, NAMES)
 
 
 def _sec_ch6(cases, lines):
@@ -388,7 +393,8 @@ def _sec_ch6(cases, lines):
             cmp += "; thesis_literal terminal set: uncertified (READINGS K2.9)"
         elif cert is False:
             cmp += f"; the {NAMES[m['controller']]} certificate of this case fails (see its summary.json)"
-        rows.append([f"`{name}`", NAMES.get(m["controller"], m["controller"]), m["task"], _fmt(m["start"]), thesis,
+        ctrl = NAMES.get(m["controller"], m["controller"]) + (" (C)" if m.get("runtime") == "c" else "")
+        rows.append([f"`{name}`", ctrl, m["task"], _fmt(m["start"]), thesis,
                      "never" if ttc is None else f"{ttc:g} s of {m['seconds']:g} s",
                      _fmt(m["final_error"]), _fmt(m["final_distance_to_reference"]),
                      f"{m['constraint_violations']} / {m['fallback_steps']}", cmp,
