@@ -5,7 +5,8 @@ Python + casadi + IPOPT (design/nmpc.py), on the same states, in one run (issue 
 States: the closed-loop states of a committed Python simulation (artifacts/<case>/sim/<run>/log.csv),
 replayed in order through both controllers, each warm-started from its own previous plan (the
 first state solves cold). Wall-clock per call (perf_counter around the Python call; ctypes
-overhead included for C): median, worst, ratio; the worst C step against delta = 0.1 s.
+overhead included for C), the smallest of --repeats calls from the same warm start: median,
+worst, ratio; the worst C step against delta = 0.1 s.
 Instructions per step (valgrind callgrind, fsmpc_nmpc_step only, a C driver compiled with -O2 on
 the case's generated data, repeatable to the instruction) and the work-array size in bytes.
 
@@ -15,6 +16,7 @@ The machine may be loaded by other jobs: wall-clock numbers are indicative, the 
 measured in one run, the instruction counts are exact.
 """
 import argparse
+import copy
 import csv
 import json
 import re
@@ -78,16 +80,38 @@ def replay_states(case, run):
     return E, A
 
 
-def time_controller(nmpc, E, A):
+def _state(nmpc):
+    """Everything a step changes (to repeat a step from the same warm start)."""
+    if isinstance(nmpc, CNMPC):
+        return (nmpc.rt.work.copy(), nmpc.rt.mem.has_plan, nmpc.rt.mem.plan_age, nmpc.fallback_steps)
+    return copy.deepcopy((nmpc.prev, nmpc.prev_raw, nmpc.plan_age, nmpc.fallback_steps))
+
+
+def _restore(nmpc, st):
+    if isinstance(nmpc, CNMPC):
+        nmpc.rt.work[:] = st[0]
+        nmpc.rt.mem.has_plan, nmpc.rt.mem.plan_age, nmpc.fallback_steps = st[1:]
+    else:
+        nmpc.prev, nmpc.prev_raw, nmpc.plan_age, nmpc.fallback_steps = copy.deepcopy(st)
+
+
+def time_controller(nmpc, E, A, repeats):
+    """Per step: the smallest wall-clock time of ``repeats`` calls from the same warm start (the
+    smallest is the least disturbed by other jobs on the machine)."""
     times, its = [], []
     for k, (e, a) in enumerate(zip(E, A)):
-        t0 = time.perf_counter()
-        if k == 0:
-            sol = nmpc.start(e, a)
-            it = sol.iterations
-        else:
-            _, _, _, it, _ = nmpc.step(e, a)
-        times.append(time.perf_counter() - t0)
+        best = np.inf
+        for r in range(repeats):
+            st = _state(nmpc) if r + 1 < repeats else None
+            t0 = time.perf_counter()
+            if k == 0:
+                it = nmpc.start(e, a).iterations
+            else:
+                it = nmpc.step(e, a)[3]
+            best = min(best, time.perf_counter() - t0)
+            if st is not None:
+                _restore(nmpc, st)
+        times.append(best)
         its.append(it)
     return np.array(times), np.array(its)
 
@@ -115,16 +139,22 @@ def callgrind(case, kind, E, A, tmp):
     (cdir / "driver.c").write_text(DRIVER % {"p": f"fsmpc_{case.name}", "key": key})
     srcs = ["driver.c", f"fsmpc_{case.name}_nmpc.c"] + sorted(p.name for p in cdir.glob("fsmpc_nmpc*.c"))
     subprocess.run(["cc", *STRICT, "-O2", "-o", "driver", *srcs, "-lm"], cwd=cdir, check=True)
-    out = cdir / "callgrind.out"
-    r = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
-                        "--toggle-collect=fsmpc_nmpc_step", "./driver"], cwd=cdir, capture_output=True,
-                       text=True, check=True)
+    r = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=cg.out.%p",
+                        "--toggle-collect=fsmpc_nmpc_step", "--dump-after=fsmpc_nmpc_step", "./driver"],
+                       cwd=cdir, capture_output=True, text=True, check=True)
     bad = int(r.stdout.strip())
-    m = re.search(r"^summary:\s+(\d+)", out.read_text(), re.M)
-    return {"instructions_per_step": int(m.group(1)) / len(E), "steps": len(E), "steps_not_solved": bad}
+    per = []                                   # one dump per call of fsmpc_nmpc_step
+    for f in cdir.glob("cg.out.*"):
+        m = re.search(r"^(?:summary|totals):\s+(\d+)", f.read_text(), re.M)
+        if m and int(m.group(1)) > 0:
+            per.append(int(m.group(1)))
+    per = np.array(sorted(per))
+    return {"instructions_per_step_median": float(np.median(per)), "instructions_per_step_max": int(per.max()),
+            "instructions_per_step_mean": float(per.mean()), "steps": len(E), "dumps": len(per),
+            "steps_not_solved": bad}
 
 
-def bench_run(spec, tmp):
+def bench_run(spec, tmp, repeats):
     case_name, run = spec.split("/")
     case = load_case(ROOT / "design" / "cases" / f"{case_name}.yaml")
     kind = run.split("_")[0]
@@ -133,10 +163,10 @@ def bench_run(spec, tmp):
     E, A = replay_states(case, run)
     py = build_controller(kind, case, vf, folder)[0].nmpc
     c = CNMPC(py.d)
-    tp, ip = time_controller(py, E, A)
-    tc, ic = time_controller(c, E, A)
+    tp, ip = time_controller(py, E, A, repeats)
+    tc, ic = time_controller(c, E, A, repeats)
     delta = case.tuning.delta
-    res = {"run": spec, "steps": len(E), "horizon": py.d.horizon,
+    res = {"run": spec, "steps": len(E), "horizon": py.d.horizon, "repeats": repeats,
            "python_ipopt": {"median_s": float(np.median(tp)), "worst_s": float(tp.max()),
                             "iterations_median": float(np.median(ip)), "iterations_max": int(ip.max())},
            "c": {"median_s": float(np.median(tc)), "worst_s": float(tc.max()),
@@ -154,18 +184,20 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", nargs="+", default=list(RUNS), help="case/run of artifacts/<case>/sim/<run>")
     ap.add_argument("--json", help="write the results to this file")
+    ap.add_argument("--repeats", type=int, default=3, help="calls per step from the same warm start (min taken)")
     args = ap.parse_args(argv)
     out = []
     with tempfile.TemporaryDirectory() as tmp:
         for spec in args.runs:
-            r = bench_run(spec, tmp)
+            r = bench_run(spec, tmp, args.repeats)
             out.append(r)
             cg = r["c"]["callgrind"]
             print(f"{spec}: {r['steps']} states; median C {r['c']['median_s'] * 1e3:.3f} ms vs Python+IPOPT "
                   f"{r['python_ipopt']['median_s'] * 1e3:.3f} ms ({r['speedup_median']:.1f}x); worst C "
                   f"{r['c']['worst_s'] * 1e3:.3f} ms vs {r['python_ipopt']['worst_s'] * 1e3:.3f} ms "
                   f"(delta / worst C = {r['c_worst_margin_to_delta']:.0f}x); work {r['c']['work_bytes']} B; "
-                  + (f"callgrind {cg['instructions_per_step']:.0f} Ir/step" if cg else "no valgrind"))
+                  + (f"callgrind Ir/step median {cg['instructions_per_step_median']:.0f}, max "
+                     f"{cg['instructions_per_step_max']}" if cg else "no valgrind"))
     text = json.dumps({"machine_dependent": "wall-clock times (loaded machine); callgrind counts are exact",
                        "results": out}, indent=1)
     if args.json:
