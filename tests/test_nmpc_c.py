@@ -190,3 +190,72 @@ def test_fallback_chain():
             ref, _, _ = kappa_fb(e, py.d.gains, py.d.omega0, py.d.radius, py.d.M, py.U, chi_ddot=(0, 0))
             np.testing.assert_allclose(F, ref, atol=1e-12)
             assert np.all(py.U.A @ F <= py.U.b + 1e-12)
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    """The NMPC C of appendix_b (kappa1 ellipsoid, kappa2 polytope) and appendix_b_long (384 rows),
+    rendered by the codegen stage's environment, double and float."""
+    import json
+    from design.codegen import environment
+    from design.nmpc_c import types_header
+    from design.nmpc_codegen import nmpc_files
+    out = {}
+    for name in ("appendix_b", "appendix_b_long"):
+        case = load_case(ROOT / "design" / "cases" / f"{name}.yaml")
+        a = ROOT / "artifacts" / name
+        up = {k: json.loads((a / f).read_text()) for k, f in
+              (("orbit", "virtual_fault.json"), ("kappa1", "kappa1.json"), ("kappa2", "kappa2.json"))}
+        for prec in ("double", "float"):
+            files, _ = nmpc_files(case, up, prec, environment())
+            d = tmp_path_factory.mktemp(f"{name}_{prec}")
+            for rel, text in files.items():
+                (d / Path(rel).name).write_text(text)
+            (d / "fsmpc_types.h").write_text(types_header().read_text())
+            out[name, prec] = (d, files)
+    return out
+
+
+def _build(d, name, prec, extra=()):
+    import subprocess
+    from design.nmpc_c import STRICT
+    srcs = ["nmpc_example.c", f"fsmpc_{name}_nmpc.c"] + sorted(p.name for p in d.glob("fsmpc_nmpc*.c"))
+    exe = d / ("ex" + "".join(x.strip("-=,") for x in extra))
+    subprocess.run(["cc", *STRICT, "-O1", "-g", f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", *extra,
+                    "-o", str(exe), *srcs, "-lm"], cwd=d, check=True)
+    return exe
+
+
+@pytest.mark.parametrize("name", ["appendix_b", "appendix_b_long"])
+@pytest.mark.parametrize("prec", ["double", "float"])
+def test_generated_c_builds_and_closes_the_loop(generated, name, prec):
+    """Strict flags in both precisions; the generated .c is data only (no loop); the example closed
+    loop converges with no fallback and F in U (float: READINGS N8 for its accuracy)."""
+    import re
+    import subprocess
+    d, files = generated[name, prec]
+    code = re.sub(r"/\*.*?\*/", "", files[f"c/fsmpc_{name}_nmpc.c"], flags=re.S)
+    assert not re.search(r"\b(for|while|do)\b", code)
+    exe = _build(d, name, prec)
+    r = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    fast = subprocess.run(["cc", "-std=c99", "-ffast-math", "-c", "-o", "/dev/null", "fsmpc_nmpc.c"], cwd=d,
+                          capture_output=True, text=True)
+    assert fast.returncode != 0 and "ffast-math" in fast.stderr
+
+
+def test_example_under_sanitizers_and_valgrind(generated):
+    import shutil
+    import subprocess
+    d, _ = generated["appendix_b_long", "double"]
+    exe = _build(d, "appendix_b_long", "double", ("-fsanitize=address,undefined", "-fno-sanitize-recover=all"))
+    r = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, r.stderr
+    if shutil.which("valgrind") is None:
+        pytest.skip("valgrind not installed")
+    d, _ = generated["appendix_b", "double"]
+    exe = _build(d, "appendix_b", "double")
+    r = subprocess.run(["valgrind", "--error-exitcode=9", "--leak-check=full", "-q", str(exe), "30"],
+                       capture_output=True, text=True)
+    assert r.returncode != 9 and "ERROR SUMMARY" not in r.stderr, r.stderr
