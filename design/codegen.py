@@ -357,7 +357,6 @@ def codegen_stage(case, upstream):
     from .nmpc_codegen import nmpc_files          # issue 12: data of the online NMPC (5.12)
     nmpc, nmpc_symbols = nmpc_files(case, upstream, precision, environment())
     files.update(nmpc)
-    ctx["symbols"] = ctx["symbols"] + nmpc_symbols
     meta = {
         "stage": "codegen",
         "case": name,
@@ -366,8 +365,8 @@ def codegen_stage(case, upstream):
         "sha256": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
         "symbols": ctx["symbols"],
         "parts": {"allocator": ctx["allocator"] is not None, "empc": ctx["empc"] is not None,
-                  "kappa1": ctx["kappa1"] is not None, "kappa2": ctx["kappa2"] is not None,
-                  "nmpc": [s[len(f"fsmpc_{name}_"):-len("_nmpc")] for s in nmpc_symbols]},
+                  "kappa1": ctx["kappa1"] is not None, "kappa2": ctx["kappa2"] is not None},
+        "nmpc": {"data": nmpc_symbols, "runtime": "fsmpc_nmpc.h (READINGS N1-N8)"},
         "tolerances": {"empc_membership": ctx["empc"]["tol"] if ctx["empc"] else None,
                        "allocator_feasibility": ctx["alloc_tol"]},
         "point_location": None if ctx["empc"] is None else {
