@@ -514,8 +514,7 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
         "controller_steps": K,
         "iterations": None if controller == "kfb" else
         {"median": float(np.median(its)), "max": int(np.max(its))},
-        "solve_time": dict(_stats(times), machine_dependent=True, unit="s"),
-        "solve_times": {"values": [float(v) for v in times], "machine_dependent": True, "unit": "s"},
+        "solve_time": dict(_stats(times), machine_dependent=True, unit="s", per_step=[float(v) for v in times]),
         "impulse_working_thrusters": impulse,
         "definitions": {
             "time_to_converge": f"first sample time after which ||(e1..e4)|| < {CONVERGED} at every "
@@ -523,8 +522,8 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
             "distance_to_reference": "|robot position (x1, y1) - chi(t)| (approaches r on the orbit)",
             "constraint_violations": f"controller steps whose demand left U by more than {U_TOL} N or "
                                      "could not be allocated within the thruster bounds",
-            "solve_time": "wall-clock seconds per controller evaluation; machine-dependent",
-            "solve_times": "the same for every controller step, in order",
+            "solve_time": "wall-clock seconds per controller evaluation (statistics, and per_step in order); "
+                          "machine-dependent",
             "runtime": "python: casadi + IPOPT (design/nmpc.py); c: the compiled C runtime "
                        "(templates/runtime/fsmpc_nmpc*.c via ctypes; solve_time includes the ctypes call)",
             "impulse_working_thrusters": "sum over working thrusters of F_ij * delta (N s)",

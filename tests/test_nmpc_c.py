@@ -259,3 +259,23 @@ def test_example_under_sanitizers_and_valgrind(generated):
     r = subprocess.run(["valgrind", "--error-exitcode=9", "--leak-check=full", "-q", str(exe), "30"],
                        capture_output=True, text=True)
     assert r.returncode != 9 and "ERROR SUMMARY" not in r.stderr, r.stderr
+
+
+def test_simulate_runtime_c(tmp_path):
+    """`simulate --runtime c` runs the same closed loop: same metrics keys, runtime "c", one solve
+    time per step, and the Python run's trajectory to 1e-6 (3 s of kappa1 from Sec. 6.2's inside
+    start); --state-box is refused for the C runtime."""
+    from design.errors import InputError
+    from design.simulate import simulate
+    case = load_case(ROOT / "design" / "cases" / "appendix_b.yaml")
+    start = (0.4, 0.16, 0.08, -0.08, 0.5, 0.0)
+    runs = {rt: simulate(case, ROOT / "artifacts", "k1", "point", start, 3.0, 0, tmp_path / rt, progress=False,
+                         runtime=rt) for rt in ("python", "c")}
+    p, c = runs["python"], runs["c"]
+    assert c["runtime"] == "c" and p["runtime"] == "python" and set(c) == set(p)
+    assert len(c["solve_time"]["per_step"]) == c["controller_steps"] == 30
+    assert c["constraint_violations"] == 0 and c["fallback_steps"] == 0
+    assert abs(c["final_error"] - p["final_error"]) <= 1e-6
+    with pytest.raises(InputError, match="state constraint"):
+        simulate(case, ROOT / "artifacts", "k1", "point", start, 1.0, 0, tmp_path / "box", progress=False,
+                 state_box=[1, 1, 1, 1, 1], runtime="c")

@@ -328,6 +328,9 @@ static void build_newton(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, f
         const fsmpc_real t = w[l->TT + i], lam = w[l->LT + i], *J = w + l->JT + 7 * i;
         const fsmpc_real sig = lam / t, coef = sig * (w[l->GTV + i] + t) + mu / t;
         for (a = 0; a < 7; ++a) {
+            if (J[a] == 0) {                            /* polytope rows touch e1..e4 only */
+                continue;
+            }
             w[l->GT + (size_t)a] += J[a] * coef;
             for (b = 0; b < 7; ++b) {
                 w[l->HT + 7 * (size_t)a + (size_t)b] += sig * J[a] * J[b];
