@@ -12,7 +12,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 CASES := $(sort $(basename $(notdir $(wildcard design/cases/*.yaml))))
 ROBOTS := $(sort $(basename $(notdir $(wildcard design/robots/*.yaml))))
-SRC := pipeline.py $(wildcard design/*.py)
+SRC := pipeline.py $(wildcard design/*.py design/*/*.py)
 TEMPLATES := $(wildcard templates/*)
 
 .PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-pointloc clean $(CASES:%=case-%)
@@ -27,14 +27,14 @@ $(STAMP): requirements.txt
 # --- per-case stage files; each stage reads the previous stage's JSON ---------------
 # Per-stage sources: a changed template regenerates only the C code, a changed case
 # file only that case (its robot file dependency comes from `pipeline.py deps`).
-COMMON := pipeline.py design/__init__.py design/artifacts.py design/case.py design/robot.py \
-          design/validate.py design/errors.py
-ORBIT_SRC := $(COMMON) design/orbit_stage.py design/virtual_fault.py design/input_sets.py \
-             design/symmetry.py design/kappa_fb.py design/allocator.py design/orbit_model.py
-K1_SRC := $(COMMON) design/orbit_stage.py design/kappa1.py design/certificate.py design/terminal.py design/orbit_model.py
-K2_SRC := $(COMMON) design/orbit_stage.py $(wildcard design/kappa2*.py design/mpqp*.py) design/cylinder.py \
-          design/polyhedra.py design/output_admissible.py design/certificate.py design/terminal.py
-CG_SRC := $(COMMON) $(wildcard design/codegen*.py) $(TEMPLATES)
+COMMON := pipeline.py design/__init__.py design/artifacts.py design/case.py design/scenarios/__init__.py \
+          design/scenarios/robot.py design/validate.py design/errors.py
+ORBIT_SRC := $(COMMON) $(wildcard design/orbit/*.py) design/scenarios/symmetry.py
+K1_SRC := $(COMMON) design/orbit/__init__.py design/orbit/stage.py design/orbit/orbit_model.py \
+          $(wildcard design/kappa1/*.py design/terminal/*.py)
+K2_SRC := $(COMMON) design/orbit/__init__.py design/orbit/stage.py $(wildcard design/kappa2/*.py design/mpqp/*.py) \
+          $(wildcard design/geometry/*.py design/terminal/*.py)
+CG_SRC := $(COMMON) $(wildcard design/codegen/*.py) $(TEMPLATES)
 RUN = $(PY) pipeline.py run design/cases/$*.yaml --stage
 
 build/deps/%.mk: design/cases/%.yaml | $(STAMP)
@@ -48,7 +48,7 @@ artifacts/%/kappa1.json: artifacts/%/virtual_fault.json $(K1_SRC)
 	$(RUN) kappa1
 artifacts/%/kappa2.json artifacts/%/empc_partition.json &: artifacts/%/virtual_fault.json $(K2_SRC)
 	$(RUN) kappa2
-artifacts/%/terminal_sets.png: artifacts/%/kappa1.json artifacts/%/kappa2.json design/plots.py
+artifacts/%/terminal_sets.png: artifacts/%/kappa1.json artifacts/%/kappa2.json design/report/__init__.py design/report/terminal_sets.py
 	$(RUN) plots
 artifacts/%/c/codegen.json: artifacts/%/virtual_fault.json artifacts/%/kappa1.json \
                             artifacts/%/kappa2.json $(CG_SRC)
@@ -59,14 +59,14 @@ artifacts/%/manifest.json: artifacts/%/virtual_fault.json artifacts/%/kappa1.jso
 
 $(CASES:%=case-%): case-%: artifacts/%/manifest.json
 
-artifacts/%/scenarios.json: design/robots/%.yaml $(ORBIT_SRC) design/scenarios.py | $(STAMP)
+artifacts/%/scenarios.json: design/robots/%.yaml $(ORBIT_SRC) design/scenarios/table.py | $(STAMP)
 	$(PY) pipeline.py scenarios --robot $< > /dev/null
 
 # --- closed-loop simulations (Ch. 6) and the reproduction report ---------------------
 # name | case | simulate options. Starts the thesis uses but our feasible sets exclude
 # exit 3 by design (reported in their metrics.json); those rules accept status 3.
-SIM_SRC := $(COMMON) design/simulate.py design/nmpc.py design/plant.py design/sim_plots.py \
-           design/kappa_fb.py design/allocator.py design/terminal.py design/orbit_model.py
+SIM_SRC := $(COMMON) $(wildcard design/sim/*.py) design/orbit/__init__.py design/orbit/kappa_fb.py \
+           design/orbit/allocator.py design/orbit/orbit_model.py $(wildcard design/terminal/*.py)
 SIMS := appendix_b/kfb_point appendix_b/k1_point appendix_b/k1_point_inside appendix_b/k1_point_5m \
         appendix_b/k1_circle appendix_b/k2_point appendix_b/k2_point_inside \
         appendix_b_long/k2_point appendix_b_long/k2_circle appendix_b_long/k2_circle_inside \
@@ -92,7 +92,7 @@ endef
 $(foreach s,$(SIMS),$(eval $(call SIM_RULE,$(word 1,$(subst /, ,$(s))),$(word 2,$(subst /, ,$(s))))))
 
 artifacts/REPORT.md: $(foreach s,$(SIMS),artifacts/$(word 1,$(subst /, ,$(s)))/sim/$(word 2,$(subst /, ,$(s)))/metrics.json) $(ROBOTS:%=artifacts/%/scenarios.json) \
-                     $(CASES:%=artifacts/%/manifest.json) design/report.py
+                     $(CASES:%=artifacts/%/manifest.json) design/report/reproduction.py
 	$(PY) pipeline.py report
 
 artifacts: $(CASES:%=case-%) $(ROBOTS:%=artifacts/%/scenarios.json) artifacts/REPORT.md

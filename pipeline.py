@@ -25,11 +25,11 @@ DEFAULT_OUT = ROOT / "artifacts"
 
 def _stages():
     """Stage registry: name -> (function(case, upstream) -> {file: json}, upstream names)."""
-    from design.codegen import codegen_stage
-    from design.kappa1 import kappa1_stage
-    from design.kappa2 import kappa2_stage
-    from design.orbit_stage import orbit_stage
-    from design.plots import plots_stage
+    from design.codegen.stage import codegen_stage
+    from design.kappa1.stage import kappa1_stage
+    from design.kappa2.stage import kappa2_stage
+    from design.orbit.stage import orbit_stage
+    from design.report.terminal_sets import plots_stage
     stages = {
         "orbit": (lambda case, up: {"virtual_fault.json": orbit_stage(case)}, ()),
         "kappa1": (kappa1_stage, ("orbit",)),
@@ -52,8 +52,8 @@ OPTIONAL_UPSTREAM = {"plots": ("kappa2",), "codegen": ("kappa1", "kappa2", "empc
 
 def cmd_scenarios(args):
     from design.artifacts import dumps, write_json
-    from design.robot import load_robot
-    from design.scenarios import format_table, scenario_table
+    from design.scenarios.robot import load_robot
+    from design.scenarios.table import format_table, scenario_table
     robot = load_robot(args.robot)
     table = scenario_table(robot)
     if args.fault:
@@ -73,8 +73,8 @@ def cmd_scenarios(args):
 
 def _classify_given(robot, items, source):
     from design.errors import InputError
-    from design.input_sets import fault_case
-    from design.symmetry import canonical_scenario, congruence_classes
+    from design.orbit.input_sets import fault_case
+    from design.scenarios.symmetry import canonical_scenario, congruence_classes
     faults = {}
     for item in items:
         name, _, value = item.partition("=")
@@ -165,9 +165,9 @@ def cmd_verify(args):
     from design.artifacts import read_json
     from design.case import load_case
     import numpy as np
-    from design.mpqp import CriticalRegion, MPQPProblem, Partition
-    from design.mpqp_kkt import condense
-    from design.mpqp_verify import verify_partition
+    from design.mpqp.explorer import CriticalRegion, MPQPProblem, Partition
+    from design.mpqp.kkt import condense
+    from design.mpqp.verification import verify_partition
     case = load_case(args.case)
     path = Path(args.out) / case.name / STAGE_FILES["empc"]
     if not path.exists():
@@ -201,8 +201,8 @@ def cmd_check(args):
     import tempfile
     from design.check import diff_folders, REL_TOL, ABS_TOL
     from design.case import load_case
-    from design.robot import load_robot
-    from design.scenarios import scenario_table
+    from design.scenarios.robot import load_robot
+    from design.scenarios.table import scenario_table
     from design.artifacts import write_json
     art = Path(args.artifacts)
     drift = []
@@ -281,7 +281,8 @@ def build_parser():
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(func=cmd_verify)
 
-    from design import report, simulate
+    from design.report import reproduction as report
+    from design.sim import simulate
     simulate.register(sub)
     report.register(sub)
 

@@ -94,7 +94,7 @@ def score(u0, reference):
 
 def raw_qp(problem):
     """Condensed QP with every row of (2.18) whose G_i != 0 (no deduplication): PPOPT's input."""
-    from design.mpqp_kkt import condense, raw_constraints
+    from design.mpqp.kkt import condense, raw_constraints
     qp = condense(problem)
     G, w, E = raw_constraints(problem)
     keep = np.linalg.norm(G, axis=1) > 1e-12
@@ -103,9 +103,9 @@ def raw_qp(problem):
 
 
 def bench_horizon(N, args):
-    from design.mpqp import locate, solve_mpqp
-    from design.mpqp_problems import one_axis_problem
-    from design.mpqp_verify import ReferenceQP
+    from design.mpqp.explorer import locate, solve_mpqp
+    from design.mpqp.problems import one_axis_problem
+    from design.mpqp.verification import ReferenceQP
 
     problem = one_axis_problem(N, u_max=args.umax)
     rng = np.random.default_rng(N)

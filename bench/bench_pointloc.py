@@ -36,8 +36,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from design.codegen import render  # noqa: E402
-from design.codegen_bst import region_vertices  # noqa: E402
+from design.codegen.stage import render  # noqa: E402
+from design.codegen.bst import region_vertices  # noqa: E402
 
 NAME = "bench"
 DRIVER = r"""
@@ -64,7 +64,7 @@ int main(int argc, char **argv)
 
 def double_integrator_partition(horizon, umax):
     from scipy.linalg import solve_discrete_are
-    from design.mpqp import MPQPProblem, solve_mpqp
+    from design.mpqp.explorer import MPQPProblem, solve_mpqp
     d = 0.1
     A = np.array([[1, d], [0, 1.0]])
     B = np.array([[0], [d]])
@@ -90,7 +90,7 @@ def load_partition(args):
         return part, (f"double-integrator eMPC by design/mpqp.py (horizon {args.horizon}, |u| <= {args.umax}, "
                       f"{time.time() - t:.0f} s)")
     except ImportError:
-        from design.codegen_synth import voronoi_partition
+        from design.codegen.synth import voronoi_partition
         return voronoi_partition(2, 1000, seed=args.seed), "Voronoi partition, 1000 cells"
 
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from design.robot import load_robot  # noqa: E402
-from design.scenarios import scenario_table  # noqa: E402
+from design.scenarios.robot import load_robot  # noqa: E402
+from design.scenarios.table import scenario_table  # noqa: E402
 
 robot = load_robot(ROOT / "design/robots/astrobee_planar.yaml")
 table_times, cmd_times = [], []

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import TOOL_VERSION
+from design import TOOL_VERSION
 
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)

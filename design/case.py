@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .robot import load_robot
-from .validate import Reader, load_yaml
+from design.errors import InputError
+from design.scenarios.robot import load_robot
+from design.validate import Reader, load_yaml
 
 DEFAULT_TUNING = {
     "delta": 0.1,

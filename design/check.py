@@ -14,7 +14,7 @@ import json
 import re
 from pathlib import Path
 
-from .artifacts import SIM_DIR
+from design.artifacts import SIM_DIR
 
 REL_TOL = 1e-6
 ABS_TOL = 1e-8

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .errors import InputError
+from design.errors import InputError
 
 
 def load_yaml(path):

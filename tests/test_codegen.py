@@ -35,15 +35,16 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from design import allocator as alloc_mod  # noqa: E402
-from design import kappa_fb as kfb_mod  # noqa: E402
-from design import orbit_model, terminal  # noqa: E402
+from design.orbit import allocator as alloc_mod  # noqa: E402
+from design.orbit import kappa_fb as kfb_mod  # noqa: E402
+from design.orbit import orbit_model  # noqa: E402
+from design.terminal import ingredients as terminal  # noqa: E402
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
-from design.codegen import DesignError, clear_cache, codegen_stage, environment, render  # noqa: E402
-from design.codegen_bst import build_tree, linear_locate, region_vertices, tree_locate  # noqa: E402
-from design.codegen_synth import kappa1_fixture, kappa2_fixture, voronoi_partition  # noqa: E402
-from design.orbit_stage import orbit_stage  # noqa: E402
+from design.codegen.stage import DesignError, clear_cache, codegen_stage, environment, render  # noqa: E402
+from design.codegen.bst import build_tree, linear_locate, region_vertices, tree_locate  # noqa: E402
+from design.codegen.synth import kappa1_fixture, kappa2_fixture, voronoi_partition  # noqa: E402
+from design.orbit.stage import orbit_stage  # noqa: E402
 
 N = 10_000
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]

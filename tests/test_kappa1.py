@@ -10,14 +10,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from design import kappa1 as k1  # noqa: E402
-from design import terminal  # noqa: E402
+from design.kappa1 import stage as k1  # noqa: E402
+from design.terminal import ingredients as terminal  # noqa: E402
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
-from design.certificate import margin_report, Margin, require_nonnegative, sample_ellipsoid  # noqa: E402
+from design.terminal.certificate import margin_report, Margin, require_nonnegative, sample_ellipsoid  # noqa: E402
 from design.errors import DesignError  # noqa: E402
-from design.orbit_stage import orbit_stage  # noqa: E402
-from design.plots import plot_terminal_sets, set_slice  # noqa: E402
+from design.orbit.stage import orbit_stage  # noqa: E402
+from design.report.terminal_sets import plot_terminal_sets, set_slice  # noqa: E402
 
 CASE = ROOT / "design" / "cases" / "appendix_b.yaml"
 
@@ -237,7 +237,7 @@ def test_terminal_control_numpy_casadi_and_linearising(appb):
     K, M = np.array(d["K"]), up["M"]
     e_sym = ca.SX.sym("e", 6)
     fun = ca.Function("k", [e_sym], [k1.terminal_control(e_sym, K, up["omega0"], up["radius"], M)])
-    from design.orbit_model import euler_step
+    from design.orbit.orbit_model import euler_step
     rng = np.random.default_rng(5)
     for _ in range(20):
         e = np.append(rng.normal(size=5) * 0.05, rng.uniform(0, 2 * np.pi))

@@ -10,13 +10,13 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from design import cylinder as cyl  # noqa: E402
-from design.kappa2 import design_kappa2, upstream_inputs  # noqa: E402
-from design.kappa2_certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
-from design.kappa2_cost import (RegionSet, bound_quadratics, decrease_quadratics,  # noqa: E402
+from design.kappa2 import cylinder as cyl  # noqa: E402
+from design.kappa2.stage import design_kappa2, upstream_inputs  # noqa: E402
+from design.kappa2.certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
+from design.kappa2.cost import (RegionSet, bound_quadratics, decrease_quadratics,  # noqa: E402
                                 min_over_regions_2d, min_quadratic_on_polytope, q_tilde)
-from design.kappa2_long import controllable_sets_2d, polygon_hrep  # noqa: E402
-from design.orbit_model import f_e5  # noqa: E402
+from design.kappa2.horizon_study import controllable_sets_2d, polygon_hrep  # noqa: E402
+from design.orbit.orbit_model import f_e5  # noqa: E402
 
 VF = ROOT / "artifacts" / "appendix_b" / "virtual_fault.json"
 N_SMALL = 5
@@ -138,7 +138,7 @@ def test_exact_min_of_quadratic_on_polygons():
 
 def test_face_table_matches_single_polytope_minimiser():
     """The vectorised n-D face table (coupled eMPC) agrees with the per-polytope face enumeration."""
-    from design.kappa2_cost import min_over_regions, region_geometry
+    from design.kappa2.cost import min_over_regions, region_geometry
     rng = np.random.default_rng(8)
     regs = []
     for _ in range(12):
@@ -326,8 +326,8 @@ def test_appendix_b_long_horizon_threshold(orbit, tuning):
     """N_hat = 89 (design/cases/appendix_b_long.yaml) is feasible for the NMPC from c = (5, 5, 0.1, 0,
     0, 0), verified by an Euler rollout; N_hat = 88 is not (IPOPT phase 1)."""
     from design.case import load_case
-    from design.kappa2 import empc_problem, product_polytope
-    from design.kappa2_long import nmpc_feasibility
+    from design.kappa2.stage import empc_problem, product_polytope
+    from design.kappa2.horizon_study import nmpc_feasibility
     long = load_case(ROOT / "design" / "cases" / "appendix_b_long.yaml").tuning
     assert long.empc_horizon == 89
     g = _geom(orbit, "adopted")

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from design.mpqp import MPQPProblem, feasible_set, locate, solve_mpqp
-from design.mpqp_kkt import prediction_matrices, raw_constraints
-from design.mpqp_problems import box, one_axis_problem, two_axis_problem
-from design.mpqp_verify import ReferenceQP, verify_partition
-from design.output_admissible import lqr_output_admissible_set, lqr_terminal
-from design.polyhedra import chebyshev_ball, minimal_polytope, remove_redundant_lp
+from design.mpqp.explorer import MPQPProblem, feasible_set, locate, solve_mpqp
+from design.mpqp.kkt import prediction_matrices, raw_constraints
+from design.mpqp.problems import box, one_axis_problem, two_axis_problem
+from design.mpqp.verification import ReferenceQP, verify_partition
+from design.mpqp.output_admissible import lqr_output_admissible_set, lqr_terminal
+from design.geometry.polyhedra import chebyshev_ball, minimal_polytope, remove_redundant_lp
 
 
 def condensed_cost(problem):

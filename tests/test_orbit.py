@@ -9,13 +9,13 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 
 from conftest import APPENDIX_B, KTH, run_cli
-from design.allocator import allocate_qp, pair_allocator
+from design.orbit.allocator import allocate_qp, pair_allocator
 from design.case import load_case
-from design.input_sets import u_rem, u_res
-from design.kappa_fb import kappa_fb, lqr_gains, truncate
-from design.orbit_model import centre_state, error_rhs, euler_step, robot_state, rot3
-from design.robot import load_robot
-from design.virtual_fault import micro_orbit
+from design.orbit.input_sets import u_rem, u_res
+from design.orbit.kappa_fb import kappa_fb, lqr_gains, truncate
+from design.orbit.orbit_model import centre_state, error_rhs, euler_step, robot_state, rot3
+from design.scenarios.robot import load_robot
+from design.orbit.virtual_fault import micro_orbit
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +115,7 @@ def test_orbit_model_conventions():
 
 def test_orbit_centre_dynamics_against_plant(case):
     """The centre model (4.17) equals the full plant (3.2) expressed in c (finite differences)."""
-    from design.orbit_model import plant_rhs
+    from design.orbit.orbit_model import plant_rhs
     mo = micro_orbit(case.robot, case.faults, case.tuning.radius)
     r, m, J = mo.radius, case.robot.mass, case.robot.inertia
     rng = np.random.default_rng(5)

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import ASTROBEE, KTH, run_cli
-from design.input_sets import extreme_cases, fault_case, u_res
-from design.robot import load_robot
-from design.scenarios import scenario_table
-from design.symmetry import (burnside_counts, canonical_scenario, congruence_classes, image_masks,
+from design.orbit.input_sets import extreme_cases, fault_case, u_res
+from design.scenarios.robot import load_robot
+from design.scenarios.table import scenario_table
+from design.scenarios.symmetry import (burnside_counts, canonical_scenario, congruence_classes, image_masks,
                              symmetry_group)
 
 

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
-from .errors import DesignError
+from design.errors import DesignError
 
 CHUNK = 256          # candidate planes evaluated per numpy block
 MAX_CANDIDATES = 512  # at large nodes, an evenly spaced subset of the candidates is scored

@@ -33,10 +33,10 @@ from pathlib import Path
 import jinja2
 import numpy as np
 
-from .codegen_bst import build_tree
-from .errors import DesignError
+from design.codegen.bst import build_tree
+from design.errors import DesignError
 
-TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
+TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 TYPES_VERSION = 1
 # membership tolerances (absolute, on unit-norm rows, times the scale of the data) and the
 # allocator's feasibility tolerance (relative, as design/allocator.py FEAS_TOL)

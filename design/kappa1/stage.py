@@ -38,12 +38,12 @@ import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 from scipy.optimize import minimize_scalar
 
-from . import certificate as cert
-from . import terminal
-from .artifacts import provenance
-from .errors import DesignError
-from .orbit_model import euler_step, f_e5, rot3
-from .orbit_stage import orbit_inputs
+from design.terminal import certificate as cert
+from design.terminal import ingredients as terminal
+from design.artifacts import provenance
+from design.errors import DesignError
+from design.orbit.orbit_model import euler_step, f_e5, rot3
+from design.orbit.stage import orbit_inputs
 
 RES_TOL = 1e-9          # relative residual of Riccati / Lyapunov equations, decoupling
 SDP_TOL = 1e-7          # relative feasibility residual of the SDP solution

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import certificate as cert
-from . import terminal
-from .errors import DesignError
-from .orbit_model import euler_step, f_e5
+from design.terminal import certificate as cert
+from design.terminal import ingredients as terminal
+from design.errors import DesignError
+from design.orbit.orbit_model import euler_step, f_e5
 
 CERT_TOL = 1e-9
 DEFAULT_SAMPLES = 100_000
@@ -215,7 +215,7 @@ def sample_terminal_set(ts, axes, axis_poly, n, rng):
     else:
         A4, b4 = np.asarray(ts["A"], float), np.asarray(ts["b"], float)
         X = sample_polytope(A4, b4, n, rng)
-        from .polyhedra import minimal_polytope
+        from design.geometry.polyhedra import minimal_polytope
         special = minimal_polytope(A4, b4, radius_tol=0.0).vertices
         # boundary: push uniform samples radially (from the origin) onto the boundary
         Y = X[n_u:n_u + n_b]

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
-from .errors import DesignError
+from design.errors import DesignError
 
 def _offer_min(best, arg, vals, pts, regs):
     """Per-region running minimum: for each region in ``regs`` keep the smallest of
@@ -211,7 +211,7 @@ def min_over_regions_2d(rs, S, s, s0):
 def min_quadratic_on_polytope(S, s, s0, A, b, vertices=None, vertex_rows=None, tol=1e-9):
     """Exact min of q(x) = x'Sx + s'x + s0 over the bounded polytope {A x <= b} (any dimension),
     by the face argument in the module docstring. Returns (value, argmin)."""
-    from .polyhedra import minimal_polytope
+    from design.geometry.polyhedra import minimal_polytope
     A, b = np.atleast_2d(np.asarray(A, float)), np.asarray(b, float)
     if vertices is None:
         poly = minimal_polytope(A, b, radius_tol=0.0)
@@ -475,7 +475,7 @@ def region_geometry(rs):
     """Vertices and vertex-facet incidences of every region (n > 2; None for 2-D, which is vectorised)."""
     if rs.n == 2:
         return None
-    from .polyhedra import minimal_polytope
+    from design.geometry.polyhedra import minimal_polytope
     return [minimal_polytope(A, b, radius_tol=0.0) for A, b in zip(rs.A, rs.b)]
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import DesignError
+from design.errors import DesignError
 
 ZERO_ROW = 1e-12
 

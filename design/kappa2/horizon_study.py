@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from .errors import DesignError
+from design.errors import DesignError
 
 
 # --------------------------------------------------------------------------------------------
@@ -103,10 +103,10 @@ def controllable_sets_2d(A, B, u_bounds, Hx, hx, terminal_vertices, N_max):
 def nmpc_feasibility(orbit_json, tuning, terminal_set, e0, horizon=None):
     """(feasible, sigma, verified) for the kappa2 NMPC (5.12) from e0 (6 entries), point stabilisation,
     no state box. `terminal_set` in the generic form; the cost is irrelevant for feasibility."""
-    from .kappa_fb import FeedbackGains
-    from .nmpc import NMPC, NMPCData, SIGMA_TOL
-    from .orbit_model import euler_step
-    from .terminal import terminal_set_constraints
+    from design.orbit.kappa_fb import FeedbackGains
+    from design.sim.nmpc import NMPC, NMPCData, SIGMA_TOL
+    from design.orbit.orbit_model import euler_step
+    from design.terminal.ingredients import terminal_set_constraints
     vf = orbit_json
     M = np.asarray(vf["M"], float)
     om, r = float(vf["virtual_fault"]["omega0"]), float(vf["virtual_fault"]["radius"])
@@ -141,8 +141,8 @@ def phase1_from(orbit_json, terminal_set, e0, F0, horizon):
     (single shooting, IPOPT), started from the input sequence F0 (e.g. the feasible plan of the next
     larger N_hat). Returns sigma (> 0: the terminal set is not reached from this start)."""
     import casadi as ca
-    from .orbit_model import euler_step
-    from .terminal import terminal_set_constraints
+    from design.orbit.orbit_model import euler_step
+    from design.terminal.ingredients import terminal_set_constraints
     vf = orbit_json
     M = np.asarray(vf["M"], float)
     om, r, dl = float(vf["virtual_fault"]["omega0"]), float(vf["virtual_fault"]["radius"]), float(vf["delta"])
@@ -172,8 +172,8 @@ def smallest_horizon(orbit_json, tuning, e0, n_lo=1, n_hi=None, progress=None):
     """Smallest eMPC horizon N_hat with the kappa2 NMPC feasible from e0 (module docstring).
 
     Returns a dict with N_hat, the per-horizon verdicts tried, and the cylinder/X_t,1 data."""
-    from . import cylinder as cyl
-    from .kappa2 import empc_problem, product_polytope, separable, upstream_inputs, e1_reach
+    from design.kappa2 import cylinder as cyl
+    from design.kappa2.stage import empc_problem, product_polytope, separable, upstream_inputs, e1_reach
     up = upstream_inputs(orbit_json)
     t = tuning
     Abar, bbar = cyl.input_set_ucheck(up["A_U"], up["b_U"], up["M"], up["interpretation"])
@@ -183,7 +183,7 @@ def smallest_horizon(orbit_json, tuning, e0, n_lo=1, n_hi=None, progress=None):
         raise DesignError("smallest_horizon: only the separable (square) eMPC is supported")
     prob, _ = empc_problem(up["delta"], t.empc_Q, t.empc_R, t.empc_state_box, t.polygon_sides,
                            cy["r_empc"], 1, "separable")
-    from .kappa2_certificate import polygon_vertices
+    from design.kappa2.certificate import polygon_vertices
     Vt = polygon_vertices(*prob.terminal_set)
     Hx, hx = prob.state_constraints
     hu = prob.input_constraints[1]
@@ -242,21 +242,21 @@ def smallest_horizon(orbit_json, tuning, e0, n_lo=1, n_hi=None, progress=None):
 
 
 def main(argv=None):
-    """python -m design.kappa2_long CASE.yaml [--start c1 c2 c3 c4 omega alpha]: print N_hat."""
+    """python -m design.kappa2.horizon_study CASE.yaml [--start c1 c2 c3 c4 omega alpha]: print N_hat."""
     import argparse
     import json
     import sys
     import tempfile
     from pathlib import Path
-    from .case import load_case
-    from .orbit_stage import orbit_stage
-    p = argparse.ArgumentParser(prog="python -m design.kappa2_long", description=main.__doc__)
+    from design.case import load_case
+    from design.orbit.stage import orbit_stage
+    p = argparse.ArgumentParser(prog="python -m design.kappa2.horizon_study", description=main.__doc__)
     p.add_argument("case")
     p.add_argument("--start", nargs=6, type=float, default=[5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
                    help="centre state c = (c1, c2, c3, c4, omega, alpha) (default Sec. 6.2's start)")
     a = p.parse_args(argv)
     case = load_case(a.case)
-    from .artifacts import jsonable
+    from design.artifacts import jsonable
     orbit = jsonable(orbit_stage(case))
     c = a.start
     om = float(orbit["virtual_fault"]["omega0"])

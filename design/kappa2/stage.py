@@ -33,13 +33,13 @@ import warnings
 import numpy as np
 from scipy.optimize import linprog
 
-from . import cylinder as cyl
-from .artifacts import provenance
-from .errors import DesignError
-from .kappa2_certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, kappa2_certificate
-from .kappa2_cost import (NoQuadratic, RegionSet, design_P_bar, e5_terms, lyapunov_margin_bound,
+from design.kappa2 import cylinder as cyl
+from design.artifacts import provenance
+from design.errors import DesignError
+from design.kappa2.certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, kappa2_certificate
+from design.kappa2.cost import (NoQuadratic, RegionSet, design_P_bar, e5_terms, lyapunov_margin_bound,
                           q_tilde, region_geometry)
-from .orbit_stage import orbit_inputs
+from design.orbit.stage import orbit_inputs
 
 AX1, AX2 = [0, 2], [1, 3]
 AGREE_TOL = 1e-6
@@ -74,8 +74,8 @@ def separable(Q, R, box, Q_e4, sides):
 
 def empc_problem(delta, Q, R, box, sides, r_empc, horizon, axes):
     """The mpQP of (5.42) in the project convention (design/mpqp.py) and its LQR data."""
-    from .mpqp import MPQPProblem
-    from .output_admissible import lqr_output_admissible_set, lqr_terminal
+    from design.mpqp.explorer import MPQPProblem
+    from design.mpqp.output_admissible import lqr_output_admissible_set, lqr_terminal
     Q, R, box = (np.asarray(v, float) for v in (Q, R, box))
     Ap, bp, Vp = cyl.regular_polygon(sides, r_empc)
     if axes == "separable":
@@ -116,8 +116,8 @@ def axis_feasible_set(prob, rs, tol=1e-9):
     cross-checked against the partition: every region vertex lies in it and every one of its
     vertices lies in the convex hull of the region vertices (so it equals the union of the regions)."""
     from scipy.spatial import ConvexHull
-    from .kappa2_certificate import polygon_vertices
-    from .kappa2_long import controllable_sets_2d, polygon_hrep
+    from design.kappa2.certificate import polygon_vertices
+    from design.kappa2.horizon_study import controllable_sets_2d, polygon_hrep
     Hx, hx = prob.state_constraints
     hu = prob.input_constraints[1]
     V = controllable_sets_2d(prob.A, prob.B, (-hu[1], hu[0]), Hx, hx, polygon_vertices(*prob.terminal_set),
@@ -154,7 +154,7 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
                   empc_box, empc_horizon, polygon_sides, nominal_radius=0.0, n_samples=DEFAULT_SAMPLES,
                   seed=DEFAULT_SEED, certify=True, progress=None, P_eps=1e-6):
     """All kappa2 ingredients. Returns (ingredients dict, partition) with the mpQP partition."""
-    from .mpqp import feasible_set, solve_mpqp
+    from design.mpqp.explorer import feasible_set, solve_mpqp
     M, Q_e, Q_u = (np.asarray(v, float) for v in (M, Q_e, Q_u))
     if not np.allclose(Q_e[:4, 4], 0.0, atol=0.0):
         raise DesignError("kappa2: Q_e couples e1..e4 and e5; (5.46) requires a block-diagonal Q_e")

@@ -13,7 +13,7 @@ et al. 2006 for the facet-to-facet issue).
    which lies in the interior of the feasible set.
 2. At a point, the condensed QP is solved by Clarabel (interior point, data updated in place). Its
    solution only *identifies* the optimal active set: the law, cost and region come from the exact
-   KKT algebra of that set (design.mpqp_kkt), never from the solver's tolerance. When the
+   KKT algebra of that set (design.mpqp.kkt), never from the solver's tolerance. When the
    identified set is degenerate (LICQ fails, weakly active rows, a point within tolerance of a
    boundary) subsets are searched, weakest multipliers first, for a linearly independent basis
    whose region is full-dimensional and contains the point.
@@ -56,9 +56,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from design.mpqp_kkt import (BasisLaw, CondensedQP, PointQP, basis_law, condense, region_rows,
+from design.mpqp.kkt import (BasisLaw, CondensedQP, PointQP, basis_law, condense, region_rows,
                              value_function)
-from design.polyhedra import (Polytope, bounding_box, chebyshev_ball, hull_hrep, minimal_polytope,
+from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, hull_hrep, minimal_polytope,
                               normalize_rows)
 
 INFEASIBLE = -2

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.linalg import solve, solve_discrete_are
 from scipy.optimize import linprog
 
-from design.polyhedra import normalize_rows, remove_redundant_lp
+from design.geometry.polyhedra import normalize_rows, remove_redundant_lp
 
 
 def lqr_terminal(A, B, Q, R):

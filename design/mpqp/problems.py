@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from design.mpqp import MPQPProblem
-from design.output_admissible import lqr_output_admissible_set, lqr_terminal
+from design.mpqp.explorer import MPQPProblem
+from design.mpqp.output_admissible import lqr_output_admissible_set, lqr_terminal
 
 DELTA = 0.1
 POSITION_BOUND = 5.0

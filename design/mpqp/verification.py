@@ -12,8 +12,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog, nnls
 
-from design.mpqp import locate
-from design.polyhedra import bounding_box, chebyshev_ball, minimal_polytope, normalize_rows
+from design.mpqp.explorer import locate
+from design.geometry.polyhedra import bounding_box, chebyshev_ball, minimal_polytope, normalize_rows
 
 LAW_TOL = 1e-7
 COST_TOL = 1e-7

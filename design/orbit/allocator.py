@@ -20,8 +20,8 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
-from .errors import DesignError
-from .input_sets import fault_force
+from design.errors import DesignError
+from design.orbit.input_sets import fault_force
 
 FEAS_TOL = 1e-9
 

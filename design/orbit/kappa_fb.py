@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from .errors import DesignError
-from .orbit_model import f_e5, rot3
+from design.errors import DesignError
+from design.orbit.orbit_model import f_e5, rot3
 
 A_FL = np.zeros((5, 5))
 A_FL[0, 2] = A_FL[1, 3] = 1.0

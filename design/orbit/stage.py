@@ -3,12 +3,12 @@ gains and the allocator data of one case, as ``virtual_fault.json``."""
 
 import numpy as np
 
-from .allocator import pair_allocator
-from .artifacts import provenance
-from .errors import DesignError, InputError, NotApplicable
-from .kappa_fb import lqr_gains
-from .symmetry import canonical_scenario, congruence_classes, symmetry_group
-from .virtual_fault import micro_orbit
+from design.orbit.allocator import pair_allocator
+from design.artifacts import provenance
+from design.errors import DesignError, InputError, NotApplicable
+from design.orbit.kappa_fb import lqr_gains
+from design.scenarios.symmetry import canonical_scenario, congruence_classes, symmetry_group
+from design.orbit.virtual_fault import micro_orbit
 
 
 def robot_json(robot):

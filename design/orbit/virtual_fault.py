@@ -15,8 +15,8 @@ import cvxpy as cp
 import numpy as np
 from scipy.optimize import linprog
 
-from .errors import DesignError, NotApplicable
-from .input_sets import Polytope, fault_force, torque_range, classify, u_rem, u_res
+from design.errors import DesignError, NotApplicable
+from design.orbit.input_sets import Polytope, fault_force, torque_range, classify, u_rem, u_res
 
 LP_REL_TOL = 1e-7
 

@@ -21,9 +21,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from .artifacts import read_json, write_text_atomic
+from design.artifacts import read_json, write_text_atomic
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_ARTIFACTS = ROOT / "artifacts"
 CASES_DIR = ROOT / "design" / "cases"
 
@@ -418,7 +418,7 @@ def _sec_ch6(cases, lines):
 
 
 def _sec_appendix_b(cases, lines):
-    from .case import load_case
+    from design.case import load_case
     lines += ["## Appendix B: parameters", ""]
     path = CASES_DIR / "appendix_b.yaml"
     if not path.exists():
@@ -467,7 +467,7 @@ def build_report(art):
 def cmd_report(args):
     art = Path(args.artifacts)
     if not art.is_dir():
-        from .errors import InputError
+        from design.errors import InputError
         raise InputError(art, "--artifacts", "not a directory")
     out = Path(args.out) if args.out else art / "REPORT.md"
     write_text_atomic(out, build_report(art))

@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from scipy.optimize import linprog  # noqa: E402
 from scipy.spatial import HalfspaceIntersection  # noqa: E402
 
-from .artifacts import write_atomic  # noqa: E402
+from design.artifacts import write_atomic  # noqa: E402
 
 FIGSIZE = (6.4, 4.8)
 DPI = 120

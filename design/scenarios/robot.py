@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .validate import Reader, load_yaml
+from design.errors import InputError
+from design.validate import Reader, load_yaml
 
 UNIT_TOL = 1e-9
 

@@ -6,9 +6,9 @@ from math import comb
 
 import numpy as np
 
-from .artifacts import provenance
-from .input_sets import CASE_NAMES, extreme_case_codes
-from .symmetry import burnside_counts, congruence_classes, symmetry_group
+from design.artifacts import provenance
+from design.orbit.input_sets import CASE_NAMES, extreme_case_codes
+from design.scenarios.symmetry import burnside_counts, congruence_classes, symmetry_group
 
 CASES = CASE_NAMES
 

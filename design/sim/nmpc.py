@@ -53,10 +53,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import DesignError
-from .kappa_fb import FeedbackGains, kappa_fb
-from .orbit_model import euler_step, rot3
-from .terminal import terminal_cost, terminal_set_constraints
+from design.errors import DesignError
+from design.orbit.kappa_fb import FeedbackGains, kappa_fb
+from design.orbit.orbit_model import euler_step, rot3
+from design.terminal.ingredients import terminal_cost, terminal_set_constraints
 
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,

@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .allocator import allocate_qp, pair_allocator
-from .kappa_fb import truncate
-from .orbit_model import plant_rhs
+from design.orbit.allocator import allocate_qp, pair_allocator
+from design.orbit.kappa_fb import truncate
+from design.orbit.orbit_model import plant_rhs
 
 U_TOL = 1e-6          # N: demands outside U by more than this count as violations
 BOUND_TOL = 1e-9      # N: thruster forces outside [0, f_max] by more than this count

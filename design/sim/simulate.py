@@ -42,15 +42,15 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .artifacts import StagingDir, read_json, sha256_file, write_json, write_text_atomic
-from .case import load_case
-from .errors import InputError
-from .kappa_fb import FeedbackGains, kappa_fb
-from .nmpc import NMPC, InfeasibleStart, NMPCData
-from .orbit_model import centre_state, error_state, robot_state, rot3
-from .plant import Plant, U_TOL
+from design.artifacts import StagingDir, read_json, sha256_file, write_json, write_text_atomic
+from design.case import load_case
+from design.errors import InputError
+from design.orbit.kappa_fb import FeedbackGains, kappa_fb
+from design.sim.nmpc import NMPC, InfeasibleStart, NMPCData
+from design.orbit.orbit_model import centre_state, error_state, robot_state, rot3
+from design.sim.plant import Plant, U_TOL
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_ARTIFACTS = ROOT / "artifacts"
 CIRCLE_RADIUS = 2.0
 CIRCLE_PERIOD = 30.0                 # s (READINGS S.1)
@@ -391,7 +391,7 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
     "circle" or a CSV path; ``start`` is c = (c1, c2, c3, c4, omega, alpha).
     Returns the metrics dict. Raises InfeasibleStartError (after writing metrics.json)
     if an NMPC start is outside its feasible set, InputError for bad input."""
-    from . import sim_plots
+    from design.sim import plots as sim_plots
     if not hasattr(case, "tuning"):
         case = load_case(case)
     if controller not in CONTROLLERS:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import DesignError
+from design.errors import DesignError
 
 TAU = 2.0 * np.pi
 

@@ -1,0 +1,1 @@
+"""C99 code generated from the design artifacts; stage "codegen"."""

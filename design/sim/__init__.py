@@ -1,0 +1,1 @@
+"""Closed-loop simulation (Ch. 6): plant, references, controllers, NMPC, metrics, plots."""
