@@ -15,7 +15,8 @@ from design.kappa2.stage import design_kappa2, upstream_inputs  # noqa: E402
 from design.kappa2.certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
 from design.kappa2.cost import (RegionSet, bound_quadratics, decrease_quadratics,  # noqa: E402
                                 min_over_regions_2d, min_quadratic_on_polytope, q_tilde)
-from design.kappa2.horizon_study import controllable_sets_2d, polygon_hrep  # noqa: E402
+from design.geometry.polygons import polygon_hrep  # noqa: E402
+from design.kappa2.controllable_sets import controllable_sets_2d  # noqa: E402
 from design.orbit.orbit_model import f_e5  # noqa: E402
 
 VF = ROOT / "artifacts" / "appendix_b" / "virtual_fault.json"

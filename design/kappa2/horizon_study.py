@@ -2,7 +2,7 @@
 
 Two tools:
 
-controllable_sets_2d   The feasible set of the one-axis eMPC (5.42) for EVERY horizon 0..N_max, by the
+controllable_sets_2d   (design/kappa2/controllable_sets.py) The feasible set of the one-axis eMPC (5.42) for EVERY horizon 0..N_max, by the
     backward recursion S_0 = X_t (the LQR output-admissible set), S_k = X ∩ Pre(S_{k-1}),
     Pre(S) = A^-1 (S (+) (-B U)) (A is invertible). This is exactly the mpQP's feasible set (state
     constraints on x_0..x_{N-1}, input constraints, terminal set) without computing the partition,
@@ -25,76 +25,10 @@ axis" can never hold with the ±5 position box: the eMPC's state constraint on x
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from design.errors import DesignError
-
-
-# --------------------------------------------------------------------------------------------
-# polygons
-# --------------------------------------------------------------------------------------------
-def _clip(V, a, b):
-    """Sutherland-Hodgman: the polygon V (ccw vertices) intersected with {a x <= b}."""
-    out = []
-    n = len(V)
-    for i in range(n):
-        P, Q = V[i], V[(i + 1) % n]
-        fp, fq = a @ P - b, a @ Q - b
-        if fp <= 0:
-            out.append(P)
-        if fp * fq < 0:
-            t = fp / (fp - fq)
-            out.append(P + t * (Q - P))
-    return np.array(out)
-
-
-def _simplify(V, tol=1e-12):
-    """Drop duplicate and collinear vertices of a ccw polygon."""
-    scale = max(1.0, float(np.abs(V).max()))
-    changed = True
-    while changed and len(V) > 3:
-        changed = False
-        n = len(V)
-        keep = np.ones(n, bool)
-        for i in range(n):
-            P, Q, R = V[i - 1], V[i], V[(i + 1) % n]
-            cross = (Q[0] - P[0]) * (R[1] - Q[1]) - (Q[1] - P[1]) * (R[0] - Q[0])
-            if abs(cross) <= tol * scale * scale or np.max(np.abs(Q - P)) <= tol * scale:
-                keep[i] = False
-                changed = True
-                break
-        V = V[keep]
-    return V
-
-
-def polygon_hrep(V):
-    """Unit-norm H-representation (A, b) of the ccw polygon V (one row per edge)."""
-    W = np.roll(V, -1, axis=0)
-    D = W - V
-    A = np.column_stack([D[:, 1], -D[:, 0]])
-    A /= np.linalg.norm(A, axis=1)[:, None]
-    b = np.einsum("ij,ij->i", A, V)
-    return A, b
-
-
-def controllable_sets_2d(A, B, u_bounds, Hx, hx, terminal_vertices, N_max):
-    """Vertex lists of S_0..S_{N_max} (ccw), S_N = feasible set of the N-step one-axis eMPC."""
-    A, B = np.asarray(A, float), np.asarray(B, float).reshape(2, -1)
-    Ai = np.linalg.inv(A)
-    U = np.array([[u] for u in u_bounds], float)                 # vertices of the input interval
-    V = np.asarray(terminal_vertices, float)
-    sets = [V]
-    for _ in range(N_max):
-        pts = np.vstack([(V - (B @ u)[None]) @ Ai.T for u in U])
-        hull = ConvexHull(pts)
-        W = pts[hull.vertices]                                   # ccw in 2-D
-        for a, b in zip(np.asarray(Hx, float), np.asarray(hx, float)):
-            W = _clip(W, a, b)
-            if len(W) < 3:
-                raise DesignError("controllable set became empty")
-        V = _simplify(W)
-        sets.append(V)
-    return sets
+from design.geometry.polygons import polygon_hrep
+from design.kappa2.controllable_sets import controllable_sets_2d
 
 
 # --------------------------------------------------------------------------------------------

@@ -117,7 +117,8 @@ def axis_feasible_set(prob, rs, tol=1e-9):
     vertices lies in the convex hull of the region vertices (so it equals the union of the regions)."""
     from scipy.spatial import ConvexHull
     from design.kappa2.certificate import polygon_vertices
-    from design.kappa2.horizon_study import controllable_sets_2d, polygon_hrep
+    from design.geometry.polygons import polygon_hrep
+    from design.kappa2.controllable_sets import controllable_sets_2d
     Hx, hx = prob.state_constraints
     hu = prob.input_constraints[1]
     V = controllable_sets_2d(prob.A, prob.B, (-hu[1], hu[0]), Hx, hx, polygon_vertices(*prob.terminal_set),
