@@ -282,8 +282,8 @@ def build_parser():
     v.set_defaults(func=cmd_verify)
 
     from design.report import reproduction as report
-    from design.sim import simulate
-    simulate.register(sub)
+    from design.sim import cli as sim_cli
+    sim_cli.register(sub)
     report.register(sub)
 
     d = sub.add_parser("deps", help="print make dependencies of a case file")

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from design.errors import InputError
 from design.scenarios.robot import load_robot
 from design.validate import Reader, load_yaml
 

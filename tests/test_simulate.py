@@ -14,7 +14,9 @@ from design.errors import InputError
 from design.orbit.orbit_model import plant_rhs
 from design.orbit.stage import orbit_stage
 from design.sim.plant import Plant, rk4_step
-from design.sim.simulate import (CircleReference, SplineReference, disk_radius_U, register, simulate)
+from design.sim.cli import register
+from design.sim.references import CircleReference, SplineReference, disk_radius_U
+from design.sim.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -253,7 +255,7 @@ def test_cli_bad_input_and_help(case, arts, tmp_path):
 
 def test_nmpc_fallback_is_shifted_plan_then_kappa_fb(case, arts):
     """A later infeasible step (READINGS S.4): the previous plan's next input, counted."""
-    from design.sim.simulate import build_controller
+    from design.sim.controllers import build_controller
     vf = read_json(arts / case.name / "virtual_fault.json")
     ctrl, _ = build_controller("k1", case, vf, arts / case.name)
     mpc = ctrl.nmpc
