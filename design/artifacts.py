@@ -116,6 +116,3 @@ class StagingDir:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
         return False
-
-
-write_text_atomic = write_atomic   # str or bytes

@@ -13,8 +13,9 @@ sys.path.insert(0, str(ROOT))
 from design.kappa2 import cylinder as cyl  # noqa: E402
 from design.kappa2.stage import design_kappa2, upstream_inputs  # noqa: E402
 from design.kappa2.certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
-from design.kappa2.cost import (RegionSet, bound_quadratics, decrease_quadratics,  # noqa: E402
-                                min_over_regions_2d, min_quadratic_on_polytope, q_tilde)
+from design.kappa2.cost import bound_quadratics, decrease_quadratics, q_tilde  # noqa: E402
+from design.kappa2.regions import RegionSet  # noqa: E402
+from design.geometry.quadratic_min import min_over_regions_2d, min_quadratic_on_polytope  # noqa: E402
 from design.geometry.polygons import polygon_hrep  # noqa: E402
 from design.kappa2.controllable_sets import controllable_sets_2d  # noqa: E402
 from design.orbit.orbit_model import f_e5  # noqa: E402
@@ -139,7 +140,7 @@ def test_exact_min_of_quadratic_on_polygons():
 
 def test_face_table_matches_single_polytope_minimiser():
     """The vectorised n-D face table (coupled eMPC) agrees with the per-polytope face enumeration."""
-    from design.kappa2.cost import min_over_regions, region_geometry
+    from design.geometry.quadratic_min import min_over_regions, region_geometry
     rng = np.random.default_rng(8)
     regs = []
     for _ in range(12):

@@ -10,17 +10,11 @@ region i, for all x in it:
 
 where Q_s is the e1..e4 block of kappa2's Q_e and lam = lambda_max of the (u1, u2) block of
 M^-T Q_u M^-1, so that F'Q_u F >= ... bounds the mu part of the MPC's own stage cost (READINGS
-K2.4). Both are quadratics in x whose coefficients are linear in P_bar. They are imposed at finitely
-many points (cutting planes, HiGHS) and then verified EXACTLY on every region by minimising the
-(possibly indefinite) quadratic over the region polytope: the minimiser lies in the relative
-interior of some face, where it is a stationary point of the quadratic on the face's affine hull
-with a positive semidefinite reduced Hessian; if that Hessian is singular the same value is attained
-on a lower-dimensional face. So the minimum over the polytope is the smallest of q at the vertices
-and at the stationary points, inside the polytope, of the affine hulls (spanned by independent
-subsets of the facets tight at some vertex) on which the reduced Hessian is positive definite. That
-is a proof (up to floating-point rounding in evaluating q), not sampling. Points where a check
-fails become new cuts; the loop ends when every region satisfies q >= eps/2 * ref (ref = V_i or
-the stage cost), i.e. with a strictly positive margin.
+K2.4). Both are quadratics in x whose coefficients are linear in P_bar. They are imposed at finitely many points (cutting planes, HiGHS) and then verified EXACTLY on every
+region by minimising the (possibly indefinite) quadratic over the region polytope
+(design/geometry/quadratic_min.py): a proof up to floating-point rounding, not sampling. Points
+where a check fails become new cuts; the loop ends when every region satisfies q >= eps/2 * ref
+(ref = V_i or the stage cost), i.e. with a strictly positive margin.
 
 e5 part (READINGS K2.5): with the per-step gain, e5[k] = (1 - k_w)^k e5[0], u3 = -k_w e5 / delta,
 f(e5) = (2 omega0 + e5) e5 r, and the e5-dependent part h(e5) of the MPC stage cost along the
@@ -29,25 +23,11 @@ form satisfies T(e5) - T((1-k_w) e5) = h_bar(e5) exactly.
 """
 from __future__ import annotations
 
-import itertools
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.optimize import linprog
 
 from design.errors import DesignError
-
-def _offer_min(best, arg, vals, pts, regs):
-    """Per-region running minimum: for each region in ``regs`` keep the smallest of
-    ``vals`` (and its point) if it beats ``best`` (updated in place with ``arg``)."""
-    order = np.lexsort((vals, regs))
-    regs_s, vals_s, pts_s = regs[order], vals[order], pts[order]
-    first = np.ones(len(regs_s), bool)
-    first[1:] = regs_s[1:] != regs_s[:-1]
-    r, v, p = regs_s[first], vals_s[first], pts_s[first]
-    better = v < best[r]
-    best[r[better]] = v[better]
-    arg[r[better]] = p[better]
+from design.geometry.quadratic_min import min_over_regions, qval, region_geometry, region_vertices
 
 
 class NoQuadratic(DesignError):
@@ -57,77 +37,6 @@ class NoQuadratic(DesignError):
 
 CONV_TOL = 1e-7      # relative violation of q >= eps ref accepted at the end of the cutting planes
 LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
-
-
-# --------------------------------------------------------------------------------------------
-# regions
-# --------------------------------------------------------------------------------------------
-@dataclass
-class RegionSet:
-    """The eMPC partition as arrays: region i is {A[i] x <= b[i]}, u0 = F[i] x + g[i],
-    V = x'H[i]x + f[i]'x + c[i]."""
-    A: list
-    b: list
-    F: np.ndarray        # (R, m, n)
-    g: np.ndarray        # (R, m)
-    H: np.ndarray        # (R, n, n)
-    f: np.ndarray        # (R, n)
-    c: np.ndarray        # (R,)
-
-    @classmethod
-    def from_regions(cls, regions):
-        """From CriticalRegion objects or their to_json() dicts."""
-        get = (lambda r, k: r[k]) if isinstance(regions[0], dict) else (lambda r, k: getattr(r, k))
-        A = [np.atleast_2d(np.asarray(get(r, "A"), float)) for r in regions]
-        b = [np.asarray(get(r, "b"), float).ravel() for r in regions]
-        F = np.array([np.atleast_2d(np.asarray(get(r, "F"), float)) for r in regions])
-        g = np.array([np.asarray(get(r, "g"), float).ravel() for r in regions])
-        H = np.array([np.asarray(get(r, "H"), float) for r in regions])
-        f = np.array([np.asarray(get(r, "f"), float).ravel() for r in regions])
-        c = np.array([float(get(r, "c")) for r in regions])
-        return cls(A, b, F, g, H, f, c)
-
-    @property
-    def n(self):
-        return self.H.shape[1]
-
-    def __len__(self):
-        return len(self.b)
-
-    def value(self, i, x):
-        return float(x @ self.H[i] @ x + self.f[i] @ x + self.c[i])
-
-    # 2-D geometry: edges of every region (vectorised checks) -----------------------------
-    def edges_2d(self, tol=1e-10):
-        """All edges (p0, p1, region) of the 2-D regions, from the facet lines."""
-        if getattr(self, "_edges", None) is not None:
-            return self._edges
-        P0, P1, reg = [], [], []
-        for i, (A, b) in enumerate(zip(self.A, self.b)):
-            for k in range(len(b)):
-                a = A[k]
-                p = a * b[k] / (a @ a)
-                d = np.array([-a[1], a[0]])
-                others = np.delete(np.arange(len(b)), k)
-                num = b[others] - A[others] @ p
-                den = A[others] @ d
-                lo, hi = -np.inf, np.inf
-                pos, neg = den > 1e-14, den < -1e-14
-                if np.any(pos):
-                    hi = np.min(num[pos] / den[pos])
-                if np.any(neg):
-                    lo = np.max(num[neg] / den[neg])
-                par = ~(pos | neg)
-                if np.any(num[par] < -tol) or not (hi - lo > tol) or not np.isfinite(lo + hi):
-                    continue
-                P0.append(p + lo * d)
-                P1.append(p + hi * d)
-                reg.append(i)
-        self._edges = (np.array(P0), np.array(P1), np.array(reg, dtype=int))
-        return self._edges
-
-    def contains(self, i, x, tol=1e-9):
-        return bool(np.all(self.A[i] @ x <= self.b[i] + tol))
 
 
 # --------------------------------------------------------------------------------------------
@@ -162,187 +71,6 @@ def decrease_reference(rs, Qs, lam):
     s = 2.0 * lam * np.einsum("rji,rj->ri", F, g)
     s0 = lam * np.einsum("ri,ri->r", g, g)
     return S, s, s0
-
-
-def _qval(S, s, s0, X):
-    """q at points X (k, n), each with its own (S, s, s0) rows."""
-    return np.einsum("ki,kij,kj->k", X, S, X) + np.einsum("ki,ki->k", s, X) + s0
-
-
-# --------------------------------------------------------------------------------------------
-# exact minimum of a quadratic over each region
-# --------------------------------------------------------------------------------------------
-def min_over_regions_2d(rs, S, s, s0):
-    """Exact min over each 2-D region of q_i (arrays over regions). Returns (values, argmins)."""
-    P0, P1, reg = rs.edges_2d()
-    R = len(rs)
-    best = np.full(R, np.inf)
-    arg = np.zeros((R, 2))
-
-    def offer(vals, pts, regs):
-        _offer_min(best, arg, vals, pts, regs)
-
-    Sr, sr, s0r = S[reg], s[reg], s0[reg]
-    q0 = _qval(Sr, sr, s0r, P0)
-    q1 = _qval(Sr, sr, s0r, P1)
-    offer(q0, P0, reg)
-    offer(q1, P1, reg)
-    D = P1 - P0
-    c2 = np.einsum("ki,kij,kj->k", D, Sr, D)
-    c1 = np.einsum("ki,ki->k", 2.0 * np.einsum("kij,kj->ki", Sr, P0) + sr, D)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(c2 > 0, -c1 / (2.0 * c2), -1.0)
-    inner = (t > 0) & (t < 1)
-    if np.any(inner):
-        pts = P0[inner] + t[inner, None] * D[inner]
-        offer(_qval(Sr[inner], sr[inner], s0r[inner], pts), pts, reg[inner])
-    # interior stationary points where S is positive definite
-    det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-    pd = (S[:, 0, 0] > 0) & (det > 0)
-    for i in np.flatnonzero(pd):
-        x = -0.5 * np.linalg.solve(S[i], s[i])
-        if rs.contains(i, x, tol=0.0):
-            v = float(x @ S[i] @ x + s[i] @ x + s0[i])
-            if v < best[i]:
-                best[i], arg[i] = v, x
-    return best, arg
-
-
-def min_quadratic_on_polytope(S, s, s0, A, b, vertices=None, vertex_rows=None, tol=1e-9):
-    """Exact min of q(x) = x'Sx + s'x + s0 over the bounded polytope {A x <= b} (any dimension),
-    by the face argument in the module docstring. Returns (value, argmin)."""
-    from design.geometry.polyhedra import minimal_polytope
-    A, b = np.atleast_2d(np.asarray(A, float)), np.asarray(b, float)
-    if vertices is None:
-        poly = minimal_polytope(A, b, radius_tol=0.0)
-        if poly is None:
-            raise ValueError("empty or lower-dimensional polytope")
-        A, b, vertices, vertex_rows = poly.A, poly.b, poly.vertices, poly.vertex_rows
-    n = A.shape[1]
-    vals = np.einsum("ki,ij,kj->k", vertices, S, vertices) + vertices @ s + s0
-    k = int(np.argmin(vals))
-    best, arg = float(vals[k]), vertices[k].copy()
-    faces = {()}
-    for rows in vertex_rows:
-        rows = tuple(sorted(rows))
-        for size in range(1, n):
-            for sub in itertools.combinations(rows, size):
-                faces.add(sub)
-    scale = max(1.0, float(np.max(np.abs(b))))
-    for E in faces:
-        if E:
-            AE, bE = A[list(E)], b[list(E)]
-            if np.linalg.matrix_rank(AE, tol=1e-10) < len(E):
-                continue
-            x0 = np.linalg.lstsq(AE, bE, rcond=None)[0]
-            Z = np.linalg.svd(AE)[2][len(E):].T
-        else:
-            x0, Z = np.zeros(n), np.eye(n)
-        Sr = Z.T @ S @ Z
-        w = np.linalg.eigvalsh(0.5 * (Sr + Sr.T))
-        if w.min() <= 1e-13 * max(1.0, abs(w).max()):
-            continue
-        z = -0.5 * np.linalg.solve(Sr, Z.T @ (2.0 * S @ x0 + s))
-        x = x0 + Z @ z
-        if np.all(A @ x <= b + tol * scale):
-            v = float(x @ S @ x + s @ x + s0)
-            if v < best:
-                best, arg = v, x
-    return best, arg
-
-
-def min_over_regions(rs, S, s, s0, geometry=None):
-    """Exact min over every region (2-D: vectorised edges; otherwise the vectorised face table)."""
-    if rs.n == 2:
-        return min_over_regions_2d(rs, S, s, s0)
-    if geometry is None:
-        geometry = region_geometry(rs)
-    table = getattr(rs, "_faces", None)
-    if table is None:
-        table = FaceTable(rs, geometry)
-        rs._faces = table
-    return table.minimise(S, s, s0)
-
-
-class FaceTable:
-    """All faces of all regions (n > 2) for the exact minimisation, precomputed once: per face a point
-    x0 of its affine hull and an orthonormal basis Z of the hull's directions (the empty face set is
-    the interior, Z = I; vertices are kept as points). The face argument of min_quadratic_on_polytope,
-    vectorised over faces of equal dimension."""
-
-    def __init__(self, rs, geometry, tol=1e-9):
-        n = rs.n
-        self.n, self.R = n, len(rs)
-        rows = max(len(b) for b in rs.b)
-        self.Ap = np.zeros((self.R, rows, n))
-        self.bp = np.ones((self.R, rows))
-        V, VR = [], []
-        groups = {d: ([], [], []) for d in range(1, n + 1)}
-        for i, poly in enumerate(geometry):
-            A, b = poly.A, poly.b
-            self.Ap[i, :len(b)], self.bp[i, :len(b)] = A, b
-            V.append(poly.vertices)
-            VR.append(np.full(len(poly.vertices), i))
-            faces = {()}
-            for vr in poly.vertex_rows:
-                vr = tuple(sorted(vr))
-                for size in range(1, n):
-                    faces.update(itertools.combinations(vr, size))
-            for E in faces:
-                if E:
-                    AE, bE = A[list(E)], b[list(E)]
-                    u, sv, vt = np.linalg.svd(AE)
-                    if sv.min() < 1e-10 * max(1.0, sv.max()):
-                        continue
-                    x0 = vt[:len(E)].T @ ((u.T @ bE) / sv)
-                    Z = vt[len(E):].T
-                else:
-                    x0, Z = np.zeros(n), np.eye(n)
-                g = groups[Z.shape[1]]
-                g[0].append(x0)
-                g[1].append(Z)
-                g[2].append(i)
-        self.V, self.VR = np.vstack(V), np.concatenate(VR)
-        self.groups = {d: (np.array(g[0]), np.array(g[1]), np.array(g[2], dtype=int))
-                       for d, g in groups.items() if g[0]}
-        self.tol = tol * max(1.0, float(np.abs(self.bp).max()))
-
-    def minimise(self, S, s, s0):
-        best = np.full(self.R, np.inf)
-        arg = np.zeros((self.R, self.n))
-
-        def offer(vals, pts, regs):
-            _offer_min(best, arg, vals, pts, regs)
-
-        offer(_qval(S[self.VR], s[self.VR], s0[self.VR], self.V), self.V, self.VR)
-        for d, (X0, Z, reg) in self.groups.items():
-            Sr = np.einsum("fia,fij,fjb->fab", Z, S[reg], Z)
-            w = np.linalg.eigvalsh(0.5 * (Sr + Sr.transpose(0, 2, 1)))
-            pd = w[:, 0] > 1e-13 * np.maximum(1.0, np.abs(w).max(axis=1))
-            if not np.any(pd):
-                continue
-            Z, X0, reg, Sr = Z[pd], X0[pd], reg[pd], Sr[pd]
-            rhs = -0.5 * np.einsum("fia,fi->fa", Z, 2.0 * np.einsum("fij,fj->fi", S[reg], X0) + s[reg])
-            z = np.linalg.solve(Sr, rhs[..., None])[..., 0]
-            X = X0 + np.einsum("fia,fa->fi", Z, z)
-            ok = np.max(np.einsum("frn,fn->fr", self.Ap[reg], X) - self.bp[reg], axis=1) <= self.tol
-            if np.any(ok):
-                offer(_qval(S[reg[ok]], s[reg[ok]], s0[reg[ok]], X[ok]), X[ok], reg[ok])
-        return best, arg
-
-
-def region_vertices(rs, geometry=None):
-    """All vertices (points, region index) of the regions (initial cuts)."""
-    if rs.n == 2:
-        P0, P1, reg = rs.edges_2d()          # edges run counter-clockwise: P0 covers every vertex
-        return P0, reg
-    pts, reg = [], []
-    for i, poly in enumerate(geometry):
-        pts.append(poly.vertices)
-        reg.append(np.full(len(poly.vertices), i))
-        pts.append(poly.center[None])
-        reg.append([i])
-    return np.vstack(pts), np.concatenate(reg).astype(int)
 
 
 # --------------------------------------------------------------------------------------------
@@ -382,9 +110,9 @@ def design_P_bar(rs, A, B, Qs, lam, eps=1e-6, conditions=("bound", "decrease"), 
 
     def rows_for(cond, X, R):
         mu = np.einsum("kij,kj->ki", rs.F[R], X) + rs.g[R]
-        refv = _qval(refs[cond][0][R], refs[cond][1][R], refs[cond][2][R], X)
+        refv = qval(refs[cond][0][R], refs[cond][1][R], refs[cond][2][R], X)
         if cond == "bound":
-            Vx = _qval(rs.H[R], rs.f[R], rs.c[R], X)
+            Vx = qval(rs.H[R], rs.f[R], rs.c[R], X)
             return _gram_coef(X), Vx + eps * refv
         Y = X @ A.T + mu @ B.T
         stage = np.einsum("ki,ij,kj->k", X, Qs, X) + lam * np.einsum("ki,ki->k", mu, mu)
@@ -423,7 +151,7 @@ def design_P_bar(rs, A, B, Qs, lam, eps=1e-6, conditions=("bound", "decrease"), 
             # violation beyond CONV_TOL (relative to ref at the minimiser) gets its minimiser as a cut.
             # At convergence q >= eps (1 - CONV_TOL/eps) ref > eps/2 ref, certified below.
             val, arg = min_over_regions(rs, S - eps * rS, s - eps * rsv, s0 - eps * r0, geometry)
-            refv = _qval(rS, rsv, r0, arg)
+            refv = qval(rS, rsv, r0, arg)
             rel = val / np.maximum(refv, 1e-300)
             bad = np.flatnonzero((val < 0.0) & (rel < -CONV_TOL))
             worst[cond] = float(rel.min())
@@ -469,14 +197,6 @@ def certify_P_bar(P, rs, A, B, Qs, lam, conditions=("bound", "decrease"), geomet
                      "min_with_margin": float(valm[j]), "relative_margin": 0.5 * eps,
                      "argmin_with_margin": argm[j].tolist(), "regions_checked": len(rs)}
     return out
-
-
-def region_geometry(rs):
-    """Vertices and vertex-facet incidences of every region (n > 2; None for 2-D, which is vectorised)."""
-    if rs.n == 2:
-        return None
-    from design.geometry.polyhedra import minimal_polytope
-    return [minimal_polytope(A, b, radius_tol=0.0) for A, b in zip(rs.A, rs.b)]
 
 
 def lyapunov_margin_bound(rs, A, B, Qs, lam, geometry=None):
@@ -548,8 +268,3 @@ def e5_terms(Qt, q_e5, omega0, radius, delta, k_w, mu_max):
     return {"h_bar": [float(v) for v in h], "coefficients": [float(v) for v in a], "c0": c0, "c1": c1,
             "mu_max": float(mu_max), "lambda": lam}
 
-
-def e5_cost(coef, e5):
-    a1, a2, a3, a4 = coef
-    e5 = np.asarray(e5, float)
-    return a1 * np.abs(e5) + a2 * e5 ** 2 + a3 * e5 ** 3 + a4 * e5 ** 4

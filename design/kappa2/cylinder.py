@@ -202,11 +202,6 @@ def max_volume_cylinder(geom, agree_tol=1e-6):
             "adopted": "sweep (exactly feasible); IPOPT agrees within the tolerance"}
 
 
-def shrunk_rows(geom, u3_max):
-    """U_linear(u3_max) = U_bar (-) U_fblin as (A, b) (5.54)."""
-    return geom.A, geom.b - geom.rho(u3_max) * geom.n12
-
-
 def regular_polygon(sides, radius):
     """Regular polygon inscribed in the disk of `radius` (vertices on the circle) as (A, b, V).
 

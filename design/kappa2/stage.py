@@ -37,8 +37,9 @@ from design.kappa2 import cylinder as cyl
 from design.artifacts import provenance
 from design.errors import DesignError
 from design.kappa2.certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, kappa2_certificate
-from design.kappa2.cost import (NoQuadratic, RegionSet, design_P_bar, e5_terms, lyapunov_margin_bound,
-                          q_tilde, region_geometry)
+from design.geometry.quadratic_min import region_geometry
+from design.kappa2.cost import NoQuadratic, design_P_bar, e5_terms, lyapunov_margin_bound, q_tilde
+from design.kappa2.regions import RegionSet
 from design.orbit.stage import orbit_inputs
 
 AX1, AX2 = [0, 2], [1, 3]

@@ -21,130 +21,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from design.artifacts import read_json, write_text_atomic
+from design.artifacts import read_json, write_atomic
+from design.report.markdown import certificate_text, diag, fmt, lookup, table
+from design.report.thesis_values import (APPENDIX_B_WHY, NAMES, THESIS_APPENDIX_B, THESIS_RUNS, THESIS_SEC_6_1,
+                                         THESIS_TABLE_3_1, THESIS_TABLE_3_1_TOTAL, THESIS_TABLE_3_2)
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_ARTIFACTS = ROOT / "artifacts"
 CASES_DIR = ROOT / "design" / "cases"
-
-# --------------------------------------------------------------------- thesis values
-THESIS_TABLE_3_1 = {1: (8, 1), 2: (28, 6), 3: (56, 7), 4: (70, 13), 5: (56, 7), 6: (28, 6), 7: (8, 1)}
-THESIS_TABLE_3_1_TOTAL = (256, 43)          # "from 0 to 8 faults is 256 while there are only 43"
-THESIS_TABLE_3_2 = {                         # C1, C2, C3, C4
-    "1": ("always", "-", "-", "-"),
-    "2": ("yes", "faults at 0 or max", "-", "-"),
-    "3": ("yes", "yes", "yes", "-"),
-    "4": ("yes", "yes", "yes", "faults at 0 or max"),
-    "5+": ("yes", "yes", "yes", "yes"),
-}
-THESIS_APPENDIX_B = [   # (parameter, thesis value, how to read ours)
-    ("m", "14.5 kg", "robot.mass"),
-    ("J", "0.370 kg m²", "robot.inertia"),
-    ("d", "0.14 m", "robot.lever"),
-    ("F_max", "1.75 N", "robot.f_max"),
-    ("δ_env", "0.01 s", "t.delta_env"),
-    ("δ", "0.1 s", "t.delta"),
-    ("noise on position", "δ_env·U[−0.25 m, 0.25 m]", "t.noise_position"),
-    ("noise on orientation", "δ_env·U[−0.25 rad, 0.25 rad]", "t.noise_orientation"),
-    ("failed actuators", "F31 = F41 = F_max", "case.faults"),
-    ("r", "0.5 m", "t.radius"),
-    ("κ_fb state cost", "diag(1 1 1 1 1)", "t.kfb_Q"),
-    ("κ_fb input cost", "diag(10 10 10)", "t.kfb_R"),
-    ("κ1 horizon", "20", "t.k1_horizon"),
-    ("κ1 Q_e", "diag(5 5 0.2 0.2 100)", "t.k1_Q_e"),
-    ("κ1 Q_u", "diag(1 1 1)", "t.k1_Q_u"),
-    ("κ1 linear-controller state cost", "diag(1 1 1 1 1)", "t.k1_Q_lin"),
-    ("κ1 linear-controller input cost", "diag(10 10 10)", "t.k1_R_lin"),
-    ("κ2 horizon", "20", "t.k2_horizon"),
-    ("κ2 Q_e", "diag(1 1 1 1 1)", "t.k2_Q_e"),
-    ("κ2 Q_u", "diag(0.1 0.1 0.1)", "t.k2_Q_u"),
-    ("k_w", "0.1", "t.k_w"),
-    ("eMPC state cost Q̂_e", "diag(1 1 1 1 1)", "t.empc_Q"),
-    ("eMPC input cost Q̂_u", "diag(10 10 10)", "t.empc_R"),
-    ("eMPC horizon N̂ (Sec. 6.1)", "50", "t.empc_horizon"),
-    ("eMPC state box (Sec. 6.1)", "±(5.0, 5.0, 1.5, 1.5)", "t.empc_state_box"),
-]
-APPENDIX_B_WHY = {
-    "eMPC state cost Q̂_e": "the eMPC state ê = (e1..e4) has 4 entries and its input 2 (Sec. 5.3.2): "
-                           "the printed 5×5 / 3×3 weights cannot apply literally; we use their "
-                           "4×4 / 2×2 leading blocks",
-    "eMPC input cost Q̂_u": "see Q̂_e",
-    "noise on position": "per RK4 step of δ_env, added to x1, y1 (thesis Ch. 6 footnote 2)",
-    "noise on orientation": "per RK4 step of δ_env, added to α",
-}
-THESIS_SEC_6_1 = {
-    "k1_e5": 0.006,         # "only ± 0.006 rad" (ellipsoid)
-    "k2_e5": 0.129,         # "e5 within ± 0.129 rad"
-    "k2_e1": 5.0,           # "stretches over 5 m in both directions along the e1-axis"
-    "k1_solve": 0.0471,     # s, average, point stabilisation, AMD Ryzen 7 5700U
-    "k2_solve": 0.0304,
-}
-THESIS_RUNS = [  # (controller, task, thesis start, what the thesis shows)
-    ("kfb", "point", (5, 5, 0.1, 0, 0, 0), "Fig. 6.2a/6.3: stabilises; not the direct path"),
-    ("k1", "point", (0.5, 0.2, 0.1, -0.1, 0.5, 0), "Fig. 6.2b/6.3: stabilises; infeasible from (5, 5, …)"),
-    ("k2", "point", (5, 5, 0.1, 0, 0, 0), "Fig. 6.2c/6.3: stabilises, almost a straight line"),
-    ("k1", "circle", (0.2, 0.5, -0.1, 0.1, 0.5, 0), "Fig. 6.4a/c: centre converges to the circle"),
-    ("k2", "circle", (5, 5, 0.2, 0.3, 0.5, 0), "Fig. 6.4b/d: centre converges to the circle"),
-]
-NAMES = {"kfb": "κ_fb", "k1": "κ1", "k2": "κ2"}
-
-
-# --------------------------------------------------------------------- helpers
-def _fmt(v, digits=4):
-    if v is None:
-        return "—"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if v == 0:
-            return "0"
-        a = abs(v)
-        if a >= 1e4 or a < 1e-3:
-            return f"{v:.{digits}g}"
-        return f"{v:.{digits}g}"
-    if isinstance(v, (list, tuple)):
-        return "(" + ", ".join(_fmt(x, digits) for x in v) + ")"
-    return str(v)
-
-
-def _diag(M):
-    """diag(...) of a list-of-lists weight if it is diagonal, else the matrix."""
-    try:
-        n = len(M)
-        if all(M[i][j] == 0 for i in range(n) for j in range(n) if i != j):
-            return "diag(" + " ".join(_fmt(float(M[i][i])) for i in range(n)) + ")"
-    except TypeError:
-        pass
-    return _fmt(M)
-
-
-def _cert(c):
-    if not isinstance(c, dict):
-        return "—"
-    m = [c.get(k) for k in ("worst_input_margin", "worst_invariance_margin", "worst_decrease_margin")]
-    ok = c.get("passed")
-    if ok is None and all(isinstance(v, (int, float)) for v in m):
-        ok = all(v >= 0 for v in m)
-    return (f"{'passed' if ok else '**failed**' if ok is not None else '?'}, {c.get('samples')} samples; "
-            + " / ".join(_fmt(v) for v in m))
-
-
-def _table(head, rows):
-    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    for r in rows:
-        out.append("| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |")
-    return out
-
-
-def _get(d, *path):
-    for p in path:
-        if not isinstance(d, dict) or p not in d:
-            return None
-        d = d[p]
-    return d
-
 
 def _cases(art):
     """{case name: {"summary", "vf", "interpretation", "sims"}} for every case folder."""
@@ -193,7 +77,7 @@ def _sec_ch3(art, lines):
         b = byf[k]
         th = THESIS_TABLE_3_1.get(k)
         ok = th is None or (th[0] == b["total"] and th[1] == b["unique"])
-        rows.append([k, _fmt(th[0]) if th else "(not listed)", b["total"], _fmt(th[1]) if th else "(not listed)",
+        rows.append([k, fmt(th[0]) if th else "(not listed)", b["total"], fmt(th[1]) if th else "(not listed)",
                      b["unique"], "agrees" if th and ok else ("0 and 8 failures are in the thesis' total of 256 / 43"
                                                              if th is None else "**differs**")])
     tot = sum(b["total"] for b in s["by_failures"])
@@ -202,7 +86,7 @@ def _sec_ch3(art, lines):
                  "agrees" if (tot, uni) == THESIS_TABLE_3_1_TOTAL else "**differs**"])
     lines += [f"Table 3.1, KTH freeflyer (`kth_freeflyer/scenarios.json`; symmetry group of order "
               f"{s['group_order']}: rotations and reflections, READINGS G2).", ""]
-    lines += _table(["failures", "thesis: scenarios", "ours", "thesis: unique", "ours", "comparison"], rows)
+    lines += table(["failures", "thesis: scenarios", "ours", "thesis: unique", "ours", "comparison"], rows)
     lines += ["", "Table 3.2: which fault cases can occur. Thesis: as printed (✓ = can occur). Ours: the number of "
               "unique failed sets that are in the case for *some* assignment of stuck forces at 0 or F_max "
               "(the extremes; READINGS G3).", ""]
@@ -213,7 +97,7 @@ def _sec_ch3(art, lines):
         for c in ("C1", "C2", "C3", "C4"):
             ours.append(" / ".join(str(byf[k]["cases"][c]) for k in ks))
         rows.append([label, *[f"{t} · **{o}**" for t, o in zip(th, ours)]])
-    lines += _table(["failures", "C1 thesis · ours", "C2 thesis · ours", "C3 thesis · ours", "C4 thesis · ours"], rows)
+    lines += table(["failures", "C1 thesis · ours", "C2 thesis · ours", "C3 thesis · ours", "C4 thesis · ours"], rows)
     notes = ["", "For \"5+\" our counts are per number of failures 5 / 6 / 7 / 8. The cases are taken literally "
              "and in order (READINGS G3); our counts cover stuck forces at 0 or F_max only."]
     if byf.get(5) and byf[5]["cases"]["C1"] == 0:
@@ -240,20 +124,20 @@ def _sec_ch4(cases, lines):
         return
     cols = sorted(reads)
     head = ["quantity", "thesis"] + [f"ours ({r}: `{reads[r][0]}`)" for r in cols] + ["comparison"]
-    get = lambda r, *p: _get(reads[r][1]["summary"], *p)  # noqa: E731
+    get = lambda r, *p: lookup(reads[r][1]["summary"], *p)  # noqa: E731
     rows = [
         ["fault case", "C2 (Sec. 6.2 scenario; Fig. 3.5c is the congruent F11 = F21 = F_max: C2)"]
         + [get(r, "fault_case") for r in cols], 
-        ["F_fault (N, body)", "(0, 2 F_max, 0) = (0, 3.5, 0) by (3.7)"] + [_fmt(get(r, "virtual_fault", "F_fault")) for r in cols],
-        ["F_virt (N, body)", "not stated (largest ball, eq. 4.4)"] + [_fmt(get(r, "virtual_fault", "F_virt")) for r in cols],
-        ["‖F_virt‖ (N)", "not stated"] + [_fmt(get(r, "virtual_fault", "norm")) for r in cols],
-        ["ball radius of (4.4) (mixed units)", "not stated"] + [_fmt(get(r, "virtual_fault", "ball_radius")) for r in cols],
-        ["r (m)", "0.5 (Appendix B)"] + [_fmt(get(r, "virtual_fault", "radius")) for r in cols],
+        ["F_fault (N, body)", "(0, 2 F_max, 0) = (0, 3.5, 0) by (3.7)"] + [fmt(get(r, "virtual_fault", "F_fault")) for r in cols],
+        ["F_virt (N, body)", "not stated (largest ball, eq. 4.4)"] + [fmt(get(r, "virtual_fault", "F_virt")) for r in cols],
+        ["‖F_virt‖ (N)", "not stated"] + [fmt(get(r, "virtual_fault", "norm")) for r in cols],
+        ["ball radius of (4.4) (mixed units)", "not stated"] + [fmt(get(r, "virtual_fault", "ball_radius")) for r in cols],
+        ["r (m)", "0.5 (Appendix B)"] + [fmt(get(r, "virtual_fault", "radius")) for r in cols],
         ["ω0 (rad/s)", "not stated (\"follows from the virtual fault\"; the κ1 starts use ω = 0.5)"]
-        + [_fmt(get(r, "virtual_fault", "omega0"), 6) for r in cols],
-        ["frame angle (rad)", "F_virt on local +y (Sec. 4.4)"] + [_fmt(get(r, "virtual_fault", "frame_angle")) for r in cols],
+        + [fmt(get(r, "virtual_fault", "omega0"), 6) for r in cols],
+        ["frame angle (rad)", "F_virt on local +y (Sec. 4.4)"] + [fmt(get(r, "virtual_fault", "frame_angle")) for r in cols],
         ["κ_fb gains k1, k2, k3 (5.3)", "not stated (weights diag(1…1), diag(10 10 10))"]
-        + [_fmt([get(r, "kappa_fb", "k1"), get(r, "kappa_fb", "k2"), get(r, "kappa_fb", "k3")]) for r in cols],
+        + [fmt([get(r, "kappa_fb", "k1"), get(r, "kappa_fb", "k2"), get(r, "kappa_fb", "k3")]) for r in cols],
     ]
     why = ["agrees", "agrees", "thesis prints no number; ours is the centre of the largest ball in U_res with zero "
            "torque, unique by the least-compensation rule (READINGS V1, V2)", "thesis prints no number",
@@ -262,7 +146,7 @@ def _sec_ch4(cases, lines):
            "ours rotates the body frame so F_virt lies on +y (READINGS V3)",
            "continuous-time LQR of (5.1) with the Appendix B weights (READINGS F1); the thesis prints no gains"]
     rows = [r + [w] for r, w in zip(rows, why)]
-    lines += _table(head, rows) + [""]
+    lines += table(head, rows) + [""]
 
 
 def _sec_ch5(cases, lines):
@@ -272,45 +156,45 @@ def _sec_ch5(cases, lines):
         return
     cols = sorted(reads)
     head = ["quantity", "thesis (Sec. 6.1)"] + [f"ours ({r}: `{reads[r][0]}`)" for r in cols] + ["why they differ"]
-    get = lambda r, *p: _get(reads[r][1]["summary"], *p)  # noqa: E731
+    get = lambda r, *p: lookup(reads[r][1]["summary"], *p)  # noqa: E731
     rows = [
         ["κ1: max |e5| on X_term (ellipsoid, e5_max = sqrt(β (P⁻¹)₅₅))", f"±{THESIS_SEC_6_1['k1_e5']} rad"]
-        + [_fmt(get(r, "kappa1", "e5_max")) for r in cols]
+        + [fmt(get(r, "kappa1", "e5_max")) for r in cols]
         + ["the thesis' number is not reproduced by any consistent reading found (thesis-readings.md, κ1); "
            "ours: discrete LQR K, P with the Appendix B linear-controller weights, c1 = ball radius in M·U, "
            "S-procedure β, sampled certificate (design/kappa1.py)"],
         ["κ1: max |e1| on X_term (sqrt(β (P⁻¹)₁₁))", "\"only marginally bigger than {0}\""]
-        + [_fmt(get(r, "kappa1", "e1_max")) for r in cols] + ["qualitative in the thesis"],
-        ["κ1: β", "not stated"] + [_fmt(get(r, "kappa1", "beta")) for r in cols] + [""],
+        + [fmt(get(r, "kappa1", "e1_max")) for r in cols] + ["qualitative in the thesis"],
+        ["κ1: β", "not stated"] + [fmt(get(r, "kappa1", "beta")) for r in cols] + [""],
         ["κ2: reach along e1 (e1_reach: largest e1 with (e1, 0, 0, 0) ∈ X_t,1)",
          f"\"stretches over {THESIS_SEC_6_1['k2_e1']:g} m in both directions\""]
-        + [_fmt(get(r, "kappa2", "empc", "e1_reach")) for r in cols]
+        + [fmt(get(r, "kappa2", "empc", "e1_reach")) for r in cols]
         + ["the 5 m is the eMPC state box (Sec. 6.1). Input sets in ǔ-space are M·U (adopted, physical units); "
            "the thesis prints M⁻¹·U (Sec. 5.3.3, Remark 33), which mixes units and gives a far larger set "
            "(READINGS M1; thesis-readings.md: the literal reading is what reproduces the 5 m"
            + ("; compare the thesis_literal column)" if "thesis_literal" in cols else
               "; no thesis_literal artifact exists yet)")],
-        ["κ2: e5 interval (e5_max)", f"±{THESIS_SEC_6_1['k2_e5']} rad"] + [_fmt(get(r, "kappa2", "e5_max")) for r in cols]
+        ["κ2: e5 interval (e5_max)", f"±{THESIS_SEC_6_1['k2_e5']} rad"] + [fmt(get(r, "kappa2", "e5_max")) for r in cols]
         + ["e5_max = δ u3,max / k_ω (per-step gain, thesis-readings.md κ2); u3,max from the cylinder (5.55) in "
            "M·U (adopted) or M⁻¹·U (literal)"],
         ["κ2: eMPC horizon N̂, regions", "N̂ = 50, regions not stated"]
-        + [_fmt([get(r, "kappa2", "empc", "horizon"), get(r, "kappa2", "empc", "regions")]) for r in cols] + [""],
+        + [fmt([get(r, "kappa2", "empc", "horizon"), get(r, "kappa2", "empc", "regions")]) for r in cols] + [""],
         ["κ1 certificate (sampled, worst input / invariance / decrease margins)", "none (not checked)"]
-        + [_cert(get(r, "kappa1", "certificate")) for r in cols]
+        + [certificate_text(get(r, "kappa1", "certificate")) for r in cols]
         + ["beyond the thesis: sampled check of the terminal controller on X_term (READINGS K1.8)"],
         ["κ2 certificate (sampled, worst input / invariance / decrease margins)", "none (not checked)"]
-        + [_cert(get(r, "kappa2", "certificate")) for r in cols]
+        + [certificate_text(get(r, "kappa2", "certificate")) for r in cols]
         + ["beyond the thesis (READINGS K2.8); under thesis_literal the terminal controller's F leaves U, so its "
            "certificate fails by construction (READINGS K2.9): that column reproduces numbers, not guarantees"],
     ]
-    lines += _table(head, rows) + [""]
-    other = sorted(n for n, c in cases.items() if n not in {v[0] for v in reads.values()} and _get(c["summary"], "kappa2"))
+    lines += table(head, rows) + [""]
+    other = sorted(n for n, c in cases.items() if n not in {v[0] for v in reads.values()} and lookup(c["summary"], "kappa2"))
     for n in other:
         s = cases[n]["summary"]
         lines += [f"Case `{n}` ({cases[n]['interpretation']}): κ2 eMPC horizon N̂ = "
-                  f"{_fmt(_get(s, 'kappa2', 'empc', 'horizon'))}, e1_reach = {_fmt(_get(s, 'kappa2', 'empc', 'e1_reach'))} m, "
-                  f"e5_max = {_fmt(_get(s, 'kappa2', 'e5_max'))} rad, regions = "
-                  f"{_fmt(_get(s, 'kappa2', 'empc', 'regions'))}.", ""]
+                  f"{fmt(lookup(s, 'kappa2', 'empc', 'horizon'))}, e1_reach = {fmt(lookup(s, 'kappa2', 'empc', 'e1_reach'))} m, "
+                  f"e5_max = {fmt(lookup(s, 'kappa2', 'e5_max'))} rad, regions = "
+                  f"{fmt(lookup(s, 'kappa2', 'empc', 'regions'))}.", ""]
     for name, c in sorted(cases.items()):
         pngs = sorted(p for p in c["folder"].glob("*.png"))
         for p in pngs:
@@ -333,12 +217,12 @@ def _sec_solve(cases, lines):
             continue
         st = m["solve_time"]
         th = THESIS_SEC_6_1["k1_solve" if m["controller"] == "k1" else "k2_solve"]
-        rows.append([f"`{name}` {NAMES[m['controller']]}", f"{th} s (mean)", _fmt(st.get("mean")),
-                     _fmt(st["median"]), _fmt(st["p95"]), _fmt(st["max"]),
-                     _fmt([m["iterations"]["median"], m["iterations"]["max"]])])
+        rows.append([f"`{name}` {NAMES[m['controller']]}", f"{th} s (mean)", fmt(st.get("mean")),
+                     fmt(st["median"]), fmt(st["p95"]), fmt(st["max"]),
+                     fmt([m["iterations"]["median"], m["iterations"]["max"]])])
     over = [r[0] for r in rows if float(r[5]) > 0.1]
     if rows:
-        lines += _table(["run", "thesis", "ours: mean (s)", "median", "p95", "max", "IPOPT iterations median, max"], rows)
+        lines += table(["run", "thesis", "ours: mean (s)", "median", "p95", "max", "IPOPT iterations median, max"], rows)
     else:
         lines += ["*No NMPC point-stabilisation run in the artifacts yet.*"]
     lines += ["", "Machine-dependent: the thesis measured on an AMD Ryzen 7 5700U laptop (casadi); ours are wall-clock "
@@ -357,13 +241,13 @@ def _sec_ch6(cases, lines):
     rows = []
     for name, run, m in _sims(cases):
         th = next((t for t in THESIS_RUNS if t[0] == m.get("controller") and t[1] == m.get("task")), None)
-        thesis = th[3] + f", start {_fmt(th[2])}" if th else "—"
+        thesis = th[3] + f", start {fmt(th[2])}" if th else "—"
         same = th is not None and tuple(float(v) for v in th[2]) == tuple(float(v) for v in m["start"])
         reading = cases[name]["interpretation"]
         if m.get("infeasible_start"):
-            ext = _get(m, "feasible_extent_along_start", "s_max")
-            res = (f"**infeasible start** (exit 3): phase-1 σ = {_fmt(_get(m, 'phase1', 'sigma'))}; feasible up to "
-                   f"s = {_fmt(ext)} of the way from the reference")
+            ext = lookup(m, "feasible_extent_along_start", "s_max")
+            res = (f"**infeasible start** (exit 3): phase-1 σ = {fmt(lookup(m, 'phase1', 'sigma'))}; feasible up to "
+                   f"s = {fmt(ext)} of the way from the reference")
             if m["controller"] == "k1" and tuple(m["start"][:2]) == (5.0, 5.0):
                 cmp = "agrees: the thesis reports κ1 infeasible from (5, 5, …)"
             elif same:
@@ -371,7 +255,7 @@ def _sec_ch6(cases, lines):
                        f"of (5.12) with N = {m.get('horizon')} does not contain it")
             else:
                 cmp = "not a thesis run"
-            rows.append([f"`{name}`", NAMES.get(m["controller"], m["controller"]), m["task"], _fmt(m["start"]),
+            rows.append([f"`{name}`", NAMES.get(m["controller"], m["controller"]), m["task"], fmt(m["start"]),
                          thesis, res, "—", "—", "—", cmp, "—"])
             continue
         ttc = m["time_to_converge"]
@@ -383,18 +267,18 @@ def _sec_ch6(cases, lines):
         if m.get("terminal_guarantee_covers_reference") is False:
             cmp += "; terminal ingredients designed for point stabilisation only (READINGS S.10)"
         key = {"k1": "kappa1", "k2": "kappa2"}.get(m["controller"])
-        cert = _get(cases[name]["summary"], key, "certificate", "passed") if key else None
+        cert = lookup(cases[name]["summary"], key, "certificate", "passed") if key else None
         if reading == "thesis_literal":
             cmp += "; thesis_literal terminal set: uncertified (READINGS K2.9)"
         elif cert is False:
             cmp += f"; the {NAMES[m['controller']]} certificate of this case fails (see its summary.json)"
-        rows.append([f"`{name}`", NAMES.get(m["controller"], m["controller"]), m["task"], _fmt(m["start"]), thesis,
+        rows.append([f"`{name}`", NAMES.get(m["controller"], m["controller"]), m["task"], fmt(m["start"]), thesis,
                      "never" if ttc is None else f"{ttc:g} s of {m['seconds']:g} s",
-                     _fmt(m["final_error"]), _fmt(m["final_distance_to_reference"]),
+                     fmt(m["final_error"]), fmt(m["final_distance_to_reference"]),
                      f"{m['constraint_violations']} / {m['fallback_steps']}", cmp,
                      f"[path]({name}/sim/{run}/path.png), [states]({name}/sim/{run}/states.png)"])
     if rows:
-        lines += _table(["case", "ctrl", "task", "start c", "thesis", "ours: converged", "final ‖e1..e4‖",
+        lines += table(["case", "ctrl", "task", "start c", "thesis", "ours: converged", "final ‖e1..e4‖",
                          "final distance to χ (→ r)", "violations / fallbacks", "comparison", "figures"], rows)
     else:
         lines += ["*No simulation in the artifacts yet (`pipeline.py simulate …`).*"]
@@ -413,7 +297,7 @@ def _sec_ch6(cases, lines):
     for name, run, m in _sims(cases):
         if m.get("infeasible_start"):
             continue
-        lines += [f"### `{name}` {NAMES.get(m['controller'], m['controller'])} {m['task']} from c = {_fmt(m['start'])}", "",
+        lines += [f"### `{name}` {NAMES.get(m['controller'], m['controller'])} {m['task']} from c = {fmt(m['start'])}", "",
                   f"![path]({name}/sim/{run}/path.png)", "", f"![states]({name}/sim/{run}/states.png)", ""]
 
 
@@ -433,19 +317,19 @@ def _sec_appendix_b(cases, lines):
             "t.noise_position": f"δ_env·U[−{t.noise_position:g}, {t.noise_position:g}] m",
             "t.noise_orientation": f"δ_env·U[−{t.noise_orientation:g}, {t.noise_orientation:g}] rad",
             "case.faults": ", ".join(f"{k} = {v:g} N" for k, v in case.failed_names.items()),
-            "t.radius": f"{t.radius:g} m", "t.kfb_Q": _diag(t.kfb_Q.tolist()), "t.kfb_R": _diag(t.kfb_R.tolist()),
-            "t.k1_horizon": str(t.k1_horizon), "t.k1_Q_e": _diag(t.k1_Q_e.tolist()), "t.k1_Q_u": _diag(t.k1_Q_u.tolist()),
-            "t.k1_Q_lin": _diag(t.k1_Q_lin.tolist()), "t.k1_R_lin": _diag(t.k1_R_lin.tolist()),
-            "t.k2_horizon": str(t.k2_horizon), "t.k2_Q_e": _diag(t.k2_Q_e.tolist()), "t.k2_Q_u": _diag(t.k2_Q_u.tolist()),
-            "t.k_w": f"{t.k_w:g}", "t.empc_Q": _diag(t.empc_Q.tolist()), "t.empc_R": _diag(t.empc_R.tolist()),
+            "t.radius": f"{t.radius:g} m", "t.kfb_Q": diag(t.kfb_Q.tolist()), "t.kfb_R": diag(t.kfb_R.tolist()),
+            "t.k1_horizon": str(t.k1_horizon), "t.k1_Q_e": diag(t.k1_Q_e.tolist()), "t.k1_Q_u": diag(t.k1_Q_u.tolist()),
+            "t.k1_Q_lin": diag(t.k1_Q_lin.tolist()), "t.k1_R_lin": diag(t.k1_R_lin.tolist()),
+            "t.k2_horizon": str(t.k2_horizon), "t.k2_Q_e": diag(t.k2_Q_e.tolist()), "t.k2_Q_u": diag(t.k2_Q_u.tolist()),
+            "t.k_w": f"{t.k_w:g}", "t.empc_Q": diag(t.empc_Q.tolist()), "t.empc_R": diag(t.empc_R.tolist()),
             "t.empc_horizon": str(t.empc_horizon),
-            "t.empc_state_box": "±" + _fmt([float(v) for v in t.empc_state_box])}
+            "t.empc_state_box": "±" + fmt([float(v) for v in t.empc_state_box])}
     rows = []
     for name, thesis, key in THESIS_APPENDIX_B:
         ours = vals[key]
         rows.append([name, thesis, ours, APPENDIX_B_WHY.get(name, "")])
     lines += [f"`design/cases/appendix_b.yaml` (interpretation: {t.interpretation}).", ""]
-    lines += _table(["parameter", "thesis", "ours", "note"], rows) + [""]
+    lines += table(["parameter", "thesis", "ours", "note"], rows) + [""]
 
 
 def build_report(art):
@@ -470,7 +354,7 @@ def cmd_report(args):
         from design.errors import InputError
         raise InputError(art, "--artifacts", "not a directory")
     out = Path(args.out) if args.out else art / "REPORT.md"
-    write_text_atomic(out, build_report(art))
+    write_atomic(out, build_report(art))
     print(f"report: wrote {out}", file=sys.stderr)
     return 0
 
