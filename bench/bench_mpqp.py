@@ -32,8 +32,12 @@ KEYS = ("A", "b", "F", "g", "H", "f", "c")
 def worker(N, umax, out):
     """Solve and pickle the partition (runs with PYTHONPATH at the solver under test)."""
     import time
-    from design.mpqp import solve_mpqp
-    from design.mpqp_problems import one_axis_problem
+    try:                                   # the package layout of issue 15
+        from design.mpqp.explorer import solve_mpqp
+        from design.mpqp.problems import one_axis_problem
+    except ImportError:                    # the flat layout of the baseline commit
+        from design.mpqp import solve_mpqp
+        from design.mpqp_problems import one_axis_problem
     problem = one_axis_problem(N, u_max=umax)
     w, c = time.perf_counter(), time.process_time()
     part = solve_mpqp(problem)
