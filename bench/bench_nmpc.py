@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Step time of the NMPC (5.12) in C (templates/runtime/fsmpc_nmpc*.c, through ctypes) against
-Python + casadi + IPOPT (design/nmpc.py), on the same states, in one run (issue 12).
+Python + casadi + IPOPT (design/sim/nmpc.py), on the same states, in one run (issue 12).
 
 States: the closed-loop states of a committed Python simulation (artifacts/<case>/sim/<run>/log.csv),
 replayed in order through both controllers, each warm-started from its own previous plan (the
@@ -33,10 +33,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from design.case import load_case  # noqa: E402
-from design.codegen import environment  # noqa: E402
-from design.nmpc_c import CNMPC, STRICT, types_header  # noqa: E402
-from design.nmpc_codegen import nmpc_files  # noqa: E402
-from design.simulate import CircleReference, _check_artifacts, build_controller  # noqa: E402
+from design.codegen.nmpc import nmpc_files  # noqa: E402
+from design.codegen.stage import environment  # noqa: E402
+from design.sim.controllers import build_controller  # noqa: E402
+from design.sim.nmpc_c import CNMPC, STRICT, types_header  # noqa: E402
+from design.sim.references import CircleReference  # noqa: E402
+from design.sim.simulate import _check_artifacts  # noqa: E402
 
 RUNS = ("appendix_b/k1_point_inside", "appendix_b/k1_circle", "appendix_b_long/k2_point",
         "appendix_b_long/k2_circle_inside")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import TOOL_VERSION
+from design import TOOL_VERSION
 
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
@@ -116,6 +116,3 @@ class StagingDir:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
         return False
-
-
-write_text_atomic = write_atomic   # str or bytes

@@ -10,10 +10,12 @@ from scipy.optimize import linprog
 
 from conftest import ROOT
 from design.case import load_case
-from design.nmpc import SUCCESS
-from design.nmpc_c import CNMPC, CRuntime, nmpc_table, work_len
-from design.orbit_model import euler_step, rot3
-from design.simulate import _check_artifacts, build_controller
+from design.sim.nmpc import SUCCESS
+from design.codegen.nmpc_table import nmpc_table, work_len
+from design.sim.nmpc_c import CNMPC, CRuntime
+from design.orbit.orbit_model import euler_step, rot3
+from design.sim.controllers import build_controller
+from design.sim.simulate import _check_artifacts
 
 N_STATES = 100          # per case for kappa2 (2 cases: 200 states), twice that for kappa1
 
@@ -186,7 +188,7 @@ def test_fallback_chain():
             np.testing.assert_allclose(F, F_plan[k], atol=1e-15)
         else:
             assert info.source == 2
-            from design.kappa_fb import kappa_fb
+            from design.orbit.kappa_fb import kappa_fb
             ref, _, _ = kappa_fb(e, py.d.gains, py.d.omega0, py.d.radius, py.d.M, py.U, chi_ddot=(0, 0))
             np.testing.assert_allclose(F, ref, atol=1e-12)
             assert np.all(py.U.A @ F <= py.U.b + 1e-12)
@@ -197,9 +199,9 @@ def generated(tmp_path_factory):
     """The NMPC C of appendix_b (kappa1 ellipsoid, kappa2 polytope) and appendix_b_long (384 rows),
     rendered by the codegen stage's environment, double and float."""
     import json
-    from design.codegen import environment
-    from design.nmpc_c import types_header
-    from design.nmpc_codegen import nmpc_files
+    from design.codegen.stage import environment
+    from design.codegen.nmpc import nmpc_files
+    from design.sim.nmpc_c import types_header
     out = {}
     for name in ("appendix_b", "appendix_b_long"):
         case = load_case(ROOT / "design" / "cases" / f"{name}.yaml")
@@ -218,7 +220,7 @@ def generated(tmp_path_factory):
 
 def _build(d, name, prec, extra=()):
     import subprocess
-    from design.nmpc_c import STRICT
+    from design.sim.nmpc_c import STRICT
     srcs = ["nmpc_example.c", f"fsmpc_{name}_nmpc.c"] + sorted(p.name for p in d.glob("fsmpc_nmpc*.c"))
     exe = d / ("ex" + "".join(x.strip("-=,") for x in extra))
     subprocess.run(["cc", *STRICT, "-O1", "-g", f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", *extra,
@@ -266,7 +268,7 @@ def test_simulate_runtime_c(tmp_path):
     time per step, and the Python run's trajectory to 1e-6 (3 s of kappa1 from Sec. 6.2's inside
     start); --state-box is refused for the C runtime."""
     from design.errors import InputError
-    from design.simulate import simulate
+    from design.sim.simulate import simulate
     case = load_case(ROOT / "design" / "cases" / "appendix_b.yaml")
     start = (0.4, 0.16, 0.08, -0.08, 0.5, 0.0)
     runs = {rt: simulate(case, ROOT / "artifacts", "k1", "point", start, 3.0, 0, tmp_path / rt, progress=False,

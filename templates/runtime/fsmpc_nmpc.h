@@ -5,7 +5,7 @@
  *
  * Hand-written and reviewed once; the generated code of a case holds only a constant
  * fsmpc_nmpc_data (tables, no logic). The problem solved at every step is the one of
- * design/nmpc.py:
+ * design/sim/nmpc.py:
  *
  *   min   sum_{k<N} e_k[0:5]' Q_e e_k[0:5] + ub_k' Q_u ub_k  +  l_N(e_N) + a1 s
  *   s.t.  e_0 = e (measured), e_{k+1} = Phi(e_k, F_k)      Euler model (5.10)

@@ -1,0 +1,63 @@
+"""The constant data of one NMPC (5.12) for the C runtime (``fsmpc_nmpc_data`` of
+templates/runtime/fsmpc_nmpc.h) as plain numbers: the codegen stage writes it as C, the ctypes
+harness (design/sim/nmpc_c.py) builds it in memory (READINGS N1, N5).
+
+The solver options are SOLVER (tolerance, iteration bounds); they are part of the generated
+data, so the C code of a case states its own bounds.
+"""
+from pathlib import Path
+
+import numpy as np
+
+from design.errors import DesignError
+
+RUNTIME = Path(__file__).resolve().parents[2] / "templates" / "runtime"
+ELLIPSOID, POLYTOPE_INTERVAL = 0, 1
+VERSION = 1
+# READINGS N5: KKT tolerance 1e-9 (tighter than IPOPT's 1e-8, so that agreement measures
+# IPOPT's error); a warm-started solve gets 60 iterations, a cold one 300.
+SOLVER = {"double": {"tol": 1e-9, "max_iter": 60, "max_iter_cold": 300, "mu_warm": 1e-4},
+          "float": {"tol": 2e-4, "max_iter": 60, "max_iter_cold": 300, "mu_warm": 1e-3}}
+
+
+def nmpc_table(d, precision="double"):
+    """fsmpc_nmpc_data of an ``NMPCData`` as a dict of numbers (field -> int, float or list)."""
+    if d.state_box is not None:
+        raise DesignError("the C NMPC runtime has no state constraint X (--state-box): "
+                          "use --runtime python")
+    ts, tc = d.terminal_set, d.terminal_cost
+    M = np.asarray(d.M, float)
+    sym = lambda Q: (0.5 * (np.asarray(Q, float) + np.asarray(Q, float).T)).ravel().tolist()
+    opts = SOLVER[precision]
+    t = {"version": VERSION, "horizon": int(d.horizon), "u_rows": len(d.U_b),
+         "max_iter": opts["max_iter"], "max_iter_cold": opts["max_iter_cold"],
+         "delta": d.delta, "mass": d.mass, "omega0": d.omega0, "radius": d.radius,
+         "M": M.ravel().tolist(), "M_inv": np.linalg.inv(M).ravel().tolist(),
+         "Q_e": sym(np.diag(d.Q_e) if np.ndim(d.Q_e) == 1 else d.Q_e),
+         "Q_u": sym(np.diag(d.Q_u) if np.ndim(d.Q_u) == 1 else d.Q_u),
+         "kfb": [d.gains.k1, d.gains.k2, d.gains.k3],
+         "U_A": np.asarray(d.U_A, float).ravel().tolist(), "U_b": np.asarray(d.U_b, float).tolist(),
+         "W": sym(tc["W"]), "e5_abs": float(tc["e5_abs"]), "e5_poly": [float(v) for v in tc["e5_poly"]],
+         "P": [0.0] * 25, "beta": 0.0, "T_A": [], "T_b": [], "e5_max": 0.0,
+         "tol": opts["tol"], "mu_warm": opts["mu_warm"]}
+    if ts["kind"] == "ellipsoid":
+        t.update(terminal_kind=ELLIPSOID, terminal_rows=0, P=sym(ts["P"]), beta=float(ts["beta"]))
+    elif ts["kind"] == "polytope_interval":
+        A = np.asarray(ts["A"], float)
+        t.update(terminal_kind=POLYTOPE_INTERVAL, terminal_rows=len(A), T_A=A.ravel().tolist(),
+                 T_b=np.asarray(ts["b"], float).tolist(), e5_max=float(ts["e5_max"]))
+    else:
+        raise DesignError(f"the C NMPC runtime has no terminal set of kind {ts['kind']!r}")
+    return t
+
+
+def work_len(t):
+    """Reals of the work array (mirrors fsmpc_nmpc_layout_of; tested against the C function)."""
+    N, m = t["horizon"], t["u_rows"]
+    mt = (1 if t["terminal_kind"] == ELLIPSOID else t["terminal_rows"] + 2) + (2 if t["e5_abs"] else 0)
+    plan = 6 * (N + 1) + 3 * N + 1 + 6 * N + 2 * m * N + 2 * mt
+    trial = 6 * (N + 1) + 3 * N + 1 + m * N + mt
+    direction = 6 * (N + 1) + 3 * N + 1 + 6 * N + 2 * m * N + 2 * mt
+    lin = 36 * N + 18 * N + 81 * N + 9 * N + 49 + 7 + 2 * m * N + mt + 7 * mt + 9 * N + 7 + 6 * N
+    ric = 36 * (N + 1) + 6 * (N + 1) + 18 * N + 3 * N
+    return plan + 3 * N + plan + trial + direction + lin + ric
