@@ -26,6 +26,10 @@ def nmpc_table(d, precision="double"):
         raise DesignError("the C NMPC runtime has no state constraint X (--state-box): "
                           "use --runtime python")
     ts, tc = d.terminal_set, d.terminal_cost
+    if not all(k in tc for k in ("W", "e5_abs", "e5_poly")) or tc.get("kind", "quadratic") != "quadratic":
+        raise DesignError(f"the C NMPC runtime evaluates the terminal cost e'We + a1|e5| + a2 e5^2 + a3 e5^3 + "
+                          f"a4 e5^4 (fsmpc_nmpc_terminal_cost); this design's terminal cost "
+                          f"({tc.get('kind', sorted(tc))}) needs that one function extended")
     M = np.asarray(d.M, float)
     sym = lambda Q: (0.5 * (np.asarray(Q, float) + np.asarray(Q, float).T)).ravel().tolist()
     opts = SOLVER[precision]
