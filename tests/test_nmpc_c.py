@@ -17,6 +17,9 @@ from design.orbit.orbit_model import euler_step, rot3
 from design.sim.controllers import build_controller
 from design.sim.simulate import _check_artifacts
 
+# FSMPC_NMPC_BAD_DATA: the runtime's FSMPC_CORRUPT_TABLE (6) where fsmpc_types.h defines it, else 16
+_TYPES = ROOT / "templates" / "runtime" / "fsmpc_types.h"
+BAD_DATA = 6 if _TYPES.exists() and "FSMPC_CORRUPT_TABLE" in _TYPES.read_text() else 16
 N_STATES = 100          # per case for kappa2 (2 cases: 200 states), twice that for kappa1
 
 
@@ -124,7 +127,7 @@ def test_agreement_with_ipopt(pair):
 def test_model_derivatives_against_casadi(pair):
     """Phi, A, B and the stage Hessian of the Lagrangian (hand-derived in C) against casadi."""
     (_, kind), py, c = pair
-    d, lib, R = py.d, c.rt.lib, c.rt.real
+    d, R = py.d, c.rt.real
     rng = np.random.default_rng(3)
     x, u, a = ca.SX.sym("x", 6), ca.SX.sym("u", 3), ca.SX.sym("a", 2)
     y, lam = ca.SX.sym("y", 6), ca.SX.sym("lam", len(d.U_b))
@@ -140,9 +143,9 @@ def test_model_derivatives_against_casadi(pair):
         xv, uv, av = rng.normal(size=6), rng.normal(size=3), rng.normal(size=2) * 0.1
         yv, lv = rng.normal(size=6), rng.uniform(0, 2, len(d.U_b))
         xn, A, B, H = np.zeros(6), np.zeros(36), np.zeros(18), np.zeros(81)
-        lib.fsmpc_nmpc_model_step(ctypes.byref(c.rt.data), ptr(xv), ptr(uv), ptr(av), ptr(xn), ptr(A), ptr(B))
+        c.rt.fn("fsmpc_nmpc_model_step")(ctypes.byref(c.rt.data), ptr(xv), ptr(uv), ptr(av), ptr(xn), ptr(A), ptr(B))
         zv = np.concatenate([xv, uv])
-        lib.fsmpc_nmpc_stage_hessian(ctypes.byref(c.rt.data), ptr(zv), ptr(av), ptr(yv), ptr(lv), ptr(H))
+        c.rt.fn("fsmpc_nmpc_stage_hessian")(ctypes.byref(c.rt.data), ptr(zv), ptr(av), ptr(yv), ptr(lv), ptr(H))
         p_ref, J_ref, H_ref = (np.asarray(v) for v in fun(xv, uv, av, yv, lv))
         np.testing.assert_allclose(xn, p_ref.ravel(), atol=1e-13)
         np.testing.assert_allclose(np.hstack([A.reshape(6, 6), B.reshape(6, 3)]), J_ref, atol=1e-13)
@@ -161,10 +164,10 @@ def test_work_len_and_bad_data(pair):
         rt = CRuntime(t)
         setattr(rt.data, field, value)
         st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
-        assert st == 16 and info.source == 3 and not F.any(), field          # FSMPC_NMPC_BAD_DATA
+        assert st == BAD_DATA and info.source == 3 and not F.any(), field
     rt = CRuntime(t)
     rt.n_work -= 1
-    assert rt.call("fsmpc_nmpc_step", e, accs)[0] == 16
+    assert rt.call("fsmpc_nmpc_step", e, accs)[0] == BAD_DATA
 
 
 def test_fallback_chain():

@@ -105,6 +105,7 @@ class CRuntime:
         self.real = ctypes.c_float if precision == "float" else ctypes.c_double
         self.np_real = np.float32 if precision == "float" else np.float64
         self.lib = ctypes.CDLL(str(runtime_library(precision)))
+        self.suffix = "_f" if precision == "float" else "_d"       # link names carry the precision
         self.Info = _info(self.real)
         self.table = table
         self.N = table["horizon"]
@@ -120,13 +121,16 @@ class CRuntime:
             else:
                 vals[name] = table[name]
         self.data = S(**vals)
-        for fn in ("fsmpc_nmpc_work_len",):
-            getattr(self.lib, fn).restype = ctypes.c_size_t
-        self.n_work = int(self.lib.fsmpc_nmpc_work_len(ctypes.byref(self.data)))
+        self.fn("fsmpc_nmpc_work_len").restype = ctypes.c_size_t
+        self.n_work = int(self.fn("fsmpc_nmpc_work_len")(ctypes.byref(self.data)))
         if self.n_work == 0:
             raise DesignError("the C NMPC runtime rejects the data (fsmpc_nmpc_work_len = 0)")
         self.work = np.zeros(self.n_work, dtype=self.np_real)
         self.mem = Memory(0, 0)
+
+    def fn(self, name):
+        """The runtime function ``name`` (its precision-suffixed link name)."""
+        return getattr(self.lib, name + self.suffix)
 
     def _vec(self, v):
         a = np.ascontiguousarray(v, dtype=self.np_real)
@@ -142,7 +146,7 @@ class CRuntime:
                 self.work.ctypes.data_as(ctypes.POINTER(self.real)), ctypes.c_size_t(self.n_work),
                 F.ctypes.data_as(ctypes.POINTER(self.real)), ctypes.byref(info)]
         t0 = time.perf_counter()
-        st = getattr(self.lib, fn)(*args)
+        st = self.fn(fn)(*args)
         dt = time.perf_counter() - t0
         return st, F.astype(float), info, dt
 
@@ -164,7 +168,7 @@ class CRuntime:
     def plan(self):
         E = np.zeros((self.N + 1) * 6, dtype=self.np_real)
         F = np.zeros(self.N * 3, dtype=self.np_real)
-        st = self.lib.fsmpc_nmpc_plan(ctypes.byref(self.data), ctypes.byref(self.mem),
+        st = self.fn("fsmpc_nmpc_plan")(ctypes.byref(self.data), ctypes.byref(self.mem),
                                       self.work.ctypes.data_as(ctypes.POINTER(self.real)),
                                       ctypes.c_size_t(self.n_work), E.ctypes.data_as(ctypes.POINTER(self.real)),
                                       F.ctypes.data_as(ctypes.POINTER(self.real)))

@@ -36,7 +36,25 @@ extern "C" {
 #define FSMPC_NMPC_VERSION 1
 /** Status of inconsistent data (sizes, version, non-finite table entries) or a too small work
  *  array: the data are treated as corrupted and nothing is written. */
+#ifdef FSMPC_CORRUPT_TABLE
+#define FSMPC_NMPC_BAD_DATA FSMPC_CORRUPT_TABLE
+#else
 #define FSMPC_NMPC_BAD_DATA ((fsmpc_status)16)
+#endif
+
+/* Link names carry the precision (suffix _f or _d, as the rest of the runtime): a case compiled
+ * in one precision cannot link against the runtime compiled in the other. */
+#if FSMPC_REAL_IS_FLOAT
+#define FSMPC_NMPC_NAME(n) n##_f
+#else
+#define FSMPC_NMPC_NAME(n) n##_d
+#endif
+#define fsmpc_nmpc_work_len FSMPC_NMPC_NAME(fsmpc_nmpc_work_len)
+#define fsmpc_nmpc_reset FSMPC_NMPC_NAME(fsmpc_nmpc_reset)
+#define fsmpc_nmpc_solve FSMPC_NMPC_NAME(fsmpc_nmpc_solve)
+#define fsmpc_nmpc_step FSMPC_NMPC_NAME(fsmpc_nmpc_step)
+#define fsmpc_nmpc_plan FSMPC_NMPC_NAME(fsmpc_nmpc_plan)
+#define fsmpc_nmpc_kappa_fb FSMPC_NMPC_NAME(fsmpc_nmpc_kappa_fb)
 #define FSMPC_NMPC_NX 6                 /**< error state (e1..e5, alpha) */
 #define FSMPC_NMPC_NU 3                 /**< decision input ub = F - R^T u_tilde (N, N, N m) */
 #define FSMPC_NMPC_MAX_HORIZON 200      /**< largest horizon the runtime accepts */
@@ -66,7 +84,7 @@ typedef enum {
 } fsmpc_nmpc_source;
 
 /** Constant description of one NMPC (generated per case and controller; data only). */
-typedef struct {
+typedef struct fsmpc_nmpc_data {
     int version;                    /**< FSMPC_NMPC_VERSION */
     int horizon;                    /**< N */
     int u_rows;                     /**< rows of U */

@@ -8,6 +8,9 @@
 
 #include "fsmpc_nmpc_model.h"
 
+#define fsmpc_nmpc_layout_of FSMPC_NMPC_NAME(fsmpc_nmpc_layout_of)
+#define fsmpc_nmpc_riccati FSMPC_NMPC_NAME(fsmpc_nmpc_riccati)
+
 /** Offsets (in reals) of the arrays in the work array; N stages, m = u_rows, mt terminal rows. */
 typedef struct {
     int N, m, mt, has_s;            /* has_s: the a1 |e5| term is present (variable s) */

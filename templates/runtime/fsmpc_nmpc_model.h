@@ -22,6 +22,16 @@
 #define FSMPC_NMPC_LOG log
 #endif
 
+#define fsmpc_nmpc_model_step FSMPC_NMPC_NAME(fsmpc_nmpc_model_step)
+#define fsmpc_nmpc_model_input FSMPC_NMPC_NAME(fsmpc_nmpc_model_input)
+#define fsmpc_nmpc_stage_constraints FSMPC_NMPC_NAME(fsmpc_nmpc_stage_constraints)
+#define fsmpc_nmpc_stage_cost FSMPC_NMPC_NAME(fsmpc_nmpc_stage_cost)
+#define fsmpc_nmpc_stage_hessian FSMPC_NMPC_NAME(fsmpc_nmpc_stage_hessian)
+#define fsmpc_nmpc_terminal_cost FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_cost)
+#define fsmpc_nmpc_terminal_rows FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_rows)
+#define fsmpc_nmpc_terminal_constraints FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_constraints)
+#define fsmpc_nmpc_terminal_hessian FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_hessian)
+
 /** Next state Phi(x, ub) of (5.10); A = dPhi/dx (6x6) and B = dPhi/dub (6x3) unless NULL. */
 void fsmpc_nmpc_model_step(const fsmpc_nmpc_data *d, const fsmpc_real x[6], const fsmpc_real ub[3],
                            const fsmpc_real acc[2], fsmpc_real xn[6], fsmpc_real *A, fsmpc_real *B);
