@@ -7,7 +7,7 @@ replayed in order through both controllers, each warm-started from its own previ
 first state solves cold). Wall-clock per call (perf_counter around the Python call; ctypes
 overhead included for C), the smallest of --repeats calls from the same warm start: median,
 worst, ratio; the worst C step against delta = 0.1 s.
-Instructions per step (valgrind callgrind, fsmpc_nmpc_step only, a C driver compiled with -O2 on
+Instructions per step (valgrind callgrind, fsmpc_nmpc_step_d only, a C driver compiled with -O2 on
 the case's generated data, repeatable to the instruction) and the work-array size in bytes.
 
     .venv/bin/python bench/bench_nmpc.py [--runs appendix_b/k1_point_inside ...] [--json OUT]
@@ -142,7 +142,7 @@ def callgrind(case, kind, E, A, tmp):
     srcs = ["driver.c", f"fsmpc_{case.name}_nmpc.c"] + sorted(p.name for p in cdir.glob("fsmpc_nmpc*.c"))
     subprocess.run(["cc", *STRICT, "-O2", "-o", "driver", *srcs, "-lm"], cwd=cdir, check=True)
     r = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=cg.out.%p",
-                        "--toggle-collect=fsmpc_nmpc_step", "--dump-after=fsmpc_nmpc_step", "./driver"],
+                        "--toggle-collect=fsmpc_nmpc_step_d", "--dump-after=fsmpc_nmpc_step_d", "./driver"],
                        cwd=cdir, capture_output=True, text=True, check=True)
     bad = int(r.stdout.strip())
     per = []                                   # one dump per call of fsmpc_nmpc_step
