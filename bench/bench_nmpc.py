@@ -118,7 +118,7 @@ def time_controller(nmpc, E, A, repeats):
     return np.array(times), np.array(its)
 
 
-def callgrind(case, kind, E, A, tmp):
+def callgrind(case, kind, run, E, A, tmp):
     """Instructions per fsmpc_nmpc_step call of the compiled C on the same states."""
     if shutil.which("valgrind") is None:
         return None
@@ -127,7 +127,7 @@ def callgrind(case, kind, E, A, tmp):
     up = {"orbit": json.loads((folder / "virtual_fault.json").read_text())}
     up[key] = json.loads((folder / f"{key}.json").read_text())
     files, _ = nmpc_files(case, up, "double", environment())
-    cdir = Path(tmp) / f"{case.name}_{kind}"
+    cdir = Path(tmp) / f"{case.name}_{run}"
     cdir.mkdir(parents=True)
     for name, text in files.items():
         (cdir / Path(name).name).write_text(text)
@@ -178,7 +178,7 @@ def bench_run(spec, tmp, repeats):
            "speedup_median": float(np.median(tp) / np.median(tc)),
            "speedup_worst": float(tp.max() / tc.max()),
            "c_worst_margin_to_delta": float(delta / tc.max())}
-    res["c"]["callgrind"] = callgrind(case, kind, E, A, tmp)
+    res["c"]["callgrind"] = callgrind(case, kind, run, E, A, tmp)
     return res
 
 
