@@ -27,7 +27,7 @@
 #define NMPC_SLACK_WARM ((fsmpc_real)1e-6)  /* smallest initial slack of a warm start */
 #define NMPC_MU_COLD ((fsmpc_real)1)
 #define NMPC_REG_FIRST ((fsmpc_real)1e-8)
-#define NMPC_LOCAL ((fsmpc_real)1e-6)      /* KKT error below which full steps are taken */
+#define NMPC_LOCAL ((fsmpc_real)1e-4)      /* KKT error below which full steps are taken */
 #define NMPC_KAPPA_EPS ((fsmpc_real)10)
 #define NMPC_KAPPA_MU ((fsmpc_real)0.2)
 #define NMPC_GAMMA ((fsmpc_real)1e-5)       /* sufficient decrease of theta or phi */
