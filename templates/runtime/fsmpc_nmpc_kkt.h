@@ -10,6 +10,12 @@
 
 #define fsmpc_nmpc_layout_of FSMPC_NMPC_NAME(fsmpc_nmpc_layout_of)
 #define fsmpc_nmpc_riccati FSMPC_NMPC_NAME(fsmpc_nmpc_riccati)
+#define fsmpc_nmpc_ip_solve FSMPC_NMPC_NAME(fsmpc_nmpc_ip_solve)
+
+/* initial points of fsmpc_nmpc_ip_solve */
+#define FSMPC_NMPC_GUESS_WARM 0         /* the plan in the work array, shifted by one stage */
+#define FSMPC_NMPC_GUESS_KAPPA_FB 1     /* rollout of kappa_fb (5.2) on (5.10) */
+#define FSMPC_NMPC_GUESS_NOMINAL 2      /* rollout of the nominal input alone (ub = 0) */
 
 /** Offsets (in reals) of the arrays in the work array; N stages, m = u_rows, mt terminal rows. */
 typedef struct {
@@ -39,5 +45,10 @@ int fsmpc_nmpc_layout_of(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l);
  * reduced Hessian is not positive definite).
  */
 int fsmpc_nmpc_riccati(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real reg);
+
+/** Interior-point iterations from the initial point ``guess`` (fsmpc_nmpc_ip.c); returns the
+ *  fsmpc_nmpc_solver_status and adds the iterations to info. */
+int fsmpc_nmpc_ip_solve(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w, const fsmpc_real e[6],
+                        const fsmpc_real *acc, int guess, fsmpc_nmpc_info *info);
 
 #endif /* FSMPC_NMPC_KKT_H */
