@@ -13,7 +13,7 @@ STAMP := $(VENV)/.installed
 CASES := $(sort $(basename $(notdir $(wildcard design/cases/*.yaml))))
 ROBOTS := $(sort $(basename $(notdir $(wildcard design/robots/*.yaml))))
 SRC := pipeline.py $(wildcard design/*.py)
-TEMPLATES := $(wildcard templates/*)
+TEMPLATES := $(wildcard templates/*.j2 templates/runtime/*)
 
 .PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc clean $(CASES:%=case-%)
 .DELETE_ON_ERROR:

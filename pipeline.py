@@ -126,6 +126,12 @@ def run_stages(case, folder, names):
             raise InputError(case.path, "-", f"stage {name} needs {', '.join(STAGE_FILES[u] for u in missing)}"
                              f" in {folder.name}/: run those stages first")
         upstream = {u: read_json(folder / STAGE_FILES[u]) for u in ups}
+        for u, data in upstream.items():       # e.g. a JSON copied from another case's folder
+            got = (data.get("provenance") or {}).get("inputs_sha256")
+            if got != case.inputs_sha256:
+                raise InputError(folder / STAGE_FILES[u], "provenance.inputs_sha256",
+                                 f"{got!r} is not the inputs hash of case {case.name} ({case.inputs_sha256}): "
+                                 f"made from other inputs (another case, or stale); rerun stage {u}")
         for fname, content in fn(case, upstream).items():
             if isinstance(content, (bytes, str)):
                 write_atomic(folder / fname, content)

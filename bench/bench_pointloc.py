@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """Cost of the generated eMPC point location, in instructions per query (valgrind callgrind):
 the binary search tree (fsmpc_<case>_empc_locate) against a linear scan over the same regions
-(fsmpc_<case>_empc_locate_linear), on the same query points.
+(fsmpc_<case>_empc_locate_linear, compiled with -DFSMPC_ENABLE_TEST_API), on the same query
+points, and the cost of the whole law evaluation (fsmpc_<case>_empc_evaluate: locate, u0, V).
+The C package is compiled as generated: every .c file of it but example_main.c (the case's data
+file and, since issue 10, the fixed runtime).
 
 Partition used, in order of preference:
   1. --partition FILE (an empc_partition.json);
@@ -50,11 +53,18 @@ int main(int argc, char **argv)
 {
     long sum = 0;
     int32_t r, q;
+    fsmpc_real u[2], cost;
     int linear = argc > 1 && strcmp(argv[1], "linear") == 0;
+    int evaluate = argc > 1 && strcmp(argv[1], "evaluate") == 0;
     for (q = 0; q < N_QUERIES; ++q) {
-        fsmpc_status st = linear ? fsmpc_bench_empc_locate_linear(queries[q], &r)
-                                 : fsmpc_bench_empc_locate(queries[q], &r);
-        sum += (long)st * 1000003L + r;
+        fsmpc_status st;
+        if (evaluate) {
+            st = fsmpc_bench_empc_evaluate(queries[q], u, &cost, &r);
+            sum += (st == FSMPC_OK) ? (long)(1e6 * (double)u[0]) : 0;
+            continue;
+        }
+        st = linear ? fsmpc_bench_empc_locate_linear(queries[q], &r) : fsmpc_bench_empc_locate(queries[q], &r);
+        sum += (r < 0 ? 0L : (long)st * 1000003L) + r;      /* outside: status differs by version */
     }
     printf("%ld\n", sum);
     return 0;
@@ -115,14 +125,18 @@ def measure(vg, cc, ctx_files, X, workdir):
                                        f"{{\n{c_rows(X)}\n}};\n")
     (workdir / "driver.c").write_text(DRIVER)
     exe = workdir / "driver"
-    subprocess.run([cc, "-std=c99", "-O2", "-g", "-I", str(workdir), "-o", str(exe), str(workdir / "driver.c"),
-                    str(workdir / f"fsmpc_{NAME}.c"), "-lm"], check=True)
+    package = sorted(str(workdir / Path(rel).name) for rel in ctx_files
+                     if rel.endswith(".c") and not rel.endswith("example_main.c"))
+    subprocess.run([cc, "-std=c99", "-O2", "-g", "-DFSMPC_ENABLE_TEST_API", "-I", str(workdir), "-o", str(exe),
+                    str(workdir / "driver.c"), *package, "-lm"], check=True)
     sums = {m: subprocess.run([str(exe), m], check=True, capture_output=True, text=True).stdout.strip()
             for m in ("tree", "linear")}
     tree = callgrind(vg, exe, "tree", f"fsmpc_{NAME}_empc_locate", workdir)
     linear = callgrind(vg, exe, "linear", f"fsmpc_{NAME}_empc_locate_linear", workdir)
+    evaluate = callgrind(vg, exe, "evaluate", f"fsmpc_{NAME}_empc_evaluate", workdir)
     return {"queries": len(X), "tree_instructions_per_query": tree / len(X),
             "linear_instructions_per_query": linear / len(X), "ratio_linear_over_tree": linear / tree,
+            "evaluate_instructions_per_query": evaluate / len(X),
             "same_answers": sums["tree"] == sums["linear"]}
 
 

@@ -3,7 +3,8 @@ demanded resultant F (body frame, including the stuck thrusters' F_fault).
 
 * ``allocate_qp``: the QP (A.1) for any layout, solved with Clarabel and then
   polished to machine precision by exact linear algebra on its active set, with
-  the KKT conditions checked.
+  the KKT conditions checked (also when the free thrusters span fewer than 3
+  dimensions: the multipliers' undetermined part is taken from Clarabel's).
 * ``PairAllocator``: the explicit one-variable solution (A.5-A.9) for layouts of
   four opposing thruster pairs sharing a line of action (the KTH freeflyer). With
   p_i = F_i,1 - F_i,2 the pair's net force, F - F_fault = V p (A.5) has a one-
@@ -39,14 +40,29 @@ def _bounds(robot, faults):
     return ub
 
 
-def _kkt_polish(D, rhs, x, ub, tol):
-    """Exact solution on the active set guessed from x; None if KKT fails."""
+def _multipliers(Df, r, hint):
+    """READINGS A2. lam with Df Df' lam = r (the free forces Df' lam realise r): the minimum-norm solution plus
+    the component of ``hint`` (the QP solver's multipliers) in null(Df'). Where the free columns
+    span fewer than 3 dimensions lam is not unique, and only a suitable null-space component
+    satisfies the sign conditions on the bounded thrusters; the solver's multipliers pick it."""
+    if Df.shape[1] == 0:
+        return hint.copy()
+    U, sv, _ = np.linalg.svd(Df)
+    rank = int(np.sum(sv > 1e-12 * max(1.0, sv[0])))
+    lam, *_ = np.linalg.lstsq(Df @ Df.T, r, rcond=None)
+    N = U[:, rank:]
+    return lam + N @ (N.T @ (hint - lam))
+
+
+def _kkt_polish(D, rhs, x, ub, tol, hint):
+    """Exact solution on the active set guessed from x; None if KKT fails. ``hint``: the solver's
+    equality multipliers (used only in the directions the active set leaves undetermined)."""
     lower, upper = x <= tol, x >= ub - tol
     free = ~(lower | upper)
     fixed = np.where(upper, ub, 0.0)
     Df = D[:, free]
     r = rhs - D[:, ~free] @ fixed[~free]
-    lam, *_ = np.linalg.lstsq(Df @ Df.T, r, rcond=None) if free.any() else (np.zeros(3),)
+    lam = _multipliers(Df, r, hint)
     out = fixed.copy()
     out[free] = Df.T @ lam
     g = D.T @ lam
@@ -56,31 +72,40 @@ def _kkt_polish(D, rhs, x, ub, tol):
 
 
 def allocate_qp(robot, faults, F):
-    """min 1/2 |F_ij|^2 s.t. F = D F_ij + F_fault, 0 <= F_ij <= F_bound (A.1-A.2)."""
+    """min 1/2 |F_ij|^2 s.t. F = D F_ij + F_fault, 0 <= F_ij <= F_bound (A.1-A.2). The QP is solved
+    for the demand scaled to unit size (Clarabel's tolerances are absolute: a tiny demand would
+    otherwise be solved to a few per cent), then polished and scaled back."""
     n, D = robot.n, robot.D
     ub = _bounds(robot, faults)
     rhs = np.asarray(F, float) - fault_force(robot, faults)
+    stuck = np.zeros(n)
+    for i, f in faults.items():
+        stuck[i] = f
+    size = float(np.abs(rhs).max())
+    if size == 0.0:
+        return Allocation(stuck, True)                 # f = 0 is feasible and optimal
+    s = min(size, max(1.0, float(ub.max())))           # scale of the demand (never scaled up)
     A = sparse.csc_matrix(np.vstack([D, -np.eye(n), np.eye(n)]))
-    b = np.concatenate([rhs, np.zeros(n), ub])
+    b = np.concatenate([rhs / s, np.zeros(n), ub / s])
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-12
     solver = clarabel.DefaultSolver(sparse.identity(n, format="csc"), np.zeros(n), A, b,
                                     [clarabel.ZeroConeT(3), clarabel.NonnegativeConeT(2 * n)], settings)
     sol = solver.solve()
-    stuck = np.zeros(n)
-    for i, f in faults.items():
-        stuck[i] = f
     if sol.status in (clarabel.SolverStatus.PrimalInfeasible, clarabel.SolverStatus.AlmostPrimalInfeasible):
         return Allocation(stuck, False)
-    if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+    # MaxIterations / InsufficientProgress happen for demands within roundoff of the boundary of
+    # the realisable set (e.g. a component 2e-16 outside): the KKT check below is the certificate
+    undecided = (clarabel.SolverStatus.MaxIterations, clarabel.SolverStatus.InsufficientProgress)
+    if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved, *undecided):
         raise DesignError(f"allocation QP (A.1): Clarabel status {sol.status}")
     scale = max(1.0, float(np.abs(rhs).max()), float(ub.max()))
     for tol in (1e-9, 1e-7, 1e-5):
-        x = _kkt_polish(D, rhs, np.asarray(sol.x), ub, tol * scale)
+        x = _kkt_polish(D, rhs, s * np.asarray(sol.x), ub, tol * scale, -s * np.asarray(sol.z[:3]))
         if x is not None:
             return Allocation(x + stuck, True)
-    raise DesignError("allocation QP (A.1): the KKT conditions do not hold at Clarabel's solution")
+    raise DesignError(f"allocation QP (A.1): the KKT conditions do not hold at Clarabel's solution ({sol.status})")
 
 
 def opposing_pairs(robot):

@@ -10,10 +10,13 @@ From ``case`` only the name and ``tuning.precision`` are used; everything else c
 (the templates never see a live Python object of the design stages).
 
 Outputs (relative to the case's artifact folder):
-  c/fsmpc_types.h      shared: fsmpc_real (precision switch FSMPC_REAL_IS_FLOAT), fsmpc_status;
-                       identical bytes for every case
+  c/fsmpc_types.h, c/fsmpc_runtime.h, c/fsmpc_rt_util.h, c/fsmpc_kfb.c, c/fsmpc_alloc.c,
+  c/fsmpc_empc.c, c/fsmpc_terminal.c
+                       the fixed, hand-written runtime (templates/runtime/), copied verbatim:
+                       identical bytes for every case; it holds every algorithm
   c/fsmpc_<case>.h     constants (units in comments), sizes, provenance macros, documented API
-  c/fsmpc_<case>.c     static const tables and the pure, re-entrant online functions
+  c/fsmpc_<case>.c     data only: static const tables, the const scenario description
+                       fsmpc_<case>_scenario, thin wrappers forwarding to the runtime (no loops)
   c/example_main.c     closed loop of kappa_fb on the plant model (3.2), prints the final error
   c/Makefile.inc       make fragment, relative paths only
   c/codegen.json       {precision, files, symbols, point_location, tolerances, provenance}
@@ -25,31 +28,25 @@ deterministic and every double round-trips exactly.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
-import re
 from pathlib import Path
 
 import jinja2
 import numpy as np
 
-from .codegen_bst import build_tree
-from .errors import DesignError
+from .codegen_inputs import (TOLERANCES, clear_cache, empc_context, kappa1_context,  # noqa: F401 (clear_cache)
+                             kappa2_context, orbit_context)
+from .errors import DesignError, InputError
 
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
-TYPES_VERSION = 1
-# membership tolerances (absolute, on unit-norm rows, times the scale of the data) and the
-# allocator's feasibility tolerance (relative, as design/allocator.py FEAS_TOL)
-TOLERANCES = {"double": {"empc": 1e-9, "alloc": 1e-9}, "float": {"empc": 1e-5, "alloc": 1e-5}}
-IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-NULL_TOL = 1e-12          # design/allocator.py: null-space components below this are ignored
-
-
-_TREES = {}               # memo of the search trees built in this process (e.g. float and double of one case)
-
-
-def clear_cache():
-    _TREES.clear()
+RUNTIME = TEMPLATES / "runtime"
+RUNTIME_HEADERS = ("fsmpc_types.h", "fsmpc_runtime.h", "fsmpc_rt_util.h")
+RUNTIME_SOURCES = ("fsmpc_kfb.c", "fsmpc_alloc.c", "fsmpc_alloc_qp.c", "fsmpc_empc.c", "fsmpc_terminal.c")
+TYPES_VERSION = 2         # FSMPC_TYPES_VERSION of templates/runtime/fsmpc_types.h
+RUNTIME_VERSION = 1       # FSMPC_RUNTIME_VERSION of templates/runtime/fsmpc_runtime.h
+TEST_API_MACRO = "FSMPC_ENABLE_TEST_API"   # test-only functions (the linear-scan locator)
+UPSTREAM_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "kappa2": "kappa2.json",
+                  "empc": "empc_partition.json"}
 
 
 # --- filters (all number formatting lives here) ------------------------------------------------
@@ -88,6 +85,15 @@ def c_matrix(ctx, rows, indent=4):
     return "{\n" + inner + "\n" + " " * max(indent - 4, 0) + "}"
 
 
+@jinja2.pass_context
+def c_rows(ctx, rows, indent=4):
+    """Initialiser of a flat (row-major) array from a 2-D one, one row per line."""
+    rows = np.atleast_2d(np.asarray(rows, float))
+    pad = " " * indent
+    inner = ",\n".join(pad + ", ".join(_real_text(v, ctx["precision"]) for v in r) for r in rows)
+    return "{\n" + inner + "\n" + " " * max(indent - 4, 0) + "}"
+
+
 def c_ints(values, per_line=16, indent=4):
     """Initialiser of a 1-D integer array."""
     return _braced([str(int(v)) for v in np.asarray(values).ravel()], per_line, indent)
@@ -123,193 +129,39 @@ def environment():
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)),
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
                              keep_trailing_newline=True, autoescape=False)
-    env.filters.update(c_real=c_real, c_reals=c_reals, c_matrix=c_matrix, c_ints=c_ints,
+    env.filters.update(c_real=c_real, c_reals=c_reals, c_matrix=c_matrix, c_rows=c_rows, c_ints=c_ints,
                        c_int=c_int, c_string=c_string, c_comment=c_comment)
     return env
 
 
-# --- reading and checking the JSON --------------------------------------------------------------
-def _mat(d, key, shape, where):
-    try:
-        a = np.asarray(d[key], dtype=float)
-    except KeyError:
-        raise DesignError(f"codegen: {where} has no {key!r}") from None
-    except (TypeError, ValueError):
-        raise DesignError(f"codegen: {where}.{key} is not numeric") from None
-    if shape is not None and (a.ndim != len(shape) or any(s is not None and s != n
-                                                          for s, n in zip(shape, a.shape))):
-        raise DesignError(f"codegen: {where}.{key} has shape {a.shape}, expected {shape}")
-    if not np.all(np.isfinite(a)):
-        raise DesignError(f"codegen: {where}.{key} contains non-finite numbers")
-    return a
-
-
-def _square(d, key, sizes, where):
-    a = _mat(d, key, (None, None), where)
-    if a.shape[0] != a.shape[1] or a.shape[0] not in sizes:
-        raise DesignError(f"codegen: {where}.{key} has shape {a.shape}, expected square of size {sizes}")
-    return a
-
-
-def _num(d, key, where):
-    return float(_mat(d, key, (), where))
-
-
-def _orbit(orbit):
-    w = "virtual_fault.json"
-    robot = orbit["robot"]
-    n = len(robot["thrusters"])
-    for t in robot["thrusters"]:
-        if not IDENT.fullmatch(t["name"]):
-            raise DesignError(f"codegen: {w} thruster name {t['name']!r} is not a C identifier")
-    vf = orbit["virtual_fault"]
-    U = orbit["sets"]["U"]
-    if U.get("E"):
-        raise DesignError(f"codegen: {w} sets.U has equality rows (no interior): kappa_fb undefined")
-    UA = _mat(U, "A", (None, 3), f"{w} sets.U")
-    Ub = _mat(U, "b", (len(UA),), f"{w} sets.U")
-    if not np.all(Ub > 0):
-        raise DesignError(f"codegen: {w} sets.U does not contain 0 in its interior (truncation, Def. 10)")
-    M = _mat(orbit, "M", (3, 3), w)
-    kfb = orbit["kappa_fb"]
-    ctx = {
-        "robot": {"name": robot["name"], "mass": _num(robot, "mass", f"{w} robot"),
-                  "inertia": _num(robot, "inertia", f"{w} robot"), "n": n,
-                  "thrusters": [{"name": t["name"], "position": t["position"], "direction": t["direction"],
-                                 "f_max": t["f_max"]} for t in robot["thrusters"]],
-                  "D": _mat(robot, "D", (3, n), f"{w} robot")},
-        "failed": [{"name": k, "force": float(v)} for k, v in orbit["failed"].items()],
-        "fault_case": orbit["fault_case"],
-        "vf": {"F_fault": _mat(vf, "F_fault", (3,), w), "F_virt": _mat(vf, "F_virt", (3,), w),
-               "F_virt_local": _mat(vf, "F_virt_local", (3,), w),
-               "omega0": _num(vf, "omega0", w), "radius": _num(vf, "radius", w),
-               "frame_angle": _num(vf, "frame_angle", w),
-               "T": _mat(vf, "frame_rotation", (3, 3), w)},
-        "M": M, "Minv": np.linalg.inv(M), "delta": _num(orbit, "delta", w),
-        "kfb": {"k1": _num(kfb, "k1", w), "k2": _num(kfb, "k2", w), "k3": _num(kfb, "k3", w),
-                "K": _mat(kfb, "K", (3, 5), f"{w} kappa_fb")},
-        "U": {"A": UA, "b": Ub, "rows": len(UA)},
-        "allocator": None,
-        "allocator_kind": orbit["allocator"]["kind"],
-    }
-    if ctx["allocator_kind"] == "pairs":
-        ex = orbit["allocator"]["explicit"]
-        aw = f"{w} allocator.explicit"
-        pairs = [[int(i), int(j)] for i, j in ex["pairs"]]
-        if len(pairs) != 4 or sorted(i for p in pairs for i in p) != list(range(n)):
-            raise DesignError(f"codegen: {aw}.pairs must be four pairs covering all {n} thrusters")
-        null = _mat(ex, "null", (4,), aw)
-        ctx["allocator"] = {"pairs": pairs, "V_pinv": _mat(ex, "V_pinv", (4, 3), aw), "null": null,
-                            "null_active": [int(abs(v) > NULL_TOL) for v in null],
-                            "lo": _mat(ex, "lo", (4,), aw), "hi": _mat(ex, "hi", (4,), aw),
-                            "F_fault": _mat(ex, "F_fault", (3,), aw), "stuck": _mat(ex, "stuck", (n,), aw)}
-    elif ctx["allocator_kind"] != "qp":
-        raise DesignError(f"codegen: {w} allocator.kind {ctx['allocator_kind']!r} is unknown")
-    return ctx
-
-
-def _terminal_cost(d, where):
-    tc = d["terminal_cost"]
-    poly = _mat(tc, "e5_poly", (3,), f"{where} terminal_cost")
-    return {"W": _mat(tc, "W", (5, 5), f"{where} terminal_cost"), "a1": _num(tc, "e5_abs", where),
-            "a2": float(poly[0]), "a3": float(poly[1]), "a4": float(poly[2])}
-
-
-def _kappa1(d):
-    w = "kappa1.json"
-    ts = d["terminal_set"]
-    if ts.get("kind") != "ellipsoid":
-        raise DesignError(f"codegen: {w} terminal_set.kind must be 'ellipsoid', got {ts.get('kind')!r}")
-    return {"cost": _terminal_cost(d, w), "P_set": _mat(ts, "P", (5, 5), f"{w} terminal_set"),
-            "beta": _num(ts, "beta", f"{w} terminal_set"),
-            "K": _mat(d, "K", (3, 5), w), "P": _mat(d, "P", (5, 5), w)}
-
-
-def _kappa2(d):
-    w = "kappa2.json"
-    ts = d["terminal_set"]
-    if ts.get("kind") != "polytope_interval":
-        raise DesignError(f"codegen: {w} terminal_set.kind must be 'polytope_interval', got {ts.get('kind')!r}")
-    A = _mat(ts, "A", (None, 4), f"{w} terminal_set")
-    if len(A) == 0:
-        raise DesignError(f"codegen: {w} terminal_set.A has no rows")
-    return {"cost": _terminal_cost(d, w), "A": A, "b": _mat(ts, "b", (len(A),), f"{w} terminal_set"),
-            "rows": len(A), "e5_max": _num(ts, "e5_max", f"{w} terminal_set"),
-            "P_bar": (_square(d["P_bar"], "matrix", (4, 5), f"{w} P_bar") if isinstance(d.get("P_bar"), dict)
-                      else _square(d, "P_bar", (4, 5), w)),
-            "k_w": _num(_where(d, "k_w", ("weights",)), "k_w", w),
-            "u3_max": _num(_where(d, "u3_max", ("cylinder", "X_t2")), "u3_max", w),
-            "r_empc": _num(_where(d, "r_empc", ("cylinder",)), "r_empc", w)}
-
-
-def _where(d, key, sections):
-    """The dict holding ``key``: d itself or the first of d[section] that has it (kappa2.json keeps
-    k_w under "weights" and u3_max, r_empc under "cylinder")."""
-    if key in d and not isinstance(d[key], dict):
-        return d
-    for sec in sections:
-        if isinstance(d.get(sec), dict) and key in d[sec]:
-            return d[sec]
-    raise DesignError(f"codegen: kappa2.json has no {key!r} (looked at the top level and in {sections})")
-
-
-def _empc(d, precision):
-    w = "empc_partition.json"
-    axes = d.get("axes")
-    if axes not in ("separable", "coupled"):
-        raise DesignError(f"codegen: {w} axes must be 'separable' or 'coupled', got {axes!r}")
-    nx, nu = (2, 1) if axes == "separable" else (4, 2)
-    prob = d["problem"]
-    _mat(prob, "A", (nx, nx), f"{w} problem")
-    _mat(prob, "B", (nx, nu), f"{w} problem")
-    regions = d["regions"]
-    if not regions:
-        raise DesignError(f"codegen: {w} has no regions")
-    rows_A, rows_b, starts, F, g, H, f, c = [], [], [0], [], [], [], [], []
-    for k, r in enumerate(regions):
-        rw = f"{w} regions[{k}]"
-        A = _mat(r, "A", (None, nx), rw)
-        rows_A.append(A)
-        rows_b.append(_mat(r, "b", (len(A),), rw))
-        starts.append(starts[-1] + len(A))
-        F.append(_mat(r, "F", (nu, nx), rw))
-        g.append(_mat(r, "g", (nu,), rw))
-        H.append(_mat(r, "H", (nx, nx), rw))
-        f.append(_mat(r, "f", (nx,), rw))
-        c.append(_num(r, "c", rw))
-    scale = max(1.0, max(float(np.abs(b).max()) for b in rows_b))
-    tol = TOLERANCES[precision]["empc"] * scale
-    key = hashlib.sha256(json.dumps([[r["A"], r["b"]] for r in regions]).encode()).hexdigest()
-    if key not in _TREES:                     # the tree depends only on the regions' rows
-        if len(_TREES) >= 8:
-            _TREES.clear()
-        _TREES[key] = build_tree(list(zip(rows_A, rows_b)), tol)
-    tree = _TREES[key]
-    leaf_start = np.cumsum([0] + [len(leaf) for leaf in tree["leaves"]])
-    return {"axes": axes, "nx": nx, "nu": nu, "n_regions": len(regions), "horizon": int(prob["horizon"]),
-            "A": np.vstack(rows_A), "b": np.concatenate(rows_b), "row_start": starts,
-            "n_rows": starts[-1], "F_flat": np.array(F).reshape(len(regions), -1), "g": np.array(g),
-            "H_flat": np.array(H).reshape(len(regions), -1),
-            "f": np.array(f), "c": np.array(c), "tol": tol, "tree": tree,
-            "node_h": np.array([nd["h"] for nd in tree["nodes"]]).reshape(-1, nx),
-            "node_d": [nd["d"] for nd in tree["nodes"]],
-            "node_left": [nd["left"] for nd in tree["nodes"]],
-            "node_right": [nd["right"] for nd in tree["nodes"]],
-            "leaf_start": leaf_start, "leaf_regions": [r for leaf in tree["leaves"] for r in leaf]}
-
-
 def _symbols(p, ctx):
+    """Functions of the case API (the test-only ones are listed by _test_symbols)."""
     names = ["centre_state", "error_state", "truncate", "kappa_fb", "local_to_body", "thrust_resultant"]
-    if ctx["allocator"] is not None:
-        names.append("allocate")
-    names.append("evaluate_kfb")
+    names += ["allocate", "allocate_qp", "evaluate_kfb"]
     if ctx["empc"] is not None:
-        names += ["empc_locate", "empc_locate_linear", "empc_evaluate", "empc_mu"]
+        names += ["empc_locate", "empc_evaluate", "empc_mu"]
     if ctx["kappa1"] is not None:
         names += ["kappa1_terminal_cost", "kappa1_in_terminal_set"]
     if ctx["kappa2"] is not None:
         names += ["kappa2_terminal_cost", "kappa2_in_terminal_set"]
     return [f"{p}_{n}" for n in names]
+
+
+def _test_symbols(p, ctx):
+    """Functions compiled only with -DFSMPC_ENABLE_TEST_API."""
+    return [f"{p}_empc_locate_linear"] if ctx["empc"] is not None else []
+
+
+def runtime_files():
+    """{relative path: text} of the fixed runtime, copied verbatim into every case package."""
+    out = {}
+    for name in RUNTIME_HEADERS + RUNTIME_SOURCES:
+        path = RUNTIME / name
+        try:
+            out[f"c/{name}"] = path.read_text(encoding="ascii")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DesignError(f"codegen: cannot read the runtime file {path.name}: {exc}") from None
+    return out
 
 
 def build_context(name, precision, upstream):
@@ -318,20 +170,25 @@ def build_context(name, precision, upstream):
         raise DesignError(f"codegen: precision must be 'double' or 'float', got {precision!r}")
     if "orbit" not in upstream:
         raise DesignError("codegen: the orbit stage (virtual_fault.json) is required")
+    if name == "rt" or name.startswith("rt_"):
+        raise DesignError(f"codegen: case name {name!r}: the prefix fsmpc_rt_ belongs to the C runtime")
     provs = {k: v.get("provenance") for k, v in upstream.items()}
     hashes = {k: (p or {}).get("inputs_sha256") for k, p in provs.items()}
     if len(set(hashes.values())) != 1 or None in hashes.values():
         raise DesignError("codegen: the upstream artifacts were made from different inputs "
                           f"(inputs_sha256 {hashes}); rerun the stale stages")
-    ctx = _orbit(upstream["orbit"])
+    ctx = orbit_context(upstream["orbit"])
     ctx.update(case=name, CASE=name.upper(), p=f"fsmpc_{name}", P=f"FSMPC_{name.upper()}",
                precision=precision, is_float=precision == "float", types_version=TYPES_VERSION,
+               runtime_version=RUNTIME_VERSION, runtime_headers=RUNTIME_HEADERS,
+               runtime_stems=[Path(f).stem for f in RUNTIME_SOURCES],
                provenance=provs["orbit"], tol=TOLERANCES[precision],
-               kappa1=_kappa1(upstream["kappa1"]) if "kappa1" in upstream else None,
-               kappa2=_kappa2(upstream["kappa2"]) if "kappa2" in upstream else None,
-               empc=_empc(upstream["empc"], precision) if "empc" in upstream else None)
+               kappa1=kappa1_context(upstream["kappa1"]) if "kappa1" in upstream else None,
+               kappa2=kappa2_context(upstream["kappa2"]) if "kappa2" in upstream else None,
+               empc=empc_context(upstream["empc"], precision) if "empc" in upstream else None)
     ctx["alloc_tol"] = TOLERANCES[precision]["alloc"]
     ctx["symbols"] = _symbols(ctx["p"], ctx)
+    ctx["test_symbols"] = _test_symbols(ctx["p"], ctx)
     return ctx
 
 
@@ -339,18 +196,31 @@ def render(name, precision, upstream):
     """{relative path: text} of the C files (without codegen.json) and the context."""
     ctx = build_context(name, precision, upstream)
     env = environment()
-    out = {
-        "c/fsmpc_types.h": env.get_template("fsmpc_types.h.j2").render(types_version=TYPES_VERSION),
+    out = runtime_files()
+    out.update({
         f"c/fsmpc_{name}.h": env.get_template("fsmpc_case.h.j2").render(ctx),
         f"c/fsmpc_{name}.c": env.get_template("fsmpc_case.c.j2").render(ctx),
         "c/example_main.c": env.get_template("example_main.c.j2").render(ctx),
         "c/Makefile.inc": env.get_template("Makefile.inc.j2").render(ctx),
-    }
+    })
     return out, ctx
+
+
+def check_upstream_inputs(case, upstream):
+    """Every upstream artifact must have been made from this case's inputs (InputError naming the
+    file otherwise: e.g. a kappa2.json copied from another case's folder)."""
+    for key, data in upstream.items():
+        fname = UPSTREAM_FILES.get(key, key)
+        got = (data.get("provenance") or {}).get("inputs_sha256") if isinstance(data, dict) else None
+        if got != case.inputs_sha256:
+            raise InputError(fname, "provenance.inputs_sha256",
+                             f"{got!r} is not the inputs hash of case {case.name} ({case.inputs_sha256}): "
+                             "the file was made from other inputs (another case, or stale); rerun its stage")
 
 
 def codegen_stage(case, upstream):
     """The stage function: {relative path: text | JSON object}."""
+    check_upstream_inputs(case, upstream)
     name = case.name
     precision = case.tuning.precision
     files, ctx = render(name, precision, upstream)
@@ -361,7 +231,9 @@ def codegen_stage(case, upstream):
         "files": sorted(files),
         "sha256": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
         "symbols": ctx["symbols"],
-        "parts": {"allocator": ctx["allocator"] is not None, "empc": ctx["empc"] is not None,
+        "test_symbols": {"macro": TEST_API_MACRO, "symbols": ctx["test_symbols"]},
+        "runtime": {"version": RUNTIME_VERSION, "files": [f"c/{f}" for f in RUNTIME_HEADERS + RUNTIME_SOURCES]},
+        "parts": {"allocator": True, "explicit_allocator": ctx["allocator"] is not None, "empc": ctx["empc"] is not None,
                   "kappa1": ctx["kappa1"] is not None, "kappa2": ctx["kappa2"] is not None},
         "tolerances": {"empc_membership": ctx["empc"]["tol"] if ctx["empc"] else None,
                        "allocator_feasibility": ctx["alloc_tol"]},

@@ -22,6 +22,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import json
+import math
 import re
 import shutil
 import subprocess
@@ -40,13 +41,15 @@ from design import kappa_fb as kfb_mod  # noqa: E402
 from design import orbit_model, terminal  # noqa: E402
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
-from design.codegen import DesignError, clear_cache, codegen_stage, environment, render  # noqa: E402
+from design.codegen import RUNTIME_SOURCES, DesignError, clear_cache, codegen_stage, environment, render  # noqa: E402
 from design.codegen_bst import build_tree, linear_locate, region_vertices, tree_locate  # noqa: E402
 from design.codegen_synth import kappa1_fixture, kappa2_fixture, voronoi_partition  # noqa: E402
 from design.orbit_stage import orbit_stage  # noqa: E402
 
 N = 10_000
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
+TEST_API = "-DFSMPC_ENABLE_TEST_API"
+RUNTIME_C = list(RUNTIME_SOURCES)          # the runtime's .c files, as the package lists them
 OK, OUTSIDE_PARTITION, OUTSIDE_TERMINAL_SET, NONFINITE, INFEASIBLE, NULL_ARG = range(6)
 TOL = {"double": 1e-12, "float": 2e-4}
 SENTINEL = 1234.5
@@ -127,13 +130,18 @@ def cases(tmp_path_factory):
             (folder / rel).parent.mkdir(parents=True, exist_ok=True)
             (folder / rel).write_text(content if isinstance(content, str) else dumps(content))
         cdir = folder / "c"
-        flags = CFLAGS + (["-Wconversion"] if case.tuning.precision == "float" else [])
+        flags = CFLAGS + [f"-DFSMPC_REAL_IS_FLOAT={int(case.tuning.precision == 'float')}"]
         lib = cdir / f"libfsmpc_{name}.so"
-        run([cc, *flags, "-O1", "-fPIC", "-shared", "-o", lib, cdir / f"fsmpc_{name}.c", "-lm"])
+        run([cc, *flags, TEST_API, "-O1", "-fPIC", "-shared", "-o", lib, *case_sources(cdir, name), "-lm"])
         out[name] = SimpleNamespace(name=name, case=case, upstream=upstream, files=files, dir=cdir,
                                     meta=files["c/codegen.json"], lib=lib, flags=flags,
                                     c=CLib(lib, case.tuning.precision))
     return out
+
+
+def case_sources(cdir, name):
+    """The case's data file and the runtime sources of its package."""
+    return [cdir / f"fsmpc_{name}.c", *[cdir / f for f in RUNTIME_C]]
 
 
 # --- ctypes -----------------------------------------------------------------------------------
@@ -205,10 +213,10 @@ class Tally:
     def fail(self, i, msg):
         self.bad.append(f"sample {i}: {msg}")
 
-    def done(self):
+    def done(self, n_min=N):
         REPORT[self.key] = {"max_error": self.max, "statuses": dict(sorted(self.statuses.items()))}
         assert not self.bad, f"{self.key}: {len(self.bad)} mismatches, first: " + "; ".join(self.bad[:3])
-        assert sum(self.statuses.values()) >= N or self.key.endswith("_null")
+        assert sum(self.statuses.values()) >= n_min or self.key.endswith("_null")
 
 
 def finite(*xs):
@@ -222,7 +230,7 @@ def expect_untouched(t, i, outs):
 
 
 # --- generic runner -----------------------------------------------------------------------------
-def compare_function(g, fn, inputs, n_out, py, ok_statuses=(OK,)):
+def compare_function(g, fn, inputs, n_out, py, ok_statuses=(OK,), n_min=N):
     """inputs: list of n x d arrays (or None for NULL); py(row inputs) -> (status, outputs or None).
     Outputs are compared when both sides return a status in ok_statuses; otherwise they must be
     untouched."""
@@ -252,7 +260,7 @@ def compare_function(g, fn, inputs, n_out, py, ok_statuses=(OK,)):
                     t.compare(i, o, p)
         else:
             expect_untouched(t, i, outs)
-    t.done()
+    t.done(n_min)
     return t
 
 
@@ -284,20 +292,33 @@ def _prec(g):
     return g.case.tuning.precision
 
 
+ALPHA_MAX = {"double": 2.0 ** 40, "float": 2.0 ** 20}      # FSMPC_ALPHA_MAX of fsmpc_types.h
+
+
+def wrap_alpha(v, precision):
+    """v with v[5] = alpha wrapped to [-pi, pi] (the C runtime: (-pi, pi]); NaN (-> status
+    FSMPC_NONFINITE_INPUT) beyond the accepted range |alpha| <= FSMPC_ALPHA_MAX."""
+    v = np.array(v, float)
+    a = v[5]
+    v[5] = math.remainder(a, 2 * math.pi) if np.isfinite(a) and abs(a) <= ALPHA_MAX[precision] else np.nan
+    return v
+
+
 @pytest.mark.parametrize("name", ALL)
 def test_centre_and_error_state(cases, name):
     g = cases[name]
     vf = g.upstream["orbit"]["virtual_fault"]
     rng = np.random.default_rng(1)
     X = samples(rng, N, [5, 5, 7, 2, 2, 2], _prec(g))
-    compare_function(g, "centre_state", [X], [6], pyguard(
-        lambda x: (OK, [orbit_model.centre_state(x, vf["radius"], vf["frame_angle"])])))
+    t = compare_function(g, "centre_state", [X], [6], pyguard(
+        lambda x: (OK, [wrap_alpha(orbit_model.centre_state(x, vf["radius"], vf["frame_angle"]), _prec(g))])))
+    assert t.statuses.get(OK, 0) > N // 2
     C = samples(rng, N, [5, 5, 2, 2, 2, 7], _prec(g))
     R = samples(rng, N, [5, 5, 2, 2], _prec(g))
     compare_function(g, "error_state", [C, R], [6], pyguard(
-        lambda c, r: (OK, [orbit_model.error_state(c, vf["omega0"], r[:2], r[2:])])))
+        lambda c, r: (OK, [wrap_alpha(orbit_model.error_state(c, vf["omega0"], r[:2], r[2:]), _prec(g))])))
     compare_function(g, "error_state", [C, None], [6], pyguard(
-        lambda c, r: (OK, [orbit_model.error_state(c, vf["omega0"])])))
+        lambda c, r: (OK, [wrap_alpha(orbit_model.error_state(c, vf["omega0"]), _prec(g))])))
 
 
 def _U(g):
@@ -356,9 +377,9 @@ def test_frames_and_allocator(cases, name):
     T = samples(rng, N, [2] * n, _prec(g))
     compare_function(g, "thrust_resultant", [T], [3], pyguard(lambda t: (OK, [D @ t])))
     syms = g.meta["symbols"]
-    if o["allocator"]["kind"] != "pairs":
-        assert f"fsmpc_{name}_allocate" not in syms
-        assert f"#define FSMPC_{name.upper()}_HAS_ALLOCATOR 0" in g.files[f"c/fsmpc_{name}.h"]
+    if o["allocator"]["kind"] != "pairs":    # the QP (A.1): tests/test_allocator_qp.py
+        assert f"fsmpc_{name}_allocate" in syms and f"fsmpc_{name}_allocate_qp" in syms
+        assert f"#define FSMPC_{name.upper()}_HAS_EXPLICIT_ALLOCATOR 0" in g.files[f"c/fsmpc_{name}.h"]
         return
     pa = _pair_allocator(o)
     # demands: realisable ones (truncated kappa_fb-like forces in U, mapped to the body frame),
@@ -394,12 +415,15 @@ def test_frames_and_allocator(cases, name):
     assert t.statuses.get(OK, 0) >= N // 2 and t.statuses.get(INFEASIBLE, 0) > 100
 
 
-def _py_evaluate(o, U, gains, pa):
+def _py_evaluate(o, U, gains, pa, precision, case=None):
+    """Reference of evaluate_kfb; allocation by the pair allocator, else by the QP (A.1) of ``case``."""
     vf, M = o["virtual_fault"], np.array(o["M"])
+    robot = case.robot if case is not None else None
+    faults = {robot.index(k): v for k, v in o["failed"].items()} if case is not None else None
 
     def f(x, ref):
         r = np.zeros(6) if ref is None else ref
-        c = orbit_model.centre_state(x, vf["radius"], vf["frame_angle"])
+        c = wrap_alpha(orbit_model.centre_state(x, vf["radius"], vf["frame_angle"]), precision)
         e = orbit_model.error_state(c, vf["omega0"], r[:2], r[2:4])
         F, _, gam = kfb_mod.kappa_fb(e, gains, vf["omega0"], vf["radius"], M, U, chi_ddot=r[4:])
         Fb = _to_body(o, F)
@@ -408,9 +432,14 @@ def _py_evaluate(o, U, gains, pa):
             return NONFINITE, None
         if pa is not None:
             a = pa.allocate(Fb)
-            if not a.feasible:
-                return INFEASIBLE, None
-            parts.append(a.forces)
+        else:
+            # a truncated F lies on the boundary of U, where the QP's verdict is a question of
+            # roundoff (Clarabel may not converge there); the C truncation keeps F inside U by a
+            # few roundoffs (READINGS C2): the reference allocates F just inside too
+            a = alloc_mod.allocate_qp(robot, faults, _to_body(o, F * (1 - 1e-13)) if gam < 1 else Fb)
+        if not a.feasible:
+            return INFEASIBLE, None
+        parts.append(a.forces)
         return OK, [np.concatenate([np.ravel(p) for p in parts])]
     return f
 
@@ -420,14 +449,16 @@ def test_evaluate_kfb(cases, name):
     g = cases[name]
     o = g.upstream["orbit"]
     pa = _pair_allocator(o) if o["allocator"]["kind"] == "pairs" else None
-    n_out = 6 + 3 + 1 + 3 + (len(o["robot"]["thrusters"]) if pa is not None else 0)
+    n_out = 6 + 3 + 1 + 3 + len(o["robot"]["thrusters"])
+    # the QP reference (Clarabel) costs ~2 ms a call: fewer samples for a layout without pairs
+    n = N if pa is not None else N // 10
     rng = np.random.default_rng(4)
-    X = samples(rng, N, [5, 5, 7, 2, 2, 2], _prec(g))
-    R = samples(rng, N, [5, 5, 1, 1, 0.2, 0.2], _prec(g))
-    py = pyguard(_py_evaluate(o, _U(g), _gains(g), pa))
-    t = compare_function(g, "evaluate_kfb", [X, R], [n_out], py)
+    X = samples(rng, n, [5, 5, 7, 2, 2, 2], _prec(g))
+    R = samples(rng, n, [5, 5, 1, 1, 0.2, 0.2], _prec(g))
+    py = pyguard(_py_evaluate(o, _U(g), _gains(g), pa, _prec(g), g.case))
+    t = compare_function(g, "evaluate_kfb", [X, R], [n_out], py, n_min=n)
     assert t.statuses.get(INFEASIBLE, 0) == 0, "kappa_fb's truncated demand must always be realisable"
-    compare_function(g, "evaluate_kfb", [X, None], [n_out], py)
+    compare_function(g, "evaluate_kfb", [X, None], [n_out], py, n_min=n)
 
 
 def _empc_data(g):
@@ -485,10 +516,24 @@ class Margins:
         return first, at_first, low
 
 
+def _located(st, reg):
+    """locate's result as the status of evaluate: region -1 (outside) -> FSMPC_OUTSIDE_PARTITION."""
+    return OUTSIDE_PARTITION if st == OK and reg.value == -1 else st
+
+
+def _input_set(d):
+    uc = d["problem"].get("input_constraints") or {}
+    return SimpleNamespace(A=np.array(uc["A"], float), b=np.array(uc["b"], float)) if uc.get("A") else None
+
+
 def _law(d, r, x):
+    """u0 = F x + g truncated (Def. 10) into the eMPC input set, V, and the scale of V's terms."""
     R = d["regions"][r]
     H, f, c = np.array(R["H"]), np.array(R["f"]), R["c"]
     u = np.array(R["F"]) @ x + np.array(R["g"])
+    U = _input_set(d)
+    if U is not None:
+        u = kfb_mod.truncate(u, U)[0]
     return u, x @ H @ x + f @ x + c, np.abs(x) @ np.abs(H) @ np.abs(x) + np.abs(f) @ np.abs(x) + abs(c)
 
 
@@ -532,6 +577,7 @@ def test_empc(cases, name):
         st = g.c(sym + "evaluate", xc, u, cost, reg)
         st_loc = g.c(sym + "locate", xc, reg_loc)
         st_lin = g.c(sym + "locate_linear", xc, reg_lin)
+        st_loc, st_lin = _located(st_loc, reg_loc), _located(st_lin, reg_lin)
         t.status(st)
         tl.status(st_loc)
         if st_loc != st or reg_loc.value != reg.value:
@@ -650,8 +696,14 @@ def test_terminal_ingredients(cases, name):
             return (OK if gmax <= 0 else OUTSIDE_TERMINAL_SET), [[gmax]]
         t = Tally(g, f"{k}_in_terminal_set")
         for i, e in enumerate(E):
-            mg = g.c.out(1)
-            st = g.c(f"fsmpc_{name}_{k}_in_terminal_set", np.ascontiguousarray(e, g.c.dtype), mg)
+            mg, ins = g.c.out(1), ctypes.c_int32(-7)
+            st = g.c(f"fsmpc_{name}_{k}_in_terminal_set", np.ascontiguousarray(e, g.c.dtype), ins, mg)
+            if st == OK:            # membership is a result (inside = 1/0), not a status
+                if ins.value not in (0, 1):
+                    t.fail(i, f"inside = {ins.value}")
+                st = OK if ins.value == 1 else OUTSIDE_TERMINAL_SET
+            elif ins.value != -7:
+                t.fail(i, f"inside written with status {st}")
             t.status(st)
             with np.errstate(all="ignore"):
                 pst, pout = pyguard(py_set)(e)
@@ -671,11 +723,13 @@ def test_terminal_ingredients(cases, name):
 def test_absent_parts_are_not_emitted(cases):
     g = cases["astrobee_c2"]
     h = g.files["c/fsmpc_astrobee_c2.h"]
-    for part in ("KAPPA1", "KAPPA2", "EMPC", "ALLOCATOR"):
+    for part in ("KAPPA1", "KAPPA2", "EMPC", "EXPLICIT_ALLOCATOR"):
         assert f"#define FSMPC_ASTROBEE_C2_HAS_{part} 0" in h
-    assert not any(re.search(r"kappa1|kappa2|empc|allocate", s) for s in g.meta["symbols"])
-    assert g.meta["parts"] == {"allocator": False, "empc": False, "kappa1": False, "kappa2": False}
-    for part in ("KAPPA1", "KAPPA2", "EMPC", "ALLOCATOR"):
+    assert "#define FSMPC_ASTROBEE_C2_HAS_ALLOCATOR 1" in h          # the QP (A.1), any layout
+    assert not any(re.search(r"kappa1|kappa2|empc", s) for s in g.meta["symbols"])
+    assert g.meta["parts"] == {"allocator": True, "explicit_allocator": False, "empc": False, "kappa1": False,
+                               "kappa2": False}
+    for part in ("KAPPA1", "KAPPA2", "EMPC", "ALLOCATOR", "EXPLICIT_ALLOCATOR"):
         assert f"#define FSMPC_APPENDIX_B_HAS_{part} 1" in cases["appendix_b"].files["c/fsmpc_appendix_b.h"]
 
 
@@ -688,12 +742,12 @@ def test_null_arguments(cases, name):
     calls = [("centre_state", (None, o)), ("centre_state", (x, None)), ("error_state", (None, None, o)),
              ("truncate", (None, o, None)), ("kappa_fb", (x, None, None, None, None)),
              ("local_to_body", (None, o)), ("thrust_resultant", (x, None)), ("evaluate_kfb", (x, None, None))]
-    if g.meta["parts"]["allocator"]:
-        calls.append(("allocate", (None, o)))
+    calls += [("allocate", (None, o)), ("allocate", (x, None)), ("allocate_qp", (None, o))]
     if g.meta["parts"]["empc"]:
         calls += [("empc_locate", (x, None)), ("empc_evaluate", (x, None, None, None)), ("empc_mu", (None, o, None))]
     if g.meta["parts"]["kappa1"]:
-        calls += [("kappa1_terminal_cost", (x, None)), ("kappa1_in_terminal_set", (None, None))]
+        calls += [("kappa1_terminal_cost", (x, None)), ("kappa1_in_terminal_set", (None, None, None)),
+                  ("kappa1_in_terminal_set", (x, None, o))]
     for fn, args in calls:
         assert g.c(p + fn, *args) == NULL_ARG, fn
     assert np.all(o == SENTINEL)
@@ -703,10 +757,21 @@ def test_null_arguments(cases, name):
 def test_exported_symbols_and_metadata(cases, name):
     g = cases[name]
     nm = run([require("nm"), "-D", "--defined-only", g.lib]).stdout
-    exported = sorted(line.split()[-1] for line in nm.splitlines() if " T " in line)
-    assert exported == sorted(g.meta["symbols"])
-    assert all(s.startswith(f"fsmpc_{name}_") for s in exported)
     src = g.files[f"c/fsmpc_{name}.c"]
+    exported = sorted(line.split()[-1] for line in nm.splitlines() if " T " in line)
+    case_api = [s for s in exported if s.startswith(f"fsmpc_{name}_")]
+    # the library is built with -DFSMPC_ENABLE_TEST_API: the test-only functions are there too
+    assert case_api == sorted(g.meta["symbols"] + g.meta["test_symbols"]["symbols"])
+    assert all(s.startswith("fsmpc_rt_") for s in exported if s not in case_api)
+    suffix = "_f" if _prec(g) == "float" else "_d"           # the runtime's link names carry the precision
+    assert all(s.endswith(suffix) for s in exported if s not in case_api)
+    assert "fsmpc_rt_empc_locate_linear" + suffix in exported
+    # the scenario description is exported const data (in a PIC library, const data holding
+    # pointers lives in .data.rel.ro, read-only after relocation: nm shows D)
+    assert re.search(rf" [RD] fsmpc_{name}_scenario$", nm, re.M)
+    assert f"const fsmpc_scenario fsmpc_{name}_scenario = {{" in src
+    code = re.sub(r"/\*.*?\*/", "", src, flags=re.S)
+    assert not re.search(r"\b(for|while|do|goto)\b", code), "a loop in the generated data file"
     # no mutable file-scope state: every file-scope object is static const
     for line in src.splitlines():
         if re.match(r"^(static\s+)?(fsmpc_real|int32_t|int|double|float)\s+\w+\s*(\[|=|;)", line):
@@ -727,9 +792,12 @@ def test_exported_symbols_and_metadata(cases, name):
     assert all(m.startswith(P) or m in ("FSMPC_REAL_IS_FLOAT",) for m in macros if m != f"FSMPC_{name.upper()}_H")
 
 
-def test_types_header_identical_and_deterministic(cases):
-    types = {g.files["c/fsmpc_types.h"] for g in cases.values()}
-    assert len(types) == 1
+def test_runtime_identical_and_deterministic(cases):
+    runtime = sorted(cases["appendix_b"].meta["runtime"]["files"])
+    assert runtime == sorted(f"c/{f.name}" for f in (ROOT / "templates/runtime").iterdir())
+    for rel in runtime:       # byte-identical in every case package, and equal to the template
+        assert {g.files[rel] for g in cases.values()} == {(ROOT / "templates/runtime" / rel[2:]).read_text()}
+    assert all(sorted(g.meta["runtime"]["files"]) == runtime for g in cases.values())
     for g in cases.values():
         # rebuild the search tree too, except for a real partition of more than 2000 regions (its
         # construction is deterministic by design and is rebuilt twice in test_search_tree_...)
@@ -746,10 +814,10 @@ def test_types_header_identical_and_deterministic(cases):
     src = g.files["c/fsmpc_appendix_b.c"]
     omega0 = g.upstream["orbit"]["virtual_fault"]["omega0"]
     assert f"#define FSMPC_APPENDIX_B_OMEGA0 {omega0!r}" in g.files["c/fsmpc_appendix_b.h"]
-    K = re.search(r"_K\[3\]\[5\] = \{\n\s*\{([^}]*)\}", src).group(1)
+    K = re.search(r"_K\[15\] = \{\n\s*([^\n]*),\n", src).group(1)      # first row, row-major
     assert [float(v) for v in K.split(",")] == g.upstream["orbit"]["kappa_fb"]["K"][0]
     f32 = cases["appendix_b_f32"].files["c/fsmpc_appendix_b_f32.c"]
-    assert re.search(r"\{14\.5f, 0\.0f, 7\.25f\}", f32)
+    assert re.search(r"\n    14\.5f, 0\.0f, 7\.25f,\n", f32)
 
 
 def test_link_all_cases_into_one_binary(cases, tmp_path):
@@ -763,7 +831,8 @@ def test_link_all_cases_into_one_binary(cases, tmp_path):
     inc = []
     for n in names:
         inc += ["-I", cases[n].dir]
-    srcs = [cases[n].dir / f"fsmpc_{n}.c" for n in names]
+    # one copy of the runtime (byte-identical in every package) serves every case
+    srcs = [cases[n].dir / f"fsmpc_{n}.c" for n in names] + [cases[names[0]].dir / f for f in RUNTIME_C]
     run([cc, *CFLAGS, *inc, "-o", tmp_path / "all", tmp_path / "main.c", *srcs, "-lm"])
     assert run([tmp_path / "all"]).stdout.strip() == "0"
     # a header of another precision in the same translation unit is refused at compile time
@@ -782,14 +851,14 @@ def test_example_under_valgrind_and_sanitizers(cases, tmp_path):
     cc, vg = require("cc"), require("valgrind")
     g = cases["appendix_b"]
     exe = tmp_path / "example"
-    run([cc, *CFLAGS, "-g", "-O1", "-I", g.dir, "-o", exe, g.dir / "example_main.c", g.dir / "fsmpc_appendix_b.c", "-lm"])
+    run([cc, *CFLAGS, "-g", "-O1", "-I", g.dir, "-o", exe, g.dir / "example_main.c", *case_sources(g.dir, "appendix_b"), "-lm"])
     res = run([vg, "--error-exitcode=1", "--leak-check=full", "--errors-for-leak-kinds=all", "-q", exe])
     assert _final_error(res.stdout) < 1e-6, res.stdout
     for name in ("kth_diag", "astrobee_c2", "appendix_b_f32"):
         h = cases[name]
         exe = tmp_path / f"example_{name}"
         run([cc, *h.flags, "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-I", h.dir, "-o", exe,
-             h.dir / "example_main.c", h.dir / f"fsmpc_{name}.c", "-lm"])
+             h.dir / "example_main.c", *case_sources(h.dir, name), "-lm"])
         res = run([exe])
         assert _final_error(res.stdout) < (1e-6 if _prec(h) == "double" else 1e-4), res.stdout
 
@@ -893,7 +962,7 @@ def test_handmade_partition(cases, tmp_path, split):
     for rel, text in files.items():
         (tmp_path / Path(rel).name).write_text(text)
     lib = tmp_path / "libhand.so"
-    run([cc, *CFLAGS, "-fPIC", "-shared", "-o", lib, tmp_path / "fsmpc_hand.c", "-lm"])
+    run([cc, *CFLAGS, "-fPIC", "-shared", "-o", lib, *case_sources(tmp_path, "hand"), "-lm"])
     c = CLib(lib, "double")
     rng = np.random.default_rng(9)
     X = rng.uniform([-4, -3], [4, 3], (2000, 2))

@@ -1,0 +1,223 @@
+"""Reading and checking the upstream JSON of the code generator (design/codegen.py): the
+template context of the orbit stage (virtual_fault.json), kappa1.json, kappa2.json and
+empc_partition.json, every field checked for presence, shape and finiteness (DesignError naming
+the file and the field), and the eMPC search tree (design/codegen_bst.py, memoised).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+
+import numpy as np
+
+from .codegen_bst import build_tree
+from .errors import DesignError
+
+# membership tolerances (absolute, on unit-norm rows, times the scale of the data) and the
+# allocator's feasibility tolerance (relative, as design/allocator.py FEAS_TOL)
+TOLERANCES = {"double": {"empc": 1e-9, "alloc": 1e-9}, "float": {"empc": 1e-5, "alloc": 1e-5}}
+IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+MAX_THRUSTERS = 20        # FSMPC_MAX_THRUSTERS of templates/runtime/fsmpc_runtime.h
+NULL_TOL = 1e-12          # design/allocator.py: null-space components below this are ignored
+
+
+_TREES = {}               # memo of the search trees built in this process (e.g. float and double of one case)
+
+
+def clear_cache():
+    _TREES.clear()
+
+
+# --- reading and checking the JSON --------------------------------------------------------------
+def _mat(d, key, shape, where):
+    try:
+        a = np.asarray(d[key], dtype=float)
+    except KeyError:
+        raise DesignError(f"codegen: {where} has no {key!r}") from None
+    except (TypeError, ValueError):
+        raise DesignError(f"codegen: {where}.{key} is not numeric") from None
+    if shape is not None and (a.ndim != len(shape) or any(s is not None and s != n
+                                                          for s, n in zip(shape, a.shape))):
+        raise DesignError(f"codegen: {where}.{key} has shape {a.shape}, expected {shape}")
+    if not np.all(np.isfinite(a)):
+        raise DesignError(f"codegen: {where}.{key} contains non-finite numbers")
+    return a
+
+
+def _square(d, key, sizes, where):
+    a = _mat(d, key, (None, None), where)
+    if a.shape[0] != a.shape[1] or a.shape[0] not in sizes:
+        raise DesignError(f"codegen: {where}.{key} has shape {a.shape}, expected square of size {sizes}")
+    return a
+
+
+def _num(d, key, where):
+    return float(_mat(d, key, (), where))
+
+
+def orbit_context(orbit):
+    w = "virtual_fault.json"
+    robot = orbit["robot"]
+    n = len(robot["thrusters"])
+    for t in robot["thrusters"]:
+        if not IDENT.fullmatch(t["name"]):
+            raise DesignError(f"codegen: {w} thruster name {t['name']!r} is not a C identifier")
+    vf = orbit["virtual_fault"]
+    U = orbit["sets"]["U"]
+    if U.get("E"):
+        raise DesignError(f"codegen: {w} sets.U has equality rows (no interior): kappa_fb undefined")
+    UA = _mat(U, "A", (None, 3), f"{w} sets.U")
+    Ub = _mat(U, "b", (len(UA),), f"{w} sets.U")
+    if not np.all(Ub > 0):
+        raise DesignError(f"codegen: {w} sets.U does not contain 0 in its interior (truncation, Def. 10)")
+    M = _mat(orbit, "M", (3, 3), w)
+    kfb = orbit["kappa_fb"]
+    ctx = {
+        "robot": {"name": robot["name"], "mass": _num(robot, "mass", f"{w} robot"),
+                  "inertia": _num(robot, "inertia", f"{w} robot"), "n": n,
+                  "thrusters": [{"name": t["name"], "position": t["position"], "direction": t["direction"],
+                                 "f_max": t["f_max"]} for t in robot["thrusters"]],
+                  "D": _mat(robot, "D", (3, n), f"{w} robot")},
+        "failed": [{"name": k, "force": float(v)} for k, v in orbit["failed"].items()],
+        "fault_case": orbit["fault_case"],
+        "vf": {"F_fault": _mat(vf, "F_fault", (3,), w), "F_virt": _mat(vf, "F_virt", (3,), w),
+               "F_virt_local": _mat(vf, "F_virt_local", (3,), w),
+               "omega0": _num(vf, "omega0", w), "radius": _num(vf, "radius", w),
+               "frame_angle": _num(vf, "frame_angle", w),
+               "T": _mat(vf, "frame_rotation", (3, 3), w)},
+        "M": M, "Minv": np.linalg.inv(M), "delta": _num(orbit, "delta", w),
+        "kfb": {"k1": _num(kfb, "k1", w), "k2": _num(kfb, "k2", w), "k3": _num(kfb, "k3", w),
+                "K": _mat(kfb, "K", (3, 5), f"{w} kappa_fb")},
+        "U": {"A": UA, "b": Ub, "rows": len(UA)},
+        "allocator": None,
+        "allocator_kind": orbit["allocator"]["kind"],
+        "qp": _qp_allocator(robot, orbit["failed"], _mat(vf, "F_fault", (3,), w), n, w),
+    }
+    if ctx["allocator_kind"] == "pairs":
+        ex = orbit["allocator"]["explicit"]
+        aw = f"{w} allocator.explicit"
+        pairs = [[int(i), int(j)] for i, j in ex["pairs"]]
+        if len(pairs) != 4 or sorted(i for p in pairs for i in p) != list(range(n)):
+            raise DesignError(f"codegen: {aw}.pairs must be four pairs covering all {n} thrusters")
+        null = _mat(ex, "null", (4,), aw)
+        ctx["allocator"] = {"pairs": pairs, "V_pinv": _mat(ex, "V_pinv", (4, 3), aw), "null": null,
+                            "null_active": [int(abs(v) > NULL_TOL) for v in null],
+                            "lo": _mat(ex, "lo", (4,), aw), "hi": _mat(ex, "hi", (4,), aw),
+                            "F_fault": _mat(ex, "F_fault", (3,), aw), "stuck": _mat(ex, "stuck", (n,), aw)}
+    elif ctx["allocator_kind"] != "qp":
+        raise DesignError(f"codegen: {w} allocator.kind {ctx['allocator_kind']!r} is unknown")
+    return ctx
+
+
+def _qp_allocator(robot, failed, F_fault, n, where):
+    """Data of the allocation QP (A.1): upper bounds (f_max, 0 for a stuck thruster), stuck forces."""
+    if not 3 <= n <= MAX_THRUSTERS:
+        raise DesignError(f"codegen: {where}: {n} thrusters; the C runtime accepts 3 to {MAX_THRUSTERS}")
+    names = [t["name"] for t in robot["thrusters"]]
+    unknown = sorted(set(failed) - set(names))
+    if unknown:
+        raise DesignError(f"codegen: {where} failed names unknown thrusters {unknown}")
+    ub = np.array([0.0 if t["name"] in failed else float(t["f_max"]) for t in robot["thrusters"]])
+    stuck = np.array([float(failed.get(t["name"], 0.0)) for t in robot["thrusters"]])
+    D = np.asarray(robot["D"], float)
+    if np.linalg.matrix_rank(D[:, ub > 0]) < 3:
+        raise DesignError(f"codegen: {where}: the working thrusters span fewer than 3 dimensions of "
+                          "(Fx, Fy, T): the allocation QP (A.1) has no interior")
+    return {"ub": ub, "stuck": stuck, "F_fault": F_fault}
+
+
+def _terminal_cost(d, where):
+    tc = d["terminal_cost"]
+    poly = _mat(tc, "e5_poly", (3,), f"{where} terminal_cost")
+    return {"W": _mat(tc, "W", (5, 5), f"{where} terminal_cost"), "a1": _num(tc, "e5_abs", where),
+            "a2": float(poly[0]), "a3": float(poly[1]), "a4": float(poly[2])}
+
+
+def kappa1_context(d):
+    w = "kappa1.json"
+    ts = d["terminal_set"]
+    if ts.get("kind") != "ellipsoid":
+        raise DesignError(f"codegen: {w} terminal_set.kind must be 'ellipsoid', got {ts.get('kind')!r}")
+    return {"cost": _terminal_cost(d, w), "P_set": _mat(ts, "P", (5, 5), f"{w} terminal_set"),
+            "beta": _num(ts, "beta", f"{w} terminal_set"),
+            "K": _mat(d, "K", (3, 5), w), "P": _mat(d, "P", (5, 5), w)}
+
+
+def kappa2_context(d):
+    w = "kappa2.json"
+    ts = d["terminal_set"]
+    if ts.get("kind") != "polytope_interval":
+        raise DesignError(f"codegen: {w} terminal_set.kind must be 'polytope_interval', got {ts.get('kind')!r}")
+    A = _mat(ts, "A", (None, 4), f"{w} terminal_set")
+    if len(A) == 0:
+        raise DesignError(f"codegen: {w} terminal_set.A has no rows")
+    return {"cost": _terminal_cost(d, w), "A": A, "b": _mat(ts, "b", (len(A),), f"{w} terminal_set"),
+            "rows": len(A), "e5_max": _num(ts, "e5_max", f"{w} terminal_set"),
+            "P_bar": (_square(d["P_bar"], "matrix", (4, 5), f"{w} P_bar") if isinstance(d.get("P_bar"), dict)
+                      else _square(d, "P_bar", (4, 5), w)),
+            "k_w": _num(_where(d, "k_w", ("weights",)), "k_w", w),
+            "u3_max": _num(_where(d, "u3_max", ("cylinder", "X_t2")), "u3_max", w),
+            "r_empc": _num(_where(d, "r_empc", ("cylinder",)), "r_empc", w)}
+
+
+def _where(d, key, sections):
+    """The dict holding ``key``: d itself or the first of d[section] that has it (kappa2.json keeps
+    k_w under "weights" and u3_max, r_empc under "cylinder")."""
+    if key in d and not isinstance(d[key], dict):
+        return d
+    for sec in sections:
+        if isinstance(d.get(sec), dict) and key in d[sec]:
+            return d[sec]
+    raise DesignError(f"codegen: kappa2.json has no {key!r} (looked at the top level and in {sections})")
+
+
+def empc_context(d, precision):
+    w = "empc_partition.json"
+    axes = d.get("axes")
+    if axes not in ("separable", "coupled"):
+        raise DesignError(f"codegen: {w} axes must be 'separable' or 'coupled', got {axes!r}")
+    nx, nu = (2, 1) if axes == "separable" else (4, 2)
+    prob = d["problem"]
+    _mat(prob, "A", (nx, nx), f"{w} problem")
+    _mat(prob, "B", (nx, nu), f"{w} problem")
+    regions = d["regions"]
+    if not regions:
+        raise DesignError(f"codegen: {w} has no regions")
+    rows_A, rows_b, starts, F, g, H, f, c = [], [], [0], [], [], [], [], []
+    for k, r in enumerate(regions):
+        rw = f"{w} regions[{k}]"
+        A = _mat(r, "A", (None, nx), rw)
+        rows_A.append(A)
+        rows_b.append(_mat(r, "b", (len(A),), rw))
+        starts.append(starts[-1] + len(A))
+        F.append(_mat(r, "F", (nu, nx), rw))
+        g.append(_mat(r, "g", (nu,), rw))
+        H.append(_mat(r, "H", (nx, nx), rw))
+        f.append(_mat(r, "f", (nx,), rw))
+        c.append(_num(r, "c", rw))
+    uc = prob.get("input_constraints") or {}
+    u_A = _mat(uc, "A", (None, nu), f"{w} problem.input_constraints") if uc.get("A") else np.zeros((0, nu))
+    u_b = _mat(uc, "b", (len(u_A),), f"{w} problem.input_constraints") if len(u_A) else np.zeros(0)
+    if len(u_b) and not np.all(u_b > 0):
+        raise DesignError(f"codegen: {w} problem.input_constraints does not contain u = 0 in its interior")
+    scale = max(1.0, max(float(np.abs(b).max()) for b in rows_b))
+    tol = TOLERANCES[precision]["empc"] * scale
+    key = hashlib.sha256(json.dumps([[r["A"], r["b"]] for r in regions]).encode()).hexdigest()
+    if key not in _TREES:                     # the tree depends only on the regions' rows
+        if len(_TREES) >= 8:
+            _TREES.clear()
+        _TREES[key] = build_tree(list(zip(rows_A, rows_b)), tol)
+    tree = _TREES[key]
+    leaf_start = np.cumsum([0] + [len(leaf) for leaf in tree["leaves"]])
+    return {"axes": axes, "nx": nx, "nu": nu, "n_regions": len(regions), "horizon": int(prob["horizon"]),
+            "A": np.vstack(rows_A), "b": np.concatenate(rows_b), "row_start": starts,
+            "n_rows": starts[-1], "F_flat": np.array(F).reshape(len(regions), -1), "g": np.array(g),
+            "H_flat": np.array(H).reshape(len(regions), -1),
+            "f": np.array(f), "c": np.array(c), "tol": tol, "tree": tree,
+            "u_rows": len(u_b), "u_A": u_A, "u_b": u_b,
+            "node_h": np.array([nd["h"] for nd in tree["nodes"]]).reshape(-1, nx),
+            "node_d": [nd["d"] for nd in tree["nodes"]],
+            "node_left": [nd["left"] for nd in tree["nodes"]],
+            "node_right": [nd["right"] for nd in tree["nodes"]],
+            "leaf_start": leaf_start, "leaf_regions": [r for leaf in tree["leaves"] for r in leaf]}
