@@ -1,5 +1,5 @@
 """Issue 10, item 4: the allocation QP (A.1) for any layout, in C (templates/runtime/
-fsmpc_alloc_qp.c, a dual active-set method) and in Python (design/allocator.py, Clarabel plus an
+fsmpc_alloc_qp.c, a dual active-set method) and in Python (design/orbit/allocator.py, Clarabel plus an
 exact polish), both against an independent reference QP (cvxpy, a different formulation path),
 on random demands -- realisable ones (many with thrusters at their bounds, so that the free
 thrusters span fewer than 3 dimensions) and random ones, many infeasible -- for
@@ -30,11 +30,11 @@ from scipy.optimize import linprog
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from design.allocator import allocate_qp  # noqa: E402
+from design.orbit.allocator import allocate_qp  # noqa: E402
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
-from design.codegen import RUNTIME_SOURCES, render  # noqa: E402
-from design.orbit_stage import orbit_stage  # noqa: E402
+from design.codegen.stage import RUNTIME_SOURCES, render  # noqa: E402
+from design.orbit.stage import orbit_stage  # noqa: E402
 
 CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic", "-fPIC", "-shared"]
 OK, INFEASIBLE, ITERATION_LIMIT = 0, 4, 7

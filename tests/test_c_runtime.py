@@ -31,9 +31,9 @@ sys.path.insert(0, str(ROOT))
 
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
-from design.codegen import RUNTIME_SOURCES, render  # noqa: E402
-from design.codegen_synth import voronoi_partition  # noqa: E402
-from design.orbit_stage import orbit_stage  # noqa: E402
+from design.codegen.stage import RUNTIME_SOURCES, render  # noqa: E402
+from design.codegen.synth import voronoi_partition  # noqa: E402
+from design.orbit.stage import orbit_stage  # noqa: E402
 
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
 OK, OUTSIDE_PARTITION, NONFINITE, CORRUPT = 0, 1, 3, 6

@@ -7,7 +7,7 @@
  * into every generated case package; do not edit a copy. The generated fsmpc_<case>.c holds only
  * const tables, one const fsmpc_scenario that points into them, and thin forwarding wrappers.
  *
- * Conventions (design/orbit_model.py of the toolchain):
+ * Conventions (design/orbit/orbit_model.py of the toolchain):
  *  - robot state x = (x1, y1, alpha_body, x2, y2, omega) of eq. (3.2), world frame: m, m, rad, m/s, m/s, rad/s;
  *  - local frame = body frame rotated by the scenario's frame_angle so that F_virt points along
  *    local +y (Sec. 4.4); alpha = alpha_body + frame_angle;

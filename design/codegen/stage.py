@@ -1,0 +1,251 @@
+"""Stage "codegen" (issue 5): C99 code rendered from the JSON artifacts of the design stages.
+
+    codegen_stage(case, upstream) -> {relative path: text or JSON object}
+
+``upstream`` holds the parsed JSON of the upstream stages: "orbit" (virtual_fault.json, required)
+and, optionally, "kappa1" (kappa1.json), "kappa2" (kappa2.json) and "empc" (empc_partition.json).
+A key that is absent means the corresponding functions are not emitted and a macro
+``FSMPC_<CASE>_HAS_<PART> 0`` says so; a key that is present must be complete and consistent.
+From ``case`` only the name and ``tuning.precision`` are used; everything else comes from the JSON
+(the templates never see a live Python object of the design stages).
+
+Outputs (relative to the case's artifact folder):
+  c/fsmpc_types.h, c/fsmpc_runtime.h, c/fsmpc_rt_util.h, c/fsmpc_kfb.c, c/fsmpc_alloc.c,
+  c/fsmpc_empc.c, c/fsmpc_terminal.c
+                       the fixed, hand-written runtime (templates/runtime/), copied verbatim:
+                       identical bytes for every case; it holds every algorithm
+  c/fsmpc_<case>.h     constants (units in comments), sizes, provenance macros, documented API
+  c/fsmpc_<case>.c     data only: static const tables, the const scenario description
+                       fsmpc_<case>_scenario, thin wrappers forwarding to the runtime (no loops)
+  c/example_main.c     closed loop of kappa_fb on the plant model (3.2), prints the final error
+  c/Makefile.inc       make fragment, relative paths only
+  c/codegen.json       {precision, files, symbols, point_location, tolerances, provenance}
+
+Formatting is done only by the Jinja filters defined here (``c_real`` etc.); numbers are written
+with Python's shortest round-trip repr (plus the ``f`` suffix in float builds), so the text is
+deterministic and every double round-trips exactly.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import jinja2
+import numpy as np
+
+from design.codegen.inputs import (TOLERANCES, clear_cache, empc_context, kappa1_context,  # noqa: F401 (clear_cache)
+                                   kappa2_context, orbit_context)
+from design.errors import DesignError, InputError
+
+TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
+RUNTIME = TEMPLATES / "runtime"
+RUNTIME_HEADERS = ("fsmpc_types.h", "fsmpc_runtime.h", "fsmpc_rt_util.h")
+RUNTIME_SOURCES = ("fsmpc_kfb.c", "fsmpc_alloc.c", "fsmpc_alloc_qp.c", "fsmpc_empc.c", "fsmpc_terminal.c")
+TYPES_VERSION = 2         # FSMPC_TYPES_VERSION of templates/runtime/fsmpc_types.h
+RUNTIME_VERSION = 1       # FSMPC_RUNTIME_VERSION of templates/runtime/fsmpc_runtime.h
+TEST_API_MACRO = "FSMPC_ENABLE_TEST_API"   # test-only functions (the linear-scan locator)
+UPSTREAM_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "kappa2": "kappa2.json",
+                  "empc": "empc_partition.json"}
+
+
+# --- filters (all number formatting lives here) ------------------------------------------------
+def _real_text(v, precision):
+    v = float(v)
+    if not math.isfinite(v):
+        raise DesignError(f"codegen: non-finite constant {v!r} cannot be written to C")
+    if v == 0.0:
+        v = 0.0                                       # no "-0.0"
+    text = repr(v)
+    if "e" not in text and "." not in text:          # repr always has one of them; be explicit
+        text += ".0"
+    return text + ("f" if precision == "float" else "")
+
+
+@jinja2.pass_context
+def c_real(ctx, v):
+    """One scalar literal of type fsmpc_real: '0.5' (double) or '0.5f' (float)."""
+    return _real_text(v, ctx["precision"])
+
+
+@jinja2.pass_context
+def c_reals(ctx, values, per_line=6, indent=4):
+    """Initialiser of a 1-D array: '{a, b, c}' (wrapped every ``per_line`` values)."""
+    items = [_real_text(v, ctx["precision"]) for v in np.asarray(values, float).ravel()]
+    return _braced(items, per_line, indent)
+
+
+@jinja2.pass_context
+def c_matrix(ctx, rows, indent=4):
+    """Initialiser of a 2-D array, one row per line: '{\\n    {a, b},\\n    {c, d}\\n}'."""
+    rows = np.atleast_2d(np.asarray(rows, float))
+    pad = " " * indent
+    inner = ",\n".join(pad + "{" + ", ".join(_real_text(v, ctx["precision"]) for v in r) + "}"
+                       for r in rows)
+    return "{\n" + inner + "\n" + " " * max(indent - 4, 0) + "}"
+
+
+@jinja2.pass_context
+def c_rows(ctx, rows, indent=4):
+    """Initialiser of a flat (row-major) array from a 2-D one, one row per line."""
+    rows = np.atleast_2d(np.asarray(rows, float))
+    pad = " " * indent
+    inner = ",\n".join(pad + ", ".join(_real_text(v, ctx["precision"]) for v in r) for r in rows)
+    return "{\n" + inner + "\n" + " " * max(indent - 4, 0) + "}"
+
+
+def c_ints(values, per_line=16, indent=4):
+    """Initialiser of a 1-D integer array."""
+    return _braced([str(int(v)) for v in np.asarray(values).ravel()], per_line, indent)
+
+
+def c_int(v):
+    return str(int(v))
+
+
+def c_string(s):
+    """C string literal (ASCII, escaped)."""
+    s = str(s)
+    if not s.isascii():
+        raise DesignError(f"codegen: non-ASCII text {s!r} in a C string")
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def c_comment(s):
+    """Text safe inside a /* */ comment."""
+    return str(s).replace("*/", "* /").replace("/*", "/ *")
+
+
+def _braced(items, per_line, indent):
+    if len(items) <= per_line:
+        return "{" + ", ".join(items) + "}"
+    pad = " " * indent
+    lines = [pad + ", ".join(items[k:k + per_line]) for k in range(0, len(items), per_line)]
+    return "{\n" + ",\n".join(lines) + "\n" + " " * max(indent - 4, 0) + "}"
+
+
+def environment():
+    """The one Jinja environment of the code generator."""
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES)),
+                             undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
+                             keep_trailing_newline=True, autoescape=False)
+    env.filters.update(c_real=c_real, c_reals=c_reals, c_matrix=c_matrix, c_rows=c_rows, c_ints=c_ints,
+                       c_int=c_int, c_string=c_string, c_comment=c_comment)
+    return env
+
+
+def _symbols(p, ctx):
+    """Functions of the case API (the test-only ones are listed by _test_symbols)."""
+    names = ["centre_state", "error_state", "truncate", "kappa_fb", "local_to_body", "thrust_resultant"]
+    names += ["allocate", "allocate_qp", "evaluate_kfb"]
+    if ctx["empc"] is not None:
+        names += ["empc_locate", "empc_evaluate", "empc_mu"]
+    if ctx["kappa1"] is not None:
+        names += ["kappa1_terminal_cost", "kappa1_in_terminal_set"]
+    if ctx["kappa2"] is not None:
+        names += ["kappa2_terminal_cost", "kappa2_in_terminal_set"]
+    return [f"{p}_{n}" for n in names]
+
+
+def _test_symbols(p, ctx):
+    """Functions compiled only with -DFSMPC_ENABLE_TEST_API."""
+    return [f"{p}_empc_locate_linear"] if ctx["empc"] is not None else []
+
+
+def runtime_files():
+    """{relative path: text} of the fixed runtime, copied verbatim into every case package."""
+    out = {}
+    for name in RUNTIME_HEADERS + RUNTIME_SOURCES:
+        path = RUNTIME / name
+        try:
+            out[f"c/{name}"] = path.read_text(encoding="ascii")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DesignError(f"codegen: cannot read the runtime file {path.name}: {exc}") from None
+    return out
+
+
+def build_context(name, precision, upstream):
+    """Template context from the case name, the precision and the upstream JSON dicts."""
+    if precision not in TOLERANCES:
+        raise DesignError(f"codegen: precision must be 'double' or 'float', got {precision!r}")
+    if "orbit" not in upstream:
+        raise DesignError("codegen: the orbit stage (virtual_fault.json) is required")
+    if name == "rt" or name.startswith("rt_"):
+        raise DesignError(f"codegen: case name {name!r}: the prefix fsmpc_rt_ belongs to the C runtime")
+    provs = {k: v.get("provenance") for k, v in upstream.items()}
+    hashes = {k: (p or {}).get("inputs_sha256") for k, p in provs.items()}
+    if len(set(hashes.values())) != 1 or None in hashes.values():
+        raise DesignError("codegen: the upstream artifacts were made from different inputs "
+                          f"(inputs_sha256 {hashes}); rerun the stale stages")
+    ctx = orbit_context(upstream["orbit"])
+    ctx.update(case=name, CASE=name.upper(), p=f"fsmpc_{name}", P=f"FSMPC_{name.upper()}",
+               precision=precision, is_float=precision == "float", types_version=TYPES_VERSION,
+               runtime_version=RUNTIME_VERSION, runtime_headers=RUNTIME_HEADERS,
+               runtime_stems=[Path(f).stem for f in RUNTIME_SOURCES],
+               provenance=provs["orbit"], tol=TOLERANCES[precision],
+               kappa1=kappa1_context(upstream["kappa1"]) if "kappa1" in upstream else None,
+               kappa2=kappa2_context(upstream["kappa2"]) if "kappa2" in upstream else None,
+               empc=empc_context(upstream["empc"], precision) if "empc" in upstream else None)
+    ctx["alloc_tol"] = TOLERANCES[precision]["alloc"]
+    ctx["symbols"] = _symbols(ctx["p"], ctx)
+    ctx["test_symbols"] = _test_symbols(ctx["p"], ctx)
+    return ctx
+
+
+def render(name, precision, upstream):
+    """{relative path: text} of the C files (without codegen.json) and the context."""
+    ctx = build_context(name, precision, upstream)
+    env = environment()
+    out = runtime_files()
+    out.update({
+        f"c/fsmpc_{name}.h": env.get_template("fsmpc_case.h.j2").render(ctx),
+        f"c/fsmpc_{name}.c": env.get_template("fsmpc_case.c.j2").render(ctx),
+        "c/example_main.c": env.get_template("example_main.c.j2").render(ctx),
+        "c/Makefile.inc": env.get_template("Makefile.inc.j2").render(ctx),
+    })
+    return out, ctx
+
+
+def check_upstream_inputs(case, upstream):
+    """Every upstream artifact must have been made from this case's inputs (InputError naming the
+    file otherwise: e.g. a kappa2.json copied from another case's folder)."""
+    for key, data in upstream.items():
+        fname = UPSTREAM_FILES.get(key, key)
+        got = (data.get("provenance") or {}).get("inputs_sha256") if isinstance(data, dict) else None
+        if got != case.inputs_sha256:
+            raise InputError(fname, "provenance.inputs_sha256",
+                             f"{got!r} is not the inputs hash of case {case.name} ({case.inputs_sha256}): "
+                             "the file was made from other inputs (another case, or stale); rerun its stage")
+
+
+def codegen_stage(case, upstream):
+    """The stage function: {relative path: text | JSON object}."""
+    check_upstream_inputs(case, upstream)
+    name = case.name
+    precision = case.tuning.precision
+    files, ctx = render(name, precision, upstream)
+    meta = {
+        "stage": "codegen",
+        "case": name,
+        "precision": precision,
+        "files": sorted(files),
+        "sha256": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
+        "symbols": ctx["symbols"],
+        "test_symbols": {"macro": TEST_API_MACRO, "symbols": ctx["test_symbols"]},
+        "runtime": {"version": RUNTIME_VERSION, "files": [f"c/{f}" for f in RUNTIME_HEADERS + RUNTIME_SOURCES]},
+        "parts": {"allocator": True, "explicit_allocator": ctx["allocator"] is not None, "empc": ctx["empc"] is not None,
+                  "kappa1": ctx["kappa1"] is not None, "kappa2": ctx["kappa2"] is not None},
+        "tolerances": {"empc_membership": ctx["empc"]["tol"] if ctx["empc"] else None,
+                       "allocator_feasibility": ctx["alloc_tol"]},
+        "point_location": None if ctx["empc"] is None else {
+            "method": "binary search tree over region hyperplanes (Tondel, Johansen & Bemporad 2003)",
+            "regions": ctx["empc"]["n_regions"], "nodes": len(ctx["empc"]["tree"]["nodes"]),
+            "leaves": len(ctx["empc"]["tree"]["leaves"]), "max_depth": ctx["empc"]["tree"]["depth"],
+            "max_leaf_regions": max(len(x) for x in ctx["empc"]["tree"]["leaves"]),
+            "candidate_planes": ctx["empc"]["tree"]["planes"]},
+        "provenance": ctx["provenance"],
+    }
+    meta["summary"] = {"codegen": {"precision": precision, "symbols": len(ctx["symbols"]),
+                                   "parts": meta["parts"], "point_location": meta["point_location"]}}
+    files["c/codegen.json"] = meta
+    return files
