@@ -117,7 +117,7 @@ def callgrind(vg, exe, mode, func, workdir):
     return int(m.group(1))
 
 
-def measure(vg, cc, ctx_files, X, workdir):
+def measure(vg, cc, ctx_files, X, workdir, linear=True):
     nx = X.shape[1]
     for rel, text in ctx_files.items():
         (workdir / Path(rel).name).write_text(text)
@@ -132,12 +132,13 @@ def measure(vg, cc, ctx_files, X, workdir):
     sums = {m: subprocess.run([str(exe), m], check=True, capture_output=True, text=True).stdout.strip()
             for m in ("tree", "linear")}
     tree = callgrind(vg, exe, "tree", f"fsmpc_{NAME}_empc_locate", workdir)
-    linear = callgrind(vg, exe, "linear", f"fsmpc_{NAME}_empc_locate_linear", workdir)
     evaluate = callgrind(vg, exe, "evaluate", f"fsmpc_{NAME}_empc_evaluate", workdir)
-    return {"queries": len(X), "tree_instructions_per_query": tree / len(X),
-            "linear_instructions_per_query": linear / len(X), "ratio_linear_over_tree": linear / tree,
-            "evaluate_instructions_per_query": evaluate / len(X),
-            "same_answers": sums["tree"] == sums["linear"]}
+    out = {"queries": len(X), "tree_instructions_per_query": tree / len(X),
+           "evaluate_instructions_per_query": evaluate / len(X), "same_answers": sums["tree"] == sums["linear"]}
+    if linear:
+        lin = callgrind(vg, exe, "linear", f"fsmpc_{NAME}_empc_locate_linear", workdir)
+        out.update(linear_instructions_per_query=lin / len(X), ratio_linear_over_tree=lin / tree)
+    return out
 
 
 def main(argv=None):
@@ -149,6 +150,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="also write the results to this file")
     ap.add_argument("--label", help="description of the partition recorded in the results (default: its source)")
+    ap.add_argument("--no-linear", action="store_true", help="skip the (slow) callgrind run of the linear scan")
     args = ap.parse_args(argv)
     vg, cc = shutil.which("valgrind"), shutil.which("cc")
     if vg is None or cc is None:
@@ -180,8 +182,8 @@ def main(argv=None):
                        "max_leaf_regions": max(len(x) for x in em["tree"]["leaves"])},
               "compiler": "cc -O2", "tool": "valgrind --tool=callgrind, instructions (Ir) inside the locate function"}
     with tempfile.TemporaryDirectory() as tmp:
-        result["inside_partition"] = measure(vg, cc, files, inside, Path(tmp))
-        result["bounding_box"] = measure(vg, cc, files, raw, Path(tmp))
+        result["inside_partition"] = measure(vg, cc, files, inside, Path(tmp), not args.no_linear)
+        result["bounding_box"] = measure(vg, cc, files, raw, Path(tmp), not args.no_linear)
     print(json.dumps(result, indent=1))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n")

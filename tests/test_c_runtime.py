@@ -191,7 +191,7 @@ def test_corrupted_tables_give_a_status(packages, prec, tmp_path):
          d / "fsmpc_rtc.c", *[d / f for f in RUNTIME_SOURCES], "-lm"])
     res = run([exe], timeout=300)
     counts = dict(zip(res.stdout.split()[0::2], map(int, res.stdout.split()[1::2])))
-    assert counts["corrupt"] > 500 and counts["ok"] > 500, res.stdout
+    assert counts["corrupt"] > 200 and counts["ok"] > 1000, res.stdout
 
 
 def test_fast_math_refused(packages):

@@ -855,6 +855,12 @@ def test_example_under_valgrind_and_sanitizers(cases, tmp_path):
     run([cc, *CFLAGS, "-g", "-O1", "-I", g.dir, "-o", exe, g.dir / "example_main.c", *case_sources(g.dir, "appendix_b"), "-lm"])
     res = run([vg, "--error-exitcode=1", "--leak-check=full", "--errors-for-leak-kinds=all", "-q", exe])
     assert _final_error(res.stdout) < 1e-6, res.stdout
+    # the example exercises the terminal ingredients and the eMPC (inside at the final error
+    # state, outside at the offset one)
+    for what in ("kappa1 terminal set (margin): status 0, inside 1", "kappa1 terminal set (margin): status 0, inside 0",
+                 "kappa2 terminal set (margin): status 0, inside 1", "kappa2 terminal set (margin): status 0, inside 0",
+                 "kappa1 terminal cost: status 0", "kappa2 terminal cost: status 0", "eMPC mu1: status 0"):
+        assert what in res.stdout, res.stdout
     for name in ("kth_diag", "astrobee_c2", "appendix_b_f32"):
         h = cases[name]
         exe = tmp_path / f"example_{name}"

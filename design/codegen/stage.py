@@ -11,13 +11,14 @@ From ``case`` only the name and ``tuning.precision`` are used; everything else c
 
 Outputs (relative to the case's artifact folder):
   c/fsmpc_types.h, c/fsmpc_runtime.h, c/fsmpc_rt_util.h, c/fsmpc_kfb.c, c/fsmpc_alloc.c,
-  c/fsmpc_empc.c, c/fsmpc_terminal.c
+  c/fsmpc_alloc_qp.c, c/fsmpc_empc.c, c/fsmpc_terminal.c, c/example_main.c
                        the fixed, hand-written runtime (templates/runtime/), copied verbatim:
                        identical bytes for every case; it holds every algorithm
   c/fsmpc_<case>.h     constants (units in comments), sizes, provenance macros, documented API
   c/fsmpc_<case>.c     data only: static const tables, the const scenario description
                        fsmpc_<case>_scenario, thin wrappers forwarding to the runtime (no loops)
-  c/example_main.c     closed loop of kappa_fb on the plant model (3.2), prints the final error
+  c/example_case.h     binds the fixed example program (runtime example_main.c: closed loop of
+                       kappa_fb on the plant model (3.2), terminal ingredients, eMPC) to the case
   c/Makefile.inc       make fragment, relative paths only
   c/codegen.json       {precision, files, symbols, point_location, tolerances, provenance}
 
@@ -42,6 +43,7 @@ TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 RUNTIME = TEMPLATES / "runtime"
 RUNTIME_HEADERS = ("fsmpc_types.h", "fsmpc_runtime.h", "fsmpc_rt_util.h")
 RUNTIME_SOURCES = ("fsmpc_kfb.c", "fsmpc_alloc.c", "fsmpc_alloc_qp.c", "fsmpc_empc.c", "fsmpc_terminal.c")
+RUNTIME_EXAMPLE = "example_main.c"        # fixed example program (not linked into libraries)
 TYPES_VERSION = 2         # FSMPC_TYPES_VERSION of templates/runtime/fsmpc_types.h
 RUNTIME_VERSION = 1       # FSMPC_RUNTIME_VERSION of templates/runtime/fsmpc_runtime.h
 TEST_API_MACRO = "FSMPC_ENABLE_TEST_API"   # test-only functions (the linear-scan locator)
@@ -155,7 +157,7 @@ def _test_symbols(p, ctx):
 def runtime_files():
     """{relative path: text} of the fixed runtime, copied verbatim into every case package."""
     out = {}
-    for name in RUNTIME_HEADERS + RUNTIME_SOURCES:
+    for name in RUNTIME_HEADERS + RUNTIME_SOURCES + (RUNTIME_EXAMPLE,):
         path = RUNTIME / name
         try:
             out[f"c/{name}"] = path.read_text(encoding="ascii")
@@ -200,7 +202,7 @@ def render(name, precision, upstream):
     out.update({
         f"c/fsmpc_{name}.h": env.get_template("fsmpc_case.h.j2").render(ctx),
         f"c/fsmpc_{name}.c": env.get_template("fsmpc_case.c.j2").render(ctx),
-        "c/example_main.c": env.get_template("example_main.c.j2").render(ctx),
+        "c/example_case.h": env.get_template("example_case.h.j2").render(ctx),
         "c/Makefile.inc": env.get_template("Makefile.inc.j2").render(ctx),
     })
     return out, ctx
@@ -232,7 +234,8 @@ def codegen_stage(case, upstream):
         "sha256": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(files.items())},
         "symbols": ctx["symbols"],
         "test_symbols": {"macro": TEST_API_MACRO, "symbols": ctx["test_symbols"]},
-        "runtime": {"version": RUNTIME_VERSION, "files": [f"c/{f}" for f in RUNTIME_HEADERS + RUNTIME_SOURCES]},
+        "runtime": {"version": RUNTIME_VERSION,
+                    "files": [f"c/{f}" for f in RUNTIME_HEADERS + RUNTIME_SOURCES + (RUNTIME_EXAMPLE,)]},
         "parts": {"allocator": True, "explicit_allocator": ctx["allocator"] is not None, "empc": ctx["empc"] is not None,
                   "kappa1": ctx["kappa1"] is not None, "kappa2": ctx["kappa2"] is not None},
         "tolerances": {"empc_membership": ctx["empc"]["tol"] if ctx["empc"] else None,

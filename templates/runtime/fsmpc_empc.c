@@ -13,11 +13,10 @@
  */
 #include "fsmpc_rt_util.h"
 
+/* the sizes the runtime's local buffers rely on (every table index is checked where it is used) */
 static int fsmpc_rt_empc_sizes_ok(const fsmpc_empc *m)
 {
-    return m->nx >= 1 && m->nx <= FSMPC_EMPC_MAX_NX && m->nu >= 1 && m->nu <= FSMPC_EMPC_MAX_NU
-           && m->n_regions >= 1 && m->n_rows >= 0 && m->n_nodes >= 0 && m->n_leaves >= 1
-           && m->n_leaf_regions >= 0 && m->max_depth >= 0 && m->u_rows >= 0;
+    return (uint32_t)(m->nx - 1) < (uint32_t)FSMPC_EMPC_MAX_NX && (uint32_t)(m->nu - 1) < (uint32_t)FSMPC_EMPC_MAX_NU;
 }
 
 /* arguments and sizes of a point location */
@@ -29,7 +28,7 @@ static fsmpc_status fsmpc_rt_empc_check(const fsmpc_empc *m, const fsmpc_real *x
     if (!fsmpc_rt_empc_sizes_ok(m)) {
         return FSMPC_CORRUPT_TABLE;
     }
-    if (!fsmpc_rt_finite(x, m->nx)) {
+    if (m->nx == 2 ? !(isfinite(x[0]) && isfinite(x[1])) : !fsmpc_rt_finite(x, m->nx)) {
         return FSMPC_NONFINITE_INPUT;
     }
     return FSMPC_OK;
@@ -40,9 +39,6 @@ static fsmpc_real fsmpc_rt_affine(const fsmpc_real *h, fsmpc_real d, const fsmpc
 {
     fsmpc_real s = -d;
     int32_t j;
-    if (nx == 2) {
-        return s + h[0] * x[0] + h[1] * x[1];
-    }
     for (j = 0; j < nx; ++j) {
         s += h[j] * x[j];
     }
@@ -61,6 +57,18 @@ static int fsmpc_rt_in_region(const fsmpc_empc *m, int32_t r, const fsmpc_real *
     if (k0 < 0 || k1 < k0 || k1 > m->n_rows) {
         return -1;
     }
+    if (m->nx == 2) {                          /* unrolled: the separable partition */
+        const fsmpc_real *A = m->A, *b = m->b, tol = m->tol, x0 = x[0], x1 = x[1];
+        for (k = k0; k < k1; ++k) {
+            fsmpc_real t = -b[k];
+            t += A[2 * k] * x0;
+            t += A[2 * k + 1] * x1;
+            if (!(t <= tol)) {
+                return 0;
+            }
+        }
+        return 1;
+    }
     for (k = k0; k < k1; ++k) {
         if (!(fsmpc_rt_affine(&m->A[k * m->nx], m->b[k], x, m->nx) <= m->tol)) {
             return 0;
@@ -69,18 +77,49 @@ static int fsmpc_rt_in_region(const fsmpc_empc *m, int32_t r, const fsmpc_real *
     return 1;
 }
 
-/* Leaf of x: walk at most max_depth nodes; -1 on a corrupt tree. */
+/* One tree level in 2-D: the child of node ref (h . x - d <= 0: left), arithmetic as
+ * design/codegen/bst.py's tree_locate. ref must be a node index in range. */
+static inline int32_t fsmpc_rt_child2(const fsmpc_empc *m, int32_t ref, fsmpc_real x0, fsmpc_real x1)
+{
+    fsmpc_real s = -m->node_d[ref];
+    s += m->node_h[2 * ref] * x0;
+    s += m->node_h[2 * ref + 1] * x1;
+    return (s <= (fsmpc_real)0) ? m->node_left[ref] : m->node_right[ref];
+}
+
+/* Leaf of x, -1 on a corrupt tree. The hot loop of point location. Every index is checked by one
+ * unsigned comparison before use (a node index in range, else a leaf (negative) or corrupt); the
+ * walk is bounded by max_depth rounded up to a multiple of 4 (the 2-D loop is unrolled by 4, so
+ * the depth counter costs one decrement per four levels). A valid tree reaches its leaf within
+ * max_depth levels; a node index left after the bound means a cycle (corrupt). */
 static int32_t fsmpc_rt_tree_leaf(const fsmpc_empc *m, const fsmpc_real *x)
 {
+    const uint32_t n_nodes = (uint32_t)m->n_nodes;
     int32_t ref = m->root, depth;
-    for (depth = 0; depth < m->max_depth && ref >= 0; ++depth) {
-        if (ref >= m->n_nodes) {
-            return -1;
+    if (m->nx == 2) {
+        const fsmpc_real x0 = x[0], x1 = x[1];
+        for (depth = m->max_depth; depth > 0 && (uint32_t)ref < n_nodes; depth -= 4) {
+            ref = fsmpc_rt_child2(m, ref, x0, x1);
+            if ((uint32_t)ref >= n_nodes) {
+                break;
+            }
+            ref = fsmpc_rt_child2(m, ref, x0, x1);
+            if ((uint32_t)ref >= n_nodes) {
+                break;
+            }
+            ref = fsmpc_rt_child2(m, ref, x0, x1);
+            if ((uint32_t)ref >= n_nodes) {
+                break;
+            }
+            ref = fsmpc_rt_child2(m, ref, x0, x1);
         }
-        ref = (fsmpc_rt_affine(&m->node_h[ref * m->nx], m->node_d[ref], x, m->nx) <= (fsmpc_real)0)
-                  ? m->node_left[ref] : m->node_right[ref];
+    } else {
+        for (depth = m->max_depth; depth > 0 && (uint32_t)ref < n_nodes; --depth) {
+            ref = (fsmpc_rt_affine(&m->node_h[ref * m->nx], m->node_d[ref], x, m->nx) <= (fsmpc_real)0)
+                      ? m->node_left[ref] : m->node_right[ref];
+        }
     }
-    if (ref >= 0 || ref < -m->n_leaves) {      /* deeper than max_depth, or no such leaf */
+    if (ref >= 0 || ref < -m->n_leaves) {      /* beyond the depth bound, a corrupt index, or no such leaf */
         return -1;
     }
     return -ref - 1;
@@ -168,8 +207,14 @@ fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fs
     }
     nx = m->nx;
     nu = m->nu;
-    for (i = 0; i < nu; ++i) {                 /* u0 = F x + g */
-        uu[i] = fsmpc_rt_affine(&m->F[(r * nu + i) * nx], -m->g[r * nu + i], x, nx);
+    if (nx == 2 && nu == 1) {                  /* u0 = F x + g (unrolled: the separable partition) */
+        uu[0] = m->F[2 * r] * x[0];
+        uu[0] += m->F[2 * r + 1] * x[1];
+        uu[0] += m->g[r];
+    } else {
+        for (i = 0; i < nu; ++i) {
+            uu[i] = fsmpc_rt_affine(&m->F[(r * nu + i) * nx], -m->g[r * nu + i], x, nx);
+        }
     }
     /* within the membership tolerance, or by rounding, F x + g may leave the input set:
      * truncate into it (Def. 10) so that u0 satisfies the input constraints */
@@ -177,15 +222,23 @@ fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fs
     for (i = 0; i < nu; ++i) {
         uu[i] *= g;
     }
-    quad = (fsmpc_real)0;                      /* V = x'Hx + f'x + c */
-    lin = (fsmpc_real)0;
-    for (j = 0; j < nx; ++j) {
-        hx = (fsmpc_real)0;
-        for (i = 0; i < nx; ++i) {
-            hx += x[i] * m->H[(r * nx + i) * nx + j];
+    if (nx == 2) {                             /* V = x'Hx + f'x + c, unrolled (same rounding as below) */
+        const fsmpc_real *H = &m->H[r * 4], *f = &m->f[r * 2];
+        quad = (x[0] * H[0] + x[1] * H[2]) * x[0];
+        lin = f[0] * x[0];
+        quad += (x[0] * H[1] + x[1] * H[3]) * x[1];
+        lin += f[1] * x[1];
+    } else {
+        quad = (fsmpc_real)0;
+        lin = (fsmpc_real)0;
+        for (j = 0; j < nx; ++j) {
+            hx = (fsmpc_real)0;
+            for (i = 0; i < nx; ++i) {
+                hx += x[i] * m->H[(r * nx + i) * nx + j];
+            }
+            quad += hx * x[j];
+            lin += m->f[r * nx + j] * x[j];
         }
-        quad += hx * x[j];
-        lin += m->f[r * nx + j] * x[j];
     }
     quad += lin + m->c[r];
     if (!fsmpc_rt_finite(uu, nu) || !isfinite(quad) || !(g > (fsmpc_real)0)) {
