@@ -284,3 +284,15 @@ def test_simulate_runtime_c(tmp_path):
     with pytest.raises(InputError, match="state constraint"):
         simulate(case, ROOT / "artifacts", "k1", "point", start, 1.0, 0, tmp_path / "box", progress=False,
                  state_box=[1, 1, 1, 1, 1], runtime="c")
+
+
+def test_makefile_fragment_builds_the_example(generated):
+    """c/Makefile.nmpc.inc builds and runs the example from another directory (relative paths)."""
+    import shutil
+    import subprocess
+    if shutil.which("make") is None:
+        pytest.skip("make not installed")
+    d, _ = generated["appendix_b", "double"]
+    r = subprocess.run(["make", "-f", str(d / "Makefile.nmpc.inc"), "fsmpc_appendix_b_nmpc_run",
+                        "FSMPC_APPENDIX_B_NMPC_BUILD=" + str(d / "mkbuild")], cwd=d.parent, capture_output=True, text=True)
+    assert r.returncode == 0 and "kappa2" in r.stdout, r.stdout + r.stderr

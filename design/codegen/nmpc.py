@@ -6,6 +6,7 @@ runtime templates/runtime/fsmpc_nmpc*.c.
   c/fsmpc_<case>_nmpc.h   sizes, iteration bounds, work size, workspace type, step macro
   c/fsmpc_<case>_nmpc.c   one constant fsmpc_nmpc_data per controller (kappa1, kappa2)
   c/nmpc_example.c        closed loop of every controller on the error dynamics (4.21)
+  c/Makefile.nmpc.inc     make fragment: $(FSMPC_<CASE>_NMPC_OBJS), <p>_nmpc_example / _run
   c/fsmpc_nmpc*.c, *.h    the fixed runtime, copied verbatim
 
 ``upstream`` as in the codegen stage: "orbit" (virtual_fault.json) and, if designed, "kappa1"
@@ -68,12 +69,15 @@ def nmpc_files(case, upstream, precision, env):
     if not ctrls:
         return {}, []
     name = case.name
+    stems = sorted(p.stem for p in RUNTIME.glob("fsmpc_nmpc*.c"))
     ctx = {"case": name, "p": f"fsmpc_{name}", "P": f"FSMPC_{name.upper()}", "precision": precision,
+           "runtime_stems": stems,
            "is_float": precision == "float", "version": VERSION, "controllers": ctrls,
            "provenance": upstream["orbit"]["provenance"], "steps": EXAMPLE_STEPS}
     files = {f"c/fsmpc_{name}_nmpc.h": env.get_template("fsmpc_case_nmpc.h.j2").render(ctx),
              f"c/fsmpc_{name}_nmpc.c": env.get_template("fsmpc_case_nmpc.c.j2").render(ctx),
-             "c/nmpc_example.c": env.get_template("nmpc_example.c.j2").render(ctx)}
+             "c/nmpc_example.c": env.get_template("nmpc_example.c.j2").render(ctx),
+             "c/Makefile.nmpc.inc": env.get_template("Makefile_nmpc.inc.j2").render(ctx)}
     files.update(runtime_files())
     symbols = [f"{c['p']}_nmpc" for c in ctrls]
     return files, symbols
