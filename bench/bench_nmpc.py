@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from design.case import load_case  # noqa: E402
-from design.codegen.nmpc import nmpc_files  # noqa: E402
+from design.codegen.nmpc import nmpc_files, runtime_files  # noqa: E402
 from design.codegen.stage import environment  # noqa: E402
 from design.sim.controllers import build_controller  # noqa: E402
 from design.sim.nmpc_c import CNMPC, STRICT, types_header  # noqa: E402
@@ -127,6 +127,7 @@ def callgrind(case, kind, run, E, A, tmp):
     up = {"orbit": json.loads((folder / "virtual_fault.json").read_text())}
     up[key] = json.loads((folder / f"{key}.json").read_text())
     files, _ = nmpc_files(case, up, "double", environment())
+    files.update(runtime_files())
     cdir = Path(tmp) / f"{case.name}_{run}"
     cdir.mkdir(parents=True)
     for name, text in files.items():

@@ -203,7 +203,7 @@ def generated(tmp_path_factory):
     rendered by the codegen stage's environment, double and float."""
     import json
     from design.codegen.stage import environment
-    from design.codegen.nmpc import nmpc_files
+    from design.codegen.nmpc import nmpc_files, runtime_files
     from design.sim.nmpc_c import types_header
     out = {}
     for name in ("appendix_b", "appendix_b_long"):
@@ -213,6 +213,7 @@ def generated(tmp_path_factory):
               (("orbit", "virtual_fault.json"), ("kappa1", "kappa1.json"), ("kappa2", "kappa2.json"))}
         for prec in ("double", "float"):
             files, _ = nmpc_files(case, up, prec, environment())
+            files.update(runtime_files())
             d = tmp_path_factory.mktemp(f"{name}_{prec}")
             for rel, text in files.items():
                 (d / Path(rel).name).write_text(text)

@@ -7,7 +7,8 @@ runtime templates/runtime/fsmpc_nmpc*.c.
   c/fsmpc_<case>_nmpc.c   one constant fsmpc_nmpc_data per controller (kappa1, kappa2)
   c/nmpc_example.c        closed loop of every controller on the error dynamics (4.21)
   c/Makefile.nmpc.inc     make fragment: $(FSMPC_<CASE>_NMPC_OBJS), <p>_nmpc_example / _run
-  c/fsmpc_nmpc*.c, *.h    the fixed runtime, copied verbatim
+  (the fixed runtime c/fsmpc_nmpc*.c, *.h: ``runtime_files``, copied into every case package by
+  the codegen stage)
 
 ``upstream`` as in the codegen stage: "orbit" (virtual_fault.json) and, if designed, "kappa1"
 and "kappa2" (their terminal_cost / terminal_set, design/terminal.py form).
@@ -78,6 +79,5 @@ def nmpc_files(case, upstream, precision, env):
              f"c/fsmpc_{name}_nmpc.c": env.get_template("fsmpc_case_nmpc.c.j2").render(ctx),
              "c/nmpc_example.c": env.get_template("nmpc_example.c.j2").render(ctx),
              "c/Makefile.nmpc.inc": env.get_template("Makefile_nmpc.inc.j2").render(ctx)}
-    files.update(runtime_files())
     symbols = [f"{c['p']}_nmpc" for c in ctrls]
     return files, symbols

@@ -226,9 +226,10 @@ def codegen_stage(case, upstream):
     name = case.name
     precision = case.tuning.precision
     files, ctx = render(name, precision, upstream)
-    from design.codegen.nmpc import nmpc_files    # issue 12: data of the online NMPC (5.12)
+    from design.codegen.nmpc import nmpc_files, runtime_files as nmpc_runtime   # issue 12: online NMPC (5.12)
     nmpc, nmpc_symbols = nmpc_files(case, upstream, precision, environment())
     files.update(nmpc)
+    files.update(nmpc_runtime())                  # the NMPC runtime is part of every case package
     meta = {
         "stage": "codegen",
         "case": name,
@@ -238,7 +239,8 @@ def codegen_stage(case, upstream):
         "symbols": ctx["symbols"],
         "test_symbols": {"macro": TEST_API_MACRO, "symbols": ctx["test_symbols"]},
         "runtime": {"version": RUNTIME_VERSION,
-                    "files": [f"c/{f}" for f in RUNTIME_HEADERS + RUNTIME_SOURCES + (RUNTIME_EXAMPLE,)]},
+                    "files": [f"c/{f}" for f in RUNTIME_HEADERS + RUNTIME_SOURCES + (RUNTIME_EXAMPLE,)]
+                    + sorted(nmpc_runtime())},
         "parts": {"allocator": True, "explicit_allocator": ctx["allocator"] is not None, "empc": ctx["empc"] is not None,
                   "kappa1": ctx["kappa1"] is not None, "kappa2": ctx["kappa2"] is not None},
         "nmpc": {"data": nmpc_symbols, "runtime": "fsmpc_nmpc.h (READINGS N1-N8)"},
