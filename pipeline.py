@@ -1,13 +1,10 @@
 #!/usr/bin/env python3
 """Command line of the fail-safe micro-orbiting toolchain.
 
-Stages (each reads the previous stages' JSON in the case's artifact folder, so any
-stage can be rerun or cached by make):
+Stages of `run` (design/stages.py; each reads the previous stages' JSON in the case's
+artifact folder, so any stage can be rerun with --stage or cached by make):
 
-  orbit     scenario, fault case, virtual fault, micro-orbit, kappa_fb, allocator
-  kappa1    terminal ingredients of kappa1 and their certificate
-  kappa2    cylinder partition, explicit MPC partition, terminal ingredients of kappa2
-  codegen   C code rendered from the JSON artifacts
+{stages}
 
 Exit status: 0 ok, 1 check found drift, 2 bad input or failed design, 3 a
 simulation start outside the controller's feasible set.
@@ -20,34 +17,29 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 from design.errors import DesignError, InputError  # noqa: E402
+from design.stages import STAGES  # noqa: E402
+STAGE_NAMES = [s.name for s in STAGES]
 DEFAULT_OUT = ROOT / "artifacts"
 
 
-def _stages():
-    """Stage registry: name -> (function(case, upstream) -> {file: json}, upstream names)."""
-    from design.codegen.stage import codegen_stage
-    from design.kappa1.stage import kappa1_stage
-    from design.kappa2.stage import kappa2_stage
-    from design.orbit.stage import orbit_stage
-    from design.report.terminal_sets import plots_stage
-    stages = {
-        "orbit": (lambda case, up: {"virtual_fault.json": orbit_stage(case)}, ()),
-        "kappa1": (kappa1_stage, ("orbit",)),
-        "kappa2": (lambda case, up: kappa2_stage(case, up, progress=_progress), ("orbit",)),
-        "plots": (plots_stage, ("kappa1", "kappa2")),
-        "codegen": (codegen_stage, ("orbit", "kappa1", "kappa2", "empc")),
-    }
-    return stages
+def _committed(path, folder):
+    """Is ``path`` a committed input (design/<folder>/*.yaml), whose outputs belong in artifacts/?"""
+    return Path(path).resolve().parent == (ROOT / "design" / folder).resolve()
+
+
+def _out_dir(args, path, folder):
+    """--out, or artifacts/ for the committed inputs only: artifacts/ holds exactly what design/
+    produces (pipeline.py check), so your own robot or case needs --out DIR."""
+    if args.out is not None:
+        return Path(args.out)
+    if _committed(path, folder):
+        return DEFAULT_OUT
+    raise InputError(path, "--out", f"not under design/{folder}/: give --out DIR (artifacts/ holds only "
+                     f"the committed {folder})")
 
 
 def _progress(message):
     print(f"  {message}", file=sys.stderr, flush=True)
-
-
-STAGE_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "kappa2": "kappa2.json",
-               "empc": "empc_partition.json", "plots": "terminal_sets.png", "codegen": "c/codegen.json"}
-JSON_STAGES = ("orbit", "kappa1", "kappa2", "codegen")
-OPTIONAL_UPSTREAM = {"plots": ("kappa2",), "codegen": ("kappa1", "kappa2", "empc")}
 
 
 def cmd_scenarios(args):
@@ -58,8 +50,13 @@ def cmd_scenarios(args):
     table = scenario_table(robot)
     if args.fault:
         table["scenario"] = _classify_given(robot, args.fault, args.robot)
-    if not args.no_write:
-        write_json(Path(args.out) / robot.name / "scenarios.json", table)
+    if args.no_write:
+        pass
+    elif args.out is None and not _committed(args.robot, "robots"):
+        print(f"scenarios: {robot.name}: not written (the robot is not under design/robots/; "
+              "give --out DIR to write DIR/<robot>/scenarios.json)", file=sys.stderr)
+    else:
+        write_json(_out_dir(args, args.robot, "robots") / robot.name / "scenarios.json", table)
     if args.json:
         sys.stdout.write(dumps(table))
     else:
@@ -95,56 +92,19 @@ def _classify_given(robot, items, source):
             "canonical": {robot.thrusters[i].name: f for i, f in sorted(canon.items())}}
 
 
-def _summary(folder):
-    """summary.json: the ``summary`` sections of all stage files, merged in stage order."""
-    from design.artifacts import read_json
-    summary = {}
-    for name in (STAGE_FILES[s] for s in JSON_STAGES):
-        path = folder / name
-        if path.exists():
-            data = read_json(path)
-            summary.update(data.get("summary", {}))
-            prov = data["provenance"]
-    summary["inputs_sha256"] = prov["inputs_sha256"]
-    summary["tool_version"] = prov["tool_version"]
-    return summary
-
-
-def run_stages(case, folder, names):
-    from design.artifacts import read_json, write_atomic, write_json, write_manifest
-    stages = _stages()
-    for name in names:
-        if name == "summary":
-            write_json(folder / "summary.json", _summary(folder))
-            write_manifest(folder, case.inputs_sha256)
-            continue
-        fn, ups = stages[name]
-        optional = OPTIONAL_UPSTREAM.get(name, ())
-        missing = [u for u in ups if u not in optional and not (folder / STAGE_FILES[u]).exists()]
-        ups = [u for u in ups if (folder / STAGE_FILES[u]).exists()]
-        if missing:
-            raise InputError(case.path, "-", f"stage {name} needs {', '.join(STAGE_FILES[u] for u in missing)}"
-                             f" in {folder.name}/: run those stages first")
-        upstream = {u: read_json(folder / STAGE_FILES[u]) for u in ups}
-        for fname, content in fn(case, upstream).items():
-            if isinstance(content, (bytes, str)):
-                write_atomic(folder / fname, content)
-            else:
-                write_json(folder / fname, content)
-
-
 def cmd_run(args):
-    from design.artifacts import StagingDir
+    from design.artifacts import CreatedDirs, StagingDir
     from design.case import load_case
+    from design.stages import run_stages
     case = load_case(args.case)
-    target = Path(args.out) / case.name
+    target = _out_dir(args, args.case, "cases") / case.name
     if args.stage is None:
         with StagingDir(target) as tmp:
-            run_stages(case, tmp, [*_stages(), "summary"])
+            run_stages(case, tmp, STAGE_NAMES, progress=_progress)
     else:
         # one stage: each file is replaced atomically, the others are kept
-        target.mkdir(parents=True, exist_ok=True)
-        run_stages(case, target, [args.stage])
+        with CreatedDirs(target):
+            run_stages(case, target, [args.stage], progress=_progress)
     print(f"{case.name}: wrote {target}" + (f" ({args.stage})" if args.stage else ""), file=sys.stderr)
     return 0
 
@@ -152,10 +112,11 @@ def cmd_run(args):
 def cmd_plot(args):
     """Fig. 6.1 into the case's artifact folder from its committed stage JSON."""
     from design.case import load_case
+    from design.stages import FILES, run_stages
     case = load_case(args.case)
-    folder = Path(args.out) / case.name
+    folder = _out_dir(args, args.case, "cases") / case.name
     run_stages(case, folder, ["plots"])
-    print(f"{case.name}: wrote {folder / STAGE_FILES['plots']}", file=sys.stderr)
+    print(f"{case.name}: wrote {folder / FILES['plots']}", file=sys.stderr)
     return 0
 
 
@@ -168,8 +129,9 @@ def cmd_verify(args):
     from design.mpqp.explorer import CriticalRegion, MPQPProblem, Partition
     from design.mpqp.kkt import condense
     from design.mpqp.verification import verify_partition
+    from design.stages import FILES
     case = load_case(args.case)
-    path = Path(args.out) / case.name / STAGE_FILES["empc"]
+    path = _out_dir(args, args.case, "cases") / case.name / FILES["empc"]
     if not path.exists():
         raise InputError(path, "-", "no eMPC partition: run `pipeline.py run CASE` first")
     data = read_json(path)
@@ -186,13 +148,25 @@ def cmd_verify(args):
 
 
 def cmd_deps(args):
-    """Make dependencies of a case on its robot file (relative paths)."""
-    from design.case import load_case
-    case = load_case(args.case)
-    robot = Path(case.robot_path).resolve().relative_to(ROOT) if Path(case.robot_path).resolve().is_relative_to(ROOT) \
-        else Path(case.robot_path).resolve()
-    for name in STAGE_FILES.values():
-        print(f"artifacts/{case.name}/{name}: {robot.as_posix()}")
+    """Make rules with content-hash freshness (design/makerules.py), on stdout."""
+    from design.makerules import all_targets, case_targets, make_rules
+    if args.case:
+        from design.case import load_case
+        targets = case_targets(load_case(args.case))
+    else:
+        targets = all_targets()
+    sys.stdout.write(make_rules(targets))
+    return 0
+
+
+def cmd_stamp(args):
+    """Record the inputs hash of a make target after its recipe succeeded."""
+    from design.makerules import write_stamp
+    if bool(args.all) == bool(args.output):
+        raise InputError("pipeline.py stamp", "-", "give OUTPUT or --all")
+    written = write_stamp(Path(args.output).as_posix() if args.output else None)
+    if args.all:
+        print(f"stamp: recorded {len(written)} targets", file=sys.stderr)
     return 0
 
 
@@ -204,6 +178,7 @@ def cmd_check(args):
     from design.scenarios.robot import load_robot
     from design.scenarios.table import scenario_table
     from design.artifacts import write_json
+    from design.stages import run_stages
     art = Path(args.artifacts)
     drift = []
     with tempfile.TemporaryDirectory() as tmpdir:
@@ -215,7 +190,7 @@ def cmd_check(args):
             if case_file.exists():
                 case = load_case(case_file)
                 out.mkdir()
-                run_stages(case, out, [*_stages(), "summary"])
+                run_stages(case, out, STAGE_NAMES)
             elif robot_file.exists():
                 write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
             else:
@@ -234,7 +209,8 @@ def cmd_check(args):
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="pipeline.py", description=__doc__,
+    stages = "\n".join(f"  {s.name:<9} {s.help}" for s in STAGES)
+    p = argparse.ArgumentParser(prog="pipeline.py", description=__doc__.format(stages=stages),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -246,7 +222,8 @@ def build_parser():
     s.add_argument("--json", action="store_true", help="print the JSON object instead of the table")
     s.add_argument("--fault", action="append", metavar="NAME=FORCE",
                    help="also classify this scenario (repeat for several failed thrusters)")
-    s.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
+    s.add_argument("--out", help="artifact directory (default: artifacts/ for robots under design/robots/; "
+                   "other robots are not written without --out)")
     s.add_argument("--no-write", action="store_true", help="do not write scenarios.json")
     s.set_defaults(func=cmd_scenarios)
 
@@ -258,16 +235,19 @@ def build_parser():
                        "other side counts give the coupled 4-state mpQP, whose partition grows very fast "
                        "with the eMPC horizon (already thousands of regions at horizon 1-2).")
     r.add_argument("case", help="case YAML (robot, faults, tuning)")
-    r.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
-    r.add_argument("--stage", choices=[s for s in STAGE_FILES if s != "empc"] + ["summary"],
-                   help="run only this stage (its inputs must exist); 'summary' writes summary.json and manifest.json")
+    r.add_argument("--out", help="artifact directory (default: artifacts/, for the cases under design/cases/ "
+                    "only; your own case needs --out DIR)")
+    r.add_argument("--stage", choices=STAGE_NAMES, metavar="STAGE",
+                   help="run only this stage (its inputs must exist): " + "; ".join(
+                       f"{s.name}: {s.help}" for s in STAGES))
     r.set_defaults(func=cmd_run)
 
     pl = sub.add_parser("plot", help="terminal-set plot (Fig. 6.1) of a case",
                         description="Draw the slices e2 = e4 = e5 = 0 of the kappa1 (red) and kappa2 (cyan) "
                         "terminal sets in the e1-e3 plane into OUT/<case>/terminal_sets.png, from the stage JSON.")
     pl.add_argument("case")
-    pl.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
+    pl.add_argument("--out", help="artifact directory (default: artifacts/, for the cases under design/cases/ "
+                    "only; your own case needs --out DIR)")
     pl.set_defaults(func=cmd_plot)
 
     v = sub.add_parser("verify", help="verify a case's eMPC partition against direct QP solves",
@@ -276,7 +256,8 @@ def build_parser():
                        "lies in a region (no holes); infeasible states lie in none; region interiors do not "
                        "overlap. Exit 1 on any failure.")
     v.add_argument("case")
-    v.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
+    v.add_argument("--out", help="artifact directory (default: artifacts/, for the cases under design/cases/ "
+                    "only; your own case needs --out DIR)")
     v.add_argument("--samples", type=int, default=10000)
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(func=cmd_verify)
@@ -286,9 +267,22 @@ def build_parser():
     sim_cli.register(sub)
     report.register(sub)
 
-    d = sub.add_parser("deps", help="print make dependencies of a case file")
-    d.add_argument("case")
+    d = sub.add_parser("deps", help="print the make rules of `make artifacts` (from the stage table)",
+                       description="Print the make rules of every stage of every case in design/cases/, of the "
+                       "robots' scenario tables, of the simulations in design/simulations.yaml and of REPORT.md "
+                       "(the Makefile includes them as build/deps.mk). Each target is fresh when the sha256 of its "
+                       "inputs (case and robot files, upstream artifacts, the source modules its stage imports, "
+                       "its command) equals the one recorded beside it by `pipeline.py stamp`, so make rebuilds "
+                       "only what changed, whatever the file times. With CASE: only that case's stages.")
+    d.add_argument("case", nargs="?", help="one case file (default: everything `make artifacts` builds)")
     d.set_defaults(func=cmd_deps)
+
+    st = sub.add_parser("stamp", help="record a make target's inputs hash (used by the make rules)",
+                        description="Write the stamp .<name>.inputs of the target whose output is OUTPUT "
+                        "(repository-relative), after its recipe succeeded; see `pipeline.py deps --help`.")
+    st.add_argument("output", nargs="?")
+    st.add_argument("--all", action="store_true", help="stamp every target whose outputs exist (as they are)")
+    st.set_defaults(func=cmd_stamp)
 
     c = sub.add_parser("check", help="regenerate committed artifacts and diff them",
                        description=__import__("design.check", fromlist=["x"]).__doc__,

@@ -88,6 +88,32 @@ def write_manifest(folder, inputs_sha256):
     write_json(folder / "manifest.json", {"provenance": provenance(inputs_sha256), "files": entries})
 
 
+class CreatedDirs:
+    """Create ``path`` and its missing parents; if the block fails, remove again the directories this
+    created (those left empty), so a failed run leaves nothing behind."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.created = []
+
+    def __enter__(self):
+        p = self.path
+        while not p.exists():
+            self.created.append(p)           # deepest first
+            p = p.parent
+        self.path.mkdir(parents=True, exist_ok=True)
+        return self.path
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            for p in self.created:
+                try:
+                    p.rmdir()
+                except OSError:             # not empty (another writer) or gone: keep the rest
+                    break
+        return False
+
+
 class StagingDir:
     """Build a folder in a temporary sibling directory; on success replace the target
     folder by it in one rename, on failure leave the target untouched."""
@@ -96,7 +122,8 @@ class StagingDir:
         self.target = Path(target)
 
     def __enter__(self):
-        self.target.parent.mkdir(parents=True, exist_ok=True)
+        self.parents = CreatedDirs(self.target.parent)
+        self.parents.__enter__()
         self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", dir=self.target.parent))
         os.chmod(self.tmp, 0o777 & ~_UMASK)
         if self.target.exists():          # keep stage files that this run does not rebuild
@@ -106,6 +133,7 @@ class StagingDir:
     def __exit__(self, exc_type, exc, tb):
         if exc_type is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)
+            self.parents.__exit__(exc_type, exc, tb)
             return False
         old = None
         if self.target.exists():

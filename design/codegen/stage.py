@@ -349,7 +349,7 @@ def render(name, precision, upstream):
     return out, ctx
 
 
-def codegen_stage(case, upstream):
+def codegen_stage(case, upstream, progress=None):
     """The stage function: {relative path: text | JSON object}."""
     name = case.name
     precision = case.tuning.precision

@@ -385,7 +385,7 @@ def upstream_inputs(orbit):
     return orbit_inputs(orbit, "kappa1")
 
 
-def kappa1_stage(case, upstream, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
+def kappa1_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
     """Stage "kappa1": {"kappa1.json": {...}} from upstream {"orbit": virtual_fault.json}."""
     t = case.tuning
     d = design_kappa1(**upstream_inputs(upstream["orbit"]), Q_e=t.k1_Q_e, Q_u=t.k1_Q_u,

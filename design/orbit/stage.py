@@ -78,3 +78,8 @@ def orbit_stage(case):
                     "canonical_scenario": canonical, "virtual_fault": vf, "kappa_fb": kfb},
         "provenance": provenance(case.inputs_sha256),
     }
+
+
+def orbit_files(case, upstream=None, progress=None):
+    """Stage "orbit" in the form of the stage table: {"virtual_fault.json": orbit_stage(case)}."""
+    return {"virtual_fault.json": orbit_stage(case)}

@@ -120,7 +120,7 @@ def plot_terminal_sets(path, sets, **kwargs):
     return Path(path)
 
 
-def plots_stage(case, upstream):
+def plots_stage(case, upstream, progress=None):
     """Stage "plots": Fig. 6.1 (kappa1 red, kappa2 cyan when present) from the JSON."""
     sets = [{"set": upstream["kappa1"]["terminal_set"], "label": r"$\kappa_1$", "color": "tab:red"}]
     if "kappa2" in upstream:
