@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from design import TOOL_VERSION
+from design.errors import InputError
 
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
@@ -42,6 +43,21 @@ SIM_DIR = "sim"
 
 def provenance(inputs_sha256):
     return {"inputs_sha256": inputs_sha256, "tool_version": TOOL_VERSION}
+
+
+def check_provenance(data, case, path):
+    """InputError unless the artifact ``data`` (read from ``path``) was written by this tool version
+    (its schema) from the bytes of ``case``'s case and robot files."""
+    prov = data.get("provenance") if isinstance(data, dict) else None
+    rerun = f"rerun `pipeline.py run {case.source}`"
+    if not isinstance(prov, dict):
+        raise InputError(path, "provenance", "missing: not an artifact of this tool")
+    if prov.get("tool_version") != TOOL_VERSION:
+        raise InputError(path, "provenance.tool_version", f"written by version {prov.get('tool_version')!r}, "
+                         f"this is {TOOL_VERSION} (another schema): {rerun}")
+    if prov.get("inputs_sha256") != case.inputs_sha256:
+        raise InputError(path, "provenance.inputs_sha256", f"made from other inputs (case or robot file "
+                         f"changed): {rerun}")
 
 
 def dumps(obj):

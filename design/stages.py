@@ -17,7 +17,7 @@ step stays last.
 import importlib
 from dataclasses import dataclass
 
-from design.artifacts import read_json, write_atomic, write_json, write_manifest
+from design.artifacts import check_provenance, read_json, write_atomic, write_json, write_manifest
 from design.errors import InputError
 
 
@@ -84,7 +84,10 @@ def _upstream(stage, case, folder):
         raise InputError(case.path, "-", f"stage {stage.name} needs {', '.join(FILES[k] for k in missing)}"
                          f" in {folder.name}/: run those stages first")
     keys = [k for k in (*stage.inputs, *stage.optional) if (folder / FILES[k]).exists()]
-    return {k: read_json(folder / FILES[k]) for k in keys if FILES[k].endswith(".json")}
+    upstream = {k: read_json(folder / FILES[k]) for k in keys if FILES[k].endswith(".json")}
+    for k, data in upstream.items():          # every input was made by this tool from this case's files
+        check_provenance(data, case, folder / FILES[k])
+    return upstream
 
 
 def run_stages(case, folder, names, progress=None):

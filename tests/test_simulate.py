@@ -11,6 +11,7 @@ from conftest import APPENDIX_B, ROOT
 from design.artifacts import read_json, write_json
 from design.case import load_case
 from design.errors import InputError
+from design.orbit.artifact import read_orbit
 from design.orbit.orbit_model import plant_rhs
 from design.orbit.stage import orbit_stage
 from design.sim.plant import Plant, rk4_step
@@ -36,11 +37,11 @@ def _made_up_terminal(case, vf):
     B[2, 0] = B[3, 1] = B[4, 2] = d
     P = solve_discrete_are(A, B, case.tuning.k1_Q_e, case.tuning.k1_Q_u)
     beta = 0.08 ** 2 / np.linalg.inv(P)[0, 0]
-    k1 = {"terminal_cost": {"W": P, "e5_abs": 0.0, "e5_poly": [0.0, 0.0, 0.0]},
+    k1 = {"stage": "kappa1", "terminal_cost": {"W": P, "e5_abs": 0.0, "e5_poly": [0.0, 0.0, 0.0]},
           "terminal_set": {"kind": "ellipsoid", "P": P, "beta": beta}, "max_accel": 0.0,
           "provenance": vf["provenance"]}
     Ab = np.vstack([np.eye(4), -np.eye(4)])
-    k2 = {"terminal_cost": {"W": P, "e5_abs": 0.5, "e5_poly": [1.0, 0.1, 0.01]},
+    k2 = {"stage": "kappa2", "terminal_cost": {"W": P, "e5_abs": 0.5, "e5_poly": [1.0, 0.1, 0.01]},
           "terminal_set": {"kind": "polytope_interval", "A": Ab, "b": [1.5, 1.5, 0.3, 0.3] * 2,
                            "e5_max": 0.05}, "provenance": vf["provenance"]}
     return k1, k2
@@ -80,8 +81,7 @@ def test_rk4_matches_solve_ivp_free_flight(case):
 
 
 def test_plant_chain_allocates_with_stuck_thrusters(case, arts):
-    vf = read_json(arts / case.name / "virtual_fault.json")
-    p = Plant.from_artifacts(case, vf, np.zeros(6), seed=1)
+    p = Plant.from_artifacts(case, read_orbit(arts / case.name, case), np.zeros(6), seed=1)
     rng = np.random.default_rng(0)
     A, b = p.U.A, p.U.b
     for _ in range(200):                               # random points of U (rejection)
@@ -100,7 +100,7 @@ def test_plant_chain_allocates_with_stuck_thrusters(case, arts):
 
 
 def test_noise_is_seeded_and_bounded(case, arts):
-    vf = read_json(arts / case.name / "virtual_fault.json")
+    vf = read_orbit(arts / case.name, case)
     x0 = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     runs = []
     for seed in (3, 3, 4):
@@ -127,8 +127,8 @@ def test_circle_reference_derivatives_and_feasibility(case, arts):
         assert np.allclose((ref(t + h)[0] - ref(t - h)[0]) / (2 * h), v, atol=1e-8)
         assert np.allclose((ref(t + h)[1] - ref(t - h)[1]) / (2 * h), a, atol=1e-8)
         assert np.linalg.norm(chi - np.array([-2.0, 0.0])) == pytest.approx(2.0)
-    vf = read_json(arts / case.name / "virtual_fault.json")
-    rho = disk_radius_U(vf["sets"]["U"]["A"], vf["sets"]["U"]["b"])
+    orbit = read_orbit(arts / case.name, case)
+    rho = disk_radius_U(orbit.U_A, orbit.U_b)
     assert rho == pytest.approx(1.75)
     assert case.robot.mass * ref.max_acceleration() < rho            # dynamically feasible
 
@@ -195,15 +195,12 @@ def test_nmpc_kappa2_made_up_tracks_circle(case, arts, tmp_path):
     rows = _log(out)
     assert m["constraint_violations"] == 0
     assert _err(rows[-1]) < 0.5 * _err(rows[0])
-    assert m["terminal_guarantee_covers_reference"] is None     # made-up kappa2 states no design acceleration
+    assert m["terminal_guarantee_covers_reference"] is False    # kappa2 is designed for point stabilisation
 
 
-def test_real_kappa1_when_present(case, tmp_path):
-    folder = ROOT / "artifacts" / case.name
-    if not (folder / "kappa1.json").exists():
-        pytest.skip("artifacts/appendix_b/kappa1.json not produced yet")
-    if read_json(folder / "virtual_fault.json")["provenance"]["inputs_sha256"] != case.inputs_sha256:
-        pytest.skip("committed artifacts are stale")
+def test_real_kappa1(case, tmp_path):
+    """The committed kappa1.json (missing or stale committed artifacts fail here: the typed readers
+    check their provenance)."""
     m = simulate(case, ROOT / "artifacts", "k1", "point", (0.3, 0.1, 0.0, 0.0, 0.4913, 0.0), 6.0, 0,
                  tmp_path / "k1real", progress=False)
     rows = _log(tmp_path / "k1real")
@@ -256,8 +253,7 @@ def test_cli_bad_input_and_help(case, arts, tmp_path):
 def test_nmpc_fallback_is_shifted_plan_then_kappa_fb(case, arts):
     """A later infeasible step (READINGS S.4): the previous plan's next input, counted."""
     from design.sim.controllers import build_controller
-    vf = read_json(arts / case.name / "virtual_fault.json")
-    ctrl, _ = build_controller("k1", case, vf, arts / case.name)
+    ctrl, _ = build_controller("k1", case, read_orbit(arts / case.name, case), arts / case.name)
     mpc = ctrl.nmpc
     N = mpc.d.horizon
     accs = np.zeros((N, 2))
@@ -271,3 +267,21 @@ def test_nmpc_fallback_is_shifted_plan_then_kappa_fb(case, arts):
     _, F, kind, _, _ = mpc.step(far, accs)
     assert kind == "kappa_fb" and mpc.fallback_steps == N
     assert np.max(mpc.U.A @ F - mpc.U.b) <= 1e-12                      # still in U
+
+
+def test_simulation_checks_terminal_provenance_and_schema(case, arts, tmp_path):
+    import shutil
+    from design.errors import InputError
+    folder = tmp_path / "art" / case.name
+    shutil.copytree(arts / case.name, folder)
+    k1 = read_json(folder / "kappa1.json")
+    write_json(folder / "kappa1.json", dict(k1, provenance=dict(k1["provenance"], inputs_sha256="0" * 64)))
+    with pytest.raises(InputError, match="kappa1.json: provenance.inputs_sha256: made from other inputs"):
+        simulate(case, tmp_path / "art", "k1", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0, tmp_path / "o")
+    write_json(folder / "kappa1.json", dict(k1, provenance=dict(k1["provenance"], tool_version="0.0.1")))
+    with pytest.raises(InputError, match="tool_version"):
+        simulate(case, tmp_path / "art", "k1", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0, tmp_path / "o")
+    write_json(folder / "kappa2.json", dict(read_json(folder / "kappa2.json"), stage="kappa1"))
+    with pytest.raises(InputError, match="kappa2.json: stage"):
+        simulate(case, tmp_path / "art", "k2", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0, tmp_path / "o")
+    assert not (tmp_path / "o").exists()

@@ -40,6 +40,7 @@ from design.kappa2.certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, ka
 from design.geometry.quadratic_min import region_geometry
 from design.kappa2.cost import NoQuadratic, design_P_bar, e5_terms, lyapunov_margin_bound, q_tilde
 from design.kappa2.regions import RegionSet
+from design.orbit.artifact import orbit_from_json
 from design.orbit.stage import orbit_inputs
 
 AX1, AX2 = [0, 2], [1, 3]
@@ -51,7 +52,7 @@ AGREE_TOL = 1e-6
 # --------------------------------------------------------------------------------------------
 def upstream_inputs(orbit):
     """M, omega0, radius, delta, A_U, b_U, interpretation from virtual_fault.json."""
-    return dict(orbit_inputs(orbit, "kappa2"), interpretation=str(orbit.get("interpretation", "adopted")))
+    return dict(orbit_inputs(orbit, "kappa2"), interpretation=orbit_from_json(orbit).interpretation)
 
 
 def _progress(progress, msg):

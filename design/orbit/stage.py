@@ -4,6 +4,7 @@ gains and the allocator data of one case, as ``virtual_fault.json``."""
 import numpy as np
 
 from design.orbit.allocator import pair_allocator
+from design.orbit.artifact import orbit_from_json
 from design.artifacts import provenance
 from design.errors import DesignError, InputError, NotApplicable
 from design.orbit.kappa_fb import lqr_gains
@@ -28,14 +29,13 @@ def allocator_json(robot, faults):
 
 
 def orbit_inputs(orbit, stage):
-    """M, omega0, radius, delta, A_U, b_U from virtual_fault.json (not live objects), as
-    the downstream stages (kappa1, kappa2) need them; U must have an interior."""
-    U = orbit["sets"]["U"]
-    if U.get("E") or int(U.get("dim", 3)) != 3:
+    """M, omega0, radius, delta, A_U, b_U from virtual_fault.json (its one reader,
+    design/orbit/artifact.py), as the downstream stages (kappa1, kappa2) need them; U must have
+    an interior."""
+    o = orbit_from_json(orbit)
+    if not o.U_interior:
         raise DesignError(f"{stage}: U has no interior (equality rows): no terminal set")
-    return dict(M=np.array(orbit["M"], float), omega0=float(orbit["virtual_fault"]["omega0"]),
-                radius=float(orbit["virtual_fault"]["radius"]), delta=float(orbit["delta"]),
-                A_U=np.array(U["A"], float), b_U=np.array(U["b"], float))
+    return dict(M=o.M, omega0=o.omega0, radius=o.radius, delta=o.delta, A_U=o.U_A, b_U=o.U_b)
 
 
 def orbit_stage(case):

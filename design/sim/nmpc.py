@@ -54,6 +54,7 @@ import casadi as ca
 import numpy as np
 
 from design.errors import DesignError
+from design.geometry.halfspaces import HPolytope
 from design.orbit.kappa_fb import FeedbackGains, kappa_fb
 from design.orbit.orbit_model import euler_step, rot3
 from design.terminal.ingredients import terminal_cost, terminal_set_constraints
@@ -105,18 +106,13 @@ class NMPCData:
     state_box: np.ndarray = None  # (5,) bounds |e_i| <= box_i on e1..e5, or None
 
 
-class _Poly:
-    def __init__(self, A, b):
-        self.A, self.b = A, b
-
-
 class NMPC:
     """One NMPC (5.12); ``start`` once, then ``step`` per controller sample."""
 
     def __init__(self, data, ipopt_options=None):
         self.d = data
         self.opts = dict(IPOPT_OPTIONS, **(ipopt_options or {}))
-        self.U = _Poly(np.asarray(data.U_A, float), np.asarray(data.U_b, float))
+        self.U = HPolytope.of(data.U_A, data.U_b)
         self._build()
         self.prev = None          # last Solution used (for the shift)
         self.prev_raw = None      # (x, lam_x, lam_g) of the last successful solve

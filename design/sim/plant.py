@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from design.geometry.halfspaces import HPolytope
 from design.orbit.allocator import allocate_qp, pair_allocator
 from design.orbit.kappa_fb import truncate
 from design.orbit.orbit_model import plant_rhs
@@ -48,16 +49,6 @@ def rk4_step(x, F_body, mass, inertia, h):
     k3 = plant_rhs(x + 0.5 * h * k2, F_body, mass, inertia)
     k4 = plant_rhs(x + h * k3, F_body, mass, inertia)
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
-class _UPolytope:
-    """U = {A F <= b} (local frame), duck-typed for ``kappa_fb.truncate``."""
-
-    def __init__(self, A, b):
-        self.A, self.b = np.asarray(A, float), np.asarray(b, float)
-
-    def excess(self, F):
-        return float(np.max(self.A @ np.asarray(F, float) - self.b))
 
 
 @dataclass
@@ -76,7 +67,7 @@ class Plant:
     """Robot (3.2) with stuck thrusters, allocator and noise (Appendix B)."""
     robot: object
     faults: dict
-    U: _UPolytope
+    U: HPolytope
     frame_rotation: np.ndarray
     F_virt_local: np.ndarray
     delta: float
@@ -91,14 +82,12 @@ class Plant:
     _pairs: object = field(default=None, repr=False)
 
     @classmethod
-    def from_artifacts(cls, case, vf, x0, seed):
+    def from_artifacts(cls, case, orbit, x0, seed):
         """Build from the case (robot, faults, Appendix B simulation tuning) and the
-        orbit stage's ``virtual_fault.json`` (U, frame, F_virt)."""
+        orbit stage's artifact (design/orbit/artifact.py: U, frame, F_virt)."""
         t = case.tuning
-        U = _UPolytope(vf["sets"]["U"]["A"], vf["sets"]["U"]["b"])
-        p = cls(robot=case.robot, faults=dict(case.faults), U=U,
-                frame_rotation=np.asarray(vf["virtual_fault"]["frame_rotation"], float),
-                F_virt_local=np.asarray(vf["virtual_fault"]["F_virt_local"], float),
+        p = cls(robot=case.robot, faults=dict(case.faults), U=HPolytope.of(orbit.U_A, orbit.U_b),
+                frame_rotation=orbit.frame_rotation, F_virt_local=orbit.F_virt_local,
                 delta=t.delta, delta_env=t.delta_env, noise_position=t.noise_position,
                 noise_orientation=t.noise_orientation, rng=np.random.default_rng(seed),
                 x=np.asarray(x0, float).copy())

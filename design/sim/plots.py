@@ -105,19 +105,17 @@ def _ranges(A, b):
     return out
 
 
-def plot_states(path, rows, vf, meta):
+def plot_states(path, rows, orbit, meta):
     tt = np.array([r["t"] for r in rows])
     E = np.array([r["e"] for r in rows])
     ctl = [r for r in rows if "F" in r]
     tc = np.array([r["t"] for r in ctl])
-    T = np.asarray(vf["virtual_fault"]["frame_rotation"], float)
-    F_fault = np.asarray(vf["virtual_fault"]["F_fault"], float)
-    F_virt = np.asarray(vf["virtual_fault"]["F_virt"], float)
+    T, F_fault, F_virt = orbit.frame_rotation, orbit.F_fault, orbit.F_virt
     F_rem = np.array([r["F_body"] - F_fault for r in ctl])
     nom = np.array([T.T @ r["u_nom"] for r in ctl])
     bar = np.array([T.T @ r["u_bar"] for r in ctl])
     comp = np.tile(F_virt - F_fault, (len(ctl), 1))
-    rng = _ranges(np.asarray(vf["sets"]["U_rem"]["A"], float), np.asarray(vf["sets"]["U_rem"]["b"], float))
+    rng = _ranges(orbit.U_rem_A, orbit.U_rem_b)
     fig, axes = plt.subplots(3, 3, figsize=(12, 8), sharex=True)
     labels = [("e1 (m)", 0), ("e2 (m)", 1), ("e5 (rad/s)", 4), ("e3 (m/s)", 2), ("e4 (m/s)", 3), ("α (rad)", 5)]
     for ax, (lab, i) in zip(axes[:2].ravel(), labels):

@@ -36,12 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
-from design.artifacts import StagingDir, read_json, write_atomic, write_json
+from design.artifacts import StagingDir, write_atomic, write_json
 from design.case import load_case
 from design.errors import InputError
 from design.orbit.orbit_model import centre_state, error_state, robot_state, rot3
 from design.progress import Progress
-from design.sim.controllers import _design_acceleration, build_controller
+from design.orbit.artifact import Orbit, read_orbit
+from design.sim.controllers import build_controller
 from design.sim.log import log_csv
 from design.sim.metrics import closed_loop_metrics
 from design.sim.nmpc import InfeasibleStart
@@ -78,18 +79,6 @@ class _FreshDir(StagingDir):
         return tmp
 
 
-def _check_artifacts(case, folder):
-    vf_path = Path(folder) / "virtual_fault.json"
-    if not vf_path.exists():
-        raise InputError(case.path, "-", f"needs {Path(folder).name}/virtual_fault.json: run "
-                         f"`pipeline.py run {case.source}` first")
-    vf = read_json(vf_path)
-    if vf["provenance"]["inputs_sha256"] != case.inputs_sha256:
-        raise InputError(case.path, "-", f"{Path(folder).name}/virtual_fault.json was made from other "
-                         f"inputs (case or robot file changed): rerun `pipeline.py run {case.source}`")
-    return vf
-
-
 def parse_start(text):
     try:
         vals = [float(v) for v in text.split(",")]
@@ -108,7 +97,7 @@ def default_start(controller, task):
 class _Run:
     """What the sampling loop needs: the case, its orbit artifact, the reference and the controller."""
     case: object
-    vf: dict
+    orbit: Orbit
     ref: object
     ctrl: object
     controller: str
@@ -131,10 +120,10 @@ def _checked(case, controller, seconds, start):
     return case, start
 
 
-def _reference_feasibility(case, vf, ref, task):
+def _reference_feasibility(case, orbit, ref, task):
     """m |chi''| must fit in U's zero-torque force disk (Sec. 2.3.2, (a2); READINGS S.1)."""
     mass = case.robot.mass
-    rho = disk_radius_U(vf["sets"]["U"]["A"], vf["sets"]["U"]["b"])
+    rho = disk_radius_U(orbit.U_A, orbit.U_b)
     a_ref = ref.max_acceleration()
     if mass * a_ref >= rho:
         raise InputError(getattr(ref, "path", task), "-",
@@ -145,9 +134,9 @@ def _reference_feasibility(case, vf, ref, task):
             "disk_radius_U": rho, "used_fraction": mass * a_ref / rho}
 
 
-def _meta(run, start, seed, feasibility, tdata):
+def _meta(run, start, seed, feasibility, terminal):
     t, ref, controller = run.case.tuning, run.ref, run.controller
-    design_acc = _design_acceleration(tdata) if tdata is not None else None
+    design_acc = terminal.design_acceleration if terminal is not None else None
     meta = {"case": run.case.name, "controller": controller, "task": ref.name, "reference": ref.describe(),
             "start": list(start), "seconds": round(run.steps * t.delta, 9), "seed": seed, "delta": t.delta,
             "delta_env": t.delta_env, "noise_position": t.noise_position,
@@ -155,9 +144,9 @@ def _meta(run, start, seed, feasibility, tdata):
             "omega0": run.omega0, "radius": run.radius,
             "reference_feasibility": feasibility,
             "terminal_ingredients_designed_for_acceleration": design_acc,
-            "provenance": run.vf["provenance"]}
+            "provenance": run.orbit.provenance}
     if controller != "kfb":
-        meta["terminal_artifact"] = tdata["_file"]
+        meta["terminal_artifact"] = {"file": terminal.file, "sha256": terminal.sha256}
         # READINGS S.10: kappa1/kappa2 are designed for a trajectory acceleration (0 for point)
         meta["terminal_guarantee_covers_reference"] = (None if design_acc is None
                                                       else bool(feasibility["peak_acceleration"] <= design_acc + 1e-12))
@@ -226,16 +215,15 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
     from design.sim import plots as sim_plots
     case, start = _checked(case, controller, seconds, start)
     folder = Path(artifacts_dir) / case.name
-    vf = _check_artifacts(case, folder)
+    orbit = read_orbit(folder, case)
     ref = make_reference(task, circle_period)
-    feasibility = _reference_feasibility(case, vf, ref, task)
-    ctrl, tdata = build_controller(controller, case, vf, folder, state_box)
-    v = vf["virtual_fault"]
-    run = _Run(case, vf, ref, ctrl, controller, float(v["omega0"]), float(v["radius"]), float(v["frame_angle"]),
+    feasibility = _reference_feasibility(case, orbit, ref, task)
+    ctrl, terminal = build_controller(controller, case, orbit, folder, state_box)
+    run = _Run(case, orbit, ref, ctrl, controller, orbit.omega0, orbit.radius, orbit.frame_angle,
                int(round(seconds / case.tuning.delta)))
-    plant = Plant.from_artifacts(case, vf, robot_state(np.array(start), run.radius, run.frame_angle), seed)
+    plant = Plant.from_artifacts(case, orbit, robot_state(np.array(start), run.radius, run.frame_angle), seed)
     out_dir = Path(out_dir)
-    meta = _meta(run, start, seed, feasibility, tdata)
+    meta = _meta(run, start, seed, feasibility, terminal)
     bar = Progress(run.steps, f"simulate {case.name} {controller} {ref.name}", progress)
     rows, log = _closed_loop(run, plant, meta, start, out_dir, bar)
     metrics = closed_loop_metrics(meta, rows, plant, ctrl, log, controller == "kfb")
@@ -243,6 +231,6 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
         tmp = Path(tmp)
         write_atomic(tmp / "log.csv", log_csv(rows, case.robot.names))
         sim_plots.plot_path(tmp / "path.png", rows, case.robot, case.faults, run.frame_angle, run.radius, ref, meta)
-        sim_plots.plot_states(tmp / "states.png", rows, vf, meta)
+        sim_plots.plot_states(tmp / "states.png", rows, orbit, meta)
         write_json(tmp / "metrics.json", metrics)
     return metrics
