@@ -170,6 +170,25 @@ def cmd_stamp(args):
     return 0
 
 
+def cmd_horizon(args):
+    """The smallest eMPC horizon N_hat for which kappa2's NMPC is feasible from a start (READINGS K2.10)."""
+    import json
+    from design.artifacts import jsonable
+    from design.case import load_case
+    from design.kappa2.horizon_study import smallest_horizon
+    from design.orbit.stage import orbit_stage
+    case = load_case(args.case)
+    orbit = jsonable(orbit_stage(case))
+    c = args.start
+    e0 = [c[0], c[1], c[2], c[3], c[4] - float(orbit["virtual_fault"]["omega0"]), c[5]]
+    res = smallest_horizon(orbit, case.tuning, e0, n_lo=1, progress=_progress)
+    for v in res["tried"].values():
+        if v["verified"]:
+            v["verified"].pop("F", None)
+    print(json.dumps(res, indent=1))
+    return 0
+
+
 def cmd_check(args):
     """Regenerate every committed case (and robot scenario table) and diff."""
     import tempfile
@@ -266,6 +285,19 @@ def build_parser():
     from design.sim import cli as sim_cli
     sim_cli.register(sub)
     report.register(sub)
+
+    h = sub.add_parser("horizon", help="smallest eMPC horizon N_hat making kappa2 feasible from a start",
+                       description="Find the smallest eMPC horizon N_hat for which the kappa2 NMPC (5.12) with the "
+                       "terminal set X_t,1(N_hat) x X_t,2 is feasible from START (READINGS K2.10): the one-axis "
+                       "controllable sets by backward recursion, feasibility by the NMPC's phase-1 problem "
+                       "(IPOPT) verified by an Euler rollout, bisection over N_hat, and an independent check of "
+                       "N_hat - 1. Prints JSON (N_hat, every horizon tried); writes nothing. The case's eMPC "
+                       "must be separable (square input set).")
+    h.add_argument("case", help="case YAML")
+    h.add_argument("--start", nargs=6, type=float, default=[5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
+                   metavar=("c1", "c2", "c3", "c4", "omega", "alpha"),
+                   help="orbit-centre start c (eq. 4.17; 5th entry omega); default Sec. 6.2's (5, 5, 0.1, 0, 0, 0)")
+    h.set_defaults(func=cmd_horizon)
 
     d = sub.add_parser("deps", help="print the make rules of `make artifacts` (from the stage table)",
                        description="Print the make rules of every stage of every case in design/cases/, of the "

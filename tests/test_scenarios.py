@@ -212,3 +212,30 @@ def test_twelve_thrusters_consistent(astrobee):
     table = scenario_table(astrobee)
     assert sum(b["unique"] for b in table["by_failures"]) == sum(burnside_counts(symmetry_group(astrobee), 12))
     assert sum(u["orbit_size"] for u in table["unique"]) == 4096
+
+
+def test_warns_when_rounding_drops_symmetry(tmp_path):
+    import warnings
+    from design.scenarios.symmetry import warn_loose_symmetry
+    for path in (KTH, ASTROBEE):                                    # exact layouts: no warning
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            exact, loose = warn_loose_symmetry(load_robot(path))
+        assert exact == loose
+    rounded = tmp_path / "rounded.yaml"
+    rounded.write_text(KTH.read_text().replace("position: [0.14, 0.0]", "position: [0.1401, 0.0]"))
+    with pytest.warns(UserWarning, match="drop symmetries"):
+        exact, loose = warn_loose_symmetry(load_robot(rounded))
+    assert (exact, loose) == (2, 8)
+    r = run_cli("scenarios", "--robot", rounded, "--no-write")
+    assert r.returncode == 0 and "drop symmetries" in r.stderr
+
+
+def test_tiny_terminal_set_warning_names_the_tuning():
+    import warnings
+    from design.terminal.ingredients import warn_if_tiny
+    with pytest.warns(UserWarning, match=r"0\.014 m .* change tuning\.kappa1\.Q_lin"):
+        warn_if_tiny("kappa1", 0.014, 5.0, "tuning.kappa1.Q_lin")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warn_if_tiny("kappa1", 0.108, 5.0, "tuning.kappa1.Q_lin")    # Appendix B's kappa1 set: no warning

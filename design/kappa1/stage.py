@@ -390,6 +390,8 @@ def kappa1_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
     t = case.tuning
     d = design_kappa1(**upstream_inputs(upstream["orbit"]), Q_e=t.k1_Q_e, Q_u=t.k1_Q_u,
                       Q_lin=t.k1_Q_lin, R_lin=t.k1_R_lin, n_samples=n_samples, seed=seed)
+    terminal.warn_if_tiny("kappa1", d["e1_max"], t.empc_state_box[0],
+                          "tuning.kappa1.Q_lin / R_lin (the linear controller's K and P) or tuning.radius")
     summary = {k: d[k] for k in ("K", "P", "beta", "c1", "c2", "c3", "e5_max", "e1_max")}
     summary["certificate"] = {k: d["certificate"][k] for k in (
         "samples", "worst_input_margin", "worst_invariance_margin", "worst_decrease_margin", "seed")}

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from design.errors import DesignError
+from design.orbit.artifact import orbit_from_json
 from design.geometry.polygons import polygon_hrep
 from design.kappa2.controllable_sets import controllable_sets_2d
 
@@ -41,17 +42,13 @@ def nmpc_feasibility(orbit_json, tuning, terminal_set, e0, horizon=None):
     from design.sim.nmpc import NMPC, NMPCData, SIGMA_TOL
     from design.orbit.orbit_model import euler_step
     from design.terminal.ingredients import terminal_set_constraints
-    vf = orbit_json
-    M = np.asarray(vf["M"], float)
-    om, r = float(vf["virtual_fault"]["omega0"]), float(vf["virtual_fault"]["radius"])
-    UA, Ub = np.asarray(vf["sets"]["U"]["A"], float), np.asarray(vf["sets"]["U"]["b"], float)
-    g = vf["kappa_fb"]
+    o = orbit_from_json(orbit_json)
+    M, om, r, UA, Ub = o.M, o.omega0, o.radius, o.U_A, o.U_b
     N = int(horizon or tuning.k2_horizon)
     tc = {"W": np.zeros((5, 5)), "e5_abs": 0.0, "e5_poly": [0.0, 0.0, 0.0]}
-    nd = NMPCData(horizon=N, Q_e=tuning.k2_Q_e, Q_u=tuning.k2_Q_u, delta=float(vf["delta"]),
-                  mass=float(vf["robot"]["mass"]), omega0=om, radius=r, M=M, U_A=UA, U_b=Ub,
-                  terminal_cost=tc, terminal_set=terminal_set,
-                  gains=FeedbackGains(float(g["k1"]), float(g["k2"]), float(g["k3"])))
+    nd = NMPCData(horizon=N, Q_e=tuning.k2_Q_e, Q_u=tuning.k2_Q_u, delta=o.delta,
+                  mass=o.mass, omega0=om, radius=r, M=M, U_A=UA, U_b=Ub,
+                  terminal_cost=tc, terminal_set=terminal_set, gains=FeedbackGains(*o.gains))
     mpc = NMPC(nd)
     accs = np.zeros((N, 2))
     sigma, status, w = mpc.phase1(np.asarray(e0, float), accs)
@@ -63,7 +60,7 @@ def nmpc_feasibility(orbit_json, tuning, terminal_set, e0, horizon=None):
         worst_u = np.inf
         for k in range(N):
             worst_u = min(worst_u, float(np.min(Ub - UA @ Ubar[k])))
-            e = euler_step(e, Ubar[k], om, r, M, float(vf["delta"]))
+            e = euler_step(e, Ubar[k], om, r, M, o.delta)
         worst_t = float(-np.max(terminal_set_constraints(terminal_set, e)))
         verified = {"input_margin": worst_u, "terminal_margin": worst_t, "e_N": e.tolist(), "F": Ubar.tolist(),
                     "ok": bool(worst_u >= -1e-7 and worst_t >= -1e-7)}
@@ -77,10 +74,8 @@ def phase1_from(orbit_json, terminal_set, e0, F0, horizon):
     import casadi as ca
     from design.orbit.orbit_model import euler_step
     from design.terminal.ingredients import terminal_set_constraints
-    vf = orbit_json
-    M = np.asarray(vf["M"], float)
-    om, r, dl = float(vf["virtual_fault"]["omega0"]), float(vf["virtual_fault"]["radius"]), float(vf["delta"])
-    UA, Ub = np.asarray(vf["sets"]["U"]["A"], float), np.asarray(vf["sets"]["U"]["b"], float)
+    o = orbit_from_json(orbit_json)
+    M, om, r, dl, UA, Ub = o.M, o.omega0, o.radius, o.delta, o.U_A, o.U_b
     N = int(horizon)
     Fs = ca.SX.sym("F", 3, N)
     sig = ca.SX.sym("sigma")
@@ -173,36 +168,3 @@ def smallest_horizon(orbit_json, tuning, e0, n_lo=1, n_hi=None, progress=None):
         v.pop("ts", None)
     return {"N_hat": hi, "e0": list(map(float, e0)), "cylinder": {k: cy[k] for k in ("u3_max", "r_empc", "e5_max")},
             "tried": {int(k): v for k, v in sorted(tried.items())}, "independent_check": check}
-
-
-def main(argv=None):
-    """python -m design.kappa2.horizon_study CASE.yaml [--start c1 c2 c3 c4 omega alpha]: print N_hat."""
-    import argparse
-    import json
-    import sys
-    import tempfile
-    from pathlib import Path
-    from design.case import load_case
-    from design.orbit.stage import orbit_stage
-    p = argparse.ArgumentParser(prog="python -m design.kappa2.horizon_study", description=main.__doc__)
-    p.add_argument("case")
-    p.add_argument("--start", nargs=6, type=float, default=[5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
-                   help="centre state c = (c1, c2, c3, c4, omega, alpha) (default Sec. 6.2's start)")
-    a = p.parse_args(argv)
-    case = load_case(a.case)
-    from design.artifacts import jsonable
-    orbit = jsonable(orbit_stage(case))
-    c = a.start
-    om = float(orbit["virtual_fault"]["omega0"])
-    e0 = [c[0], c[1], c[2], c[3], c[4] - om, c[5]]
-    res = smallest_horizon(orbit, case.tuning, e0, n_lo=1,
-                           progress=lambda m: print(m, file=sys.stderr, flush=True))
-    for v in res["tried"].values():
-        if v["verified"]:
-            v["verified"].pop("F", None)
-    print(json.dumps(res, indent=1))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

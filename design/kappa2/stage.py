@@ -42,6 +42,7 @@ from design.kappa2.cost import NoQuadratic, design_P_bar, e5_terms, lyapunov_mar
 from design.kappa2.regions import RegionSet
 from design.orbit.artifact import orbit_from_json
 from design.orbit.stage import orbit_inputs
+from design.terminal.ingredients import warn_if_tiny
 
 AX1, AX2 = [0, 2], [1, 3]
 AGREE_TOL = 1e-6
@@ -313,6 +314,8 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
                             empc_R=t.empc_R, empc_box=t.empc_state_box, empc_horizon=t.empc_horizon,
                             polygon_sides=t.polygon_sides, n_samples=n_samples, seed=seed,
                             progress=progress)
+    warn_if_tiny("kappa2", d["X_t1"]["e1_reach"], t.empc_state_box[0],
+                 "tuning.kappa2.empc.horizon (X_t,1 grows with it), tuning.kappa2.k_w or tuning.kappa2.empc.R")
     c = d["certificate"]
     summary = {
         "k_w": t.k_w, "u3_max": d["cylinder"]["u3_max"], "r_empc": d["cylinder"]["r_empc"],

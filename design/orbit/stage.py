@@ -8,7 +8,7 @@ from design.orbit.artifact import orbit_from_json
 from design.artifacts import provenance
 from design.errors import DesignError, InputError, NotApplicable
 from design.orbit.kappa_fb import lqr_gains
-from design.scenarios.symmetry import canonical_scenario, congruence_classes, symmetry_group
+from design.scenarios.symmetry import canonical_scenario, congruence_classes, symmetry_group, warn_loose_symmetry
 from design.orbit.virtual_fault import micro_orbit
 
 
@@ -44,6 +44,7 @@ def orbit_stage(case):
         mo = micro_orbit(robot, case.faults, t.radius)
     except NotApplicable as exc:
         raise InputError(case.path, "faults", str(exc)) from None
+    warn_loose_symmetry(robot)
     group = symmetry_group(robot)
     canon, k = canonical_scenario(robot, congruence_classes(robot, group), case.faults)
     gains = lqr_gains(t.kfb_Q, t.kfb_R)

@@ -11,12 +11,14 @@ candidates. Identical thrusters (equal column and f_max) are interchangeable, so
 their transpositions (with Q = I) are added and the group is closed.
 """
 
+import warnings
 from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
 
 MATCH_TOL = 1e-9
+LOOSE_TOL = 1e-3       # what rounding positions to millimetres (or directions to 3 digits) breaks
 MAX_ENUM_THRUSTERS = 20
 
 
@@ -44,10 +46,10 @@ class GroupElement:
                 "description": self.describe()}
 
 
-def _columns(robot):
+def _columns(robot, match_tol=MATCH_TOL):
     cols = np.vstack([robot.D, robot.f_max[None, :]]).T  # rows (u_x, u_y, tau, f_max)
     scale = max(1.0, float(np.abs(cols).max()))
-    return cols, MATCH_TOL * scale
+    return cols, match_tol * scale
 
 
 def _match(cols, image, tol):
@@ -78,9 +80,10 @@ def _snap(Q):
     return tuple(tuple(float(v) for v in row) for row in Q)
 
 
-def symmetry_group(robot):
-    """All (Q, perm) mapping the layout onto itself; identity first, then a stable order."""
-    cols, tol = _columns(robot)
+def symmetry_group(robot, match_tol=MATCH_TOL):
+    """All (Q, perm) mapping the layout onto itself (to ``match_tol``, relative); identity first,
+    then a stable order."""
+    cols, tol = _columns(robot, match_tol)
     elements = {}
     for Q in _candidates(cols):
         L = np.eye(4)
@@ -206,3 +209,15 @@ def canonical_scenario(robot, congruence, forces):
         if best is None or key < best[0]:
             best = (key, image, k)
     return best[1], best[2]
+
+
+def warn_loose_symmetry(robot):
+    """Warn (stderr, not an error) when the layout has more symmetries to within LOOSE_TOL than to
+    within MATCH_TOL, the tolerance used: rounded coordinates or directions silently drop them."""
+    exact, loose = len(symmetry_group(robot)), len(symmetry_group(robot, LOOSE_TOL))
+    if loose > exact:
+        warnings.warn(f"{robot.source}: the layout maps onto itself under {loose} congruences to within "
+                      f"{LOOSE_TOL:g} (relative) but under only {exact} to within {MATCH_TOL:g}, the tolerance "
+                      f"used: rounded coordinates or directions drop symmetries (fewer congruence classes are "
+                      f"merged); write them exactly if the robot is symmetric", stacklevel=2)
+    return exact, loose

@@ -8,12 +8,13 @@ import numpy as np
 
 from design.artifacts import provenance
 from design.orbit.input_sets import CASE_NAMES, extreme_case_codes
-from design.scenarios.symmetry import burnside_counts, congruence_classes, symmetry_group
+from design.scenarios.symmetry import burnside_counts, congruence_classes, symmetry_group, warn_loose_symmetry
 
 CASES = CASE_NAMES
 
 
 def scenario_table(robot):
+    warn_loose_symmetry(robot)
     group = symmetry_group(robot)
     cong = congruence_classes(robot, group)
     reps, counts = cong.classes()

@@ -11,6 +11,8 @@ terminal_set
 Functions take numpy vectors or casadi symbols; e may have 5 or 6 entries (alpha last).
 """
 
+import warnings
+
 import casadi as ca
 import numpy as np
 
@@ -51,3 +53,15 @@ def terminal_set_constraints(ts, e):
 
 def in_terminal_set(ts, e, tol=0.0):
     return bool(np.max(terminal_set_constraints(ts, e)) <= tol)
+
+
+TINY_FRACTION = 0.01     # a terminal set reaching less than 1 % of the position box is "tiny"
+
+
+def warn_if_tiny(stage, e1_extent, position_box, tuning_hint):
+    """Warn (stderr, not an error) when a terminal set's extent along e1 (m) is tiny relative to the
+    position box (m): the design is valid, but the NMPC needs long horizons to reach it."""
+    if e1_extent < TINY_FRACTION * position_box:
+        warnings.warn(f"{stage}: the terminal set reaches only {e1_extent:.3g} m along e1, "
+                      f"{100 * e1_extent / position_box:.2g} % of the {position_box:g} m position box: the "
+                      f"tuning does not fit this robot; change {tuning_hint}", stacklevel=2)
