@@ -13,7 +13,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-pointloc clean $(CASE_TARGETS)
+.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc clean $(CASE_TARGETS)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -67,11 +67,15 @@ check: $(STAMP)
 	$(PY) pipeline.py check
 
 # --- benchmarks (not part of the tests) ----------------------------------------------
-bench: bench-empc bench-pointloc
+bench: bench-empc bench-mpqp bench-pointloc
 	$(PY) bench/bench_scenarios.py
 
 bench-empc: $(STAMP)
 	bash bench/run_empc.sh
+
+# our mpQP solver against its pre-issue-11 revision (same run; partitions compared)
+bench-mpqp: $(STAMP)
+	$(PY) bench/bench_mpqp.py
 
 bench-pointloc: artifacts/appendix_b/empc_partition.json | $(STAMP)
 	$(PY) bench/bench_pointloc.py
