@@ -34,3 +34,13 @@ def appendix_b_dict():
     data = yaml.safe_load(APPENDIX_B.read_text())
     data["robot"] = str(KTH)
     return data
+
+
+@pytest.fixture(scope="session")
+def appendix_b_orbit():
+    """virtual_fault.json of Appendix B as the orbit stage writes it now (not the committed file)."""
+    import json
+    from design.artifacts import dumps
+    from design.case import load_case
+    from design.orbit.stage import orbit_stage
+    return json.loads(dumps(orbit_stage(load_case(APPENDIX_B))))

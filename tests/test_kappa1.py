@@ -213,7 +213,6 @@ def test_terminal_cost_is_the_closed_infinite_sum(appb):
         e = np.append(e, rng.uniform(0, 2 * np.pi))
         ref = _lN_by_simulation(d, orbit, e)
         assert terminal.terminal_cost(d["terminal_cost"], e) == pytest.approx(ref, rel=1e-9)
-        assert k1.terminal_cost(d["terminal_cost"], e) == terminal.terminal_cost(d["terminal_cost"], e)
         if abs(e[4]) > 1e-3:
             assert terminal.terminal_cost(printed, e) != pytest.approx(ref, rel=1e-9)
     assert d["terminal_cost"]["e5_abs"] == 0.0

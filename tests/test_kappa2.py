@@ -1,6 +1,5 @@
 """kappa2 (issue 6): cylinder partition, terminal ingredients, certificates (small eMPC horizons)."""
 import copy
-import json
 import sys
 from pathlib import Path
 
@@ -20,14 +19,13 @@ from design.geometry.polygons import polygon_hrep  # noqa: E402
 from design.kappa2.controllable_sets import controllable_sets_2d  # noqa: E402
 from design.orbit.orbit_model import f_e5  # noqa: E402
 
-VF = ROOT / "artifacts" / "appendix_b" / "virtual_fault.json"
 N_SMALL = 5
 SAMPLES = 100_000
 
 
 @pytest.fixture(scope="module")
-def orbit():
-    return json.loads(VF.read_text())
+def orbit(appendix_b_orbit):
+    return appendix_b_orbit
 
 
 @pytest.fixture(scope="module")

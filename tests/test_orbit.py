@@ -11,7 +11,7 @@ from scipy.spatial import ConvexHull
 from conftest import APPENDIX_B, KTH, run_cli
 from design.orbit.allocator import allocate_qp, pair_allocator
 from design.case import load_case
-from design.orbit.input_sets import u_rem, u_res
+from design.orbit.input_sets import u_res
 from design.orbit.kappa_fb import kappa_fb, lqr_gains, truncate
 from design.orbit.orbit_model import centre_state, error_rhs, euler_step, robot_state, rot3
 from design.scenarios.robot import load_robot

@@ -1,6 +1,5 @@
 """Issue 2: symmetry group, congruence classes (Table 3.1), fault cases (Table 3.2)."""
 import json
-import time
 from itertools import combinations
 from math import comb
 
@@ -8,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import ASTROBEE, KTH, run_cli
-from design.orbit.input_sets import extreme_cases, fault_case, u_res
+from design.orbit.input_sets import fault_case, u_res
 from design.scenarios.robot import load_robot
 from design.scenarios.table import scenario_table
 from design.scenarios.symmetry import (burnside_counts, canonical_scenario, congruence_classes, image_masks,

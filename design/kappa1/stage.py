@@ -137,11 +137,6 @@ def terminal_cost_form(P_Q, P_K, qn, omega0, radius, K_w, e5_cubic="corrected"):
     return {"W": _sym(P_Q + 2.0 * qn * P_K), "e5_abs": 0.0, "e5_poly": [2.0 * qn * a for a in poly]}
 
 
-def terminal_cost(tc, e):
-    """Evaluate l_N (numpy or casadi): delegates to design/terminal.py."""
-    return terminal.terminal_cost(tc, e)
-
-
 # --------------------------------------------------------------------- 3. c1, c2, c3
 def input_ball_radius(A_U, b_U, M):
     """Radius of the largest ball centred at 0 in M.U = {u : A M^-1 u <= b}

@@ -190,9 +190,3 @@ def extreme_case_codes(robot, failed):
 
 
 CASE_NAMES = ("C1", "C2", "C3", "C4")
-
-
-def extreme_cases(robot, failed):
-    """``extreme_case_codes`` with the case names."""
-    codes, stuck = extreme_case_codes(robot, failed)
-    return [CASE_NAMES[c] for c in codes], stuck
