@@ -39,7 +39,15 @@ def _out_dir(args, path, folder):
 
 
 def _progress(message):
-    print(f"  {message}", file=sys.stderr, flush=True)
+    """Stage progress on stderr: one status line, not one line per message (design/progress.py)."""
+    global _STATUS
+    if _STATUS is None:
+        from design.progress import StatusLine
+        _STATUS = StatusLine()
+    _STATUS(message)
+
+
+_STATUS = None
 
 
 def cmd_scenarios(args):

@@ -107,3 +107,15 @@ def test_own_robot_and_case_never_write_into_artifacts(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2 and "--out" in r.stderr
     assert sorted(p.name for p in (ROOT / "artifacts").iterdir()) == before
+
+
+def test_status_line_is_not_one_line_per_message():
+    import io
+    from design.progress import StatusLine
+    log = io.StringIO()
+    line = StatusLine(log, interval=3600)
+    for n in range(500):
+        line(f"kappa2: eMPC partition {n} regions")
+    line("kappa2: P_bar iteration 1")
+    assert log.getvalue().splitlines() == ["  kappa2: eMPC partition 0 regions", "  kappa2: eMPC partition 499 regions",
+                                           "  kappa2: P_bar iteration 1"]

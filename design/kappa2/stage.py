@@ -176,7 +176,8 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
                       f"partition grows very fast with the horizon ({empc_horizon})", stacklevel=2)
     prob, lq = empc_problem(delta, empc_Q, empc_R, empc_box, polygon_sides, r_e, empc_horizon, axes)
     part = solve_mpqp(prob, progress=None if progress is None else (
-        lambda nr, nq, t: progress(f"kappa2: eMPC partition {nr} regions, queue {nq}, {t:.0f} s")))
+        lambda nr, nq, t: progress(f"kappa2: eMPC partition {nr} regions, queue {nq}, {t:.0f} s "
+                                   f"({nr / max(t, 1e-9):.0f} regions/s; the total is not known in advance)")))
     _progress(progress, f"kappa2: eMPC partition {len(part.regions)} regions ({axes})")
     # 3. X_t,1
     rs = RegionSet.from_regions(part.regions)
