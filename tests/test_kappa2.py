@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from design.kappa2 import cylinder as cyl  # noqa: E402
-from design.kappa2.stage import design_kappa2, upstream_inputs  # noqa: E402
+from design.kappa2.stage import Kappa2Tuning, design_kappa2, upstream_inputs  # noqa: E402
 from design.kappa2.certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
 from design.kappa2.cost import bound_quadratics, decrease_quadratics, q_tilde  # noqa: E402
 from design.kappa2.regions import RegionSet  # noqa: E402
@@ -34,12 +34,14 @@ def tuning():
     return load_case(ROOT / "design" / "cases" / "appendix_b.yaml").tuning
 
 
+def _orbit_data(orbit):
+    return {k: v for k, v in upstream_inputs(orbit).items() if k != "interpretation"}
+
+
 def _design(orbit, t, interpretation="adopted", horizon=N_SMALL, sides=None, samples=SAMPLES, certify=True):
-    up = upstream_inputs(orbit)
-    up["interpretation"] = interpretation
-    return design_kappa2(**up, k_w=t.k_w, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, empc_Q=t.empc_Q, empc_R=t.empc_R,
-                         empc_box=t.empc_state_box, empc_horizon=horizon,
-                         polygon_sides=sides or t.polygon_sides, n_samples=samples, certify=certify)
+    tu = Kappa2Tuning.from_case(t, interpretation=interpretation, empc_horizon=horizon,
+                                polygon_sides=sides or t.polygon_sides)
+    return design_kappa2(_orbit_data(orbit), tu, n_samples=samples, certify=certify)
 
 
 @pytest.fixture(scope="module")
@@ -307,12 +309,10 @@ def test_fallback_when_no_quadratic_decreases(orbit, tuning):
     """A coarse sampling time (delta = 1 s, N_hat = 10) has no quadratic Lyapunov function along the
     eMPC loop: the stage publishes the bound-only P_bar, records the quadratic's decrease violations
     and certifies the exact scaled eMPC value cost instead (READINGS K2.7)."""
-    up = upstream_inputs(orbit)
-    up["delta"] = 1.0
-    t = tuning
+    up = dict(_orbit_data(orbit), delta=1.0)
+    tu = Kappa2Tuning.from_case(tuning, empc_horizon=10, polygon_sides=4)
     with pytest.warns(UserWarning, match="no quadratic terminal cost"):
-        d, _ = design_kappa2(**up, k_w=t.k_w, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, empc_Q=t.empc_Q, empc_R=t.empc_R,
-                             empc_box=t.empc_state_box, empc_horizon=10, polygon_sides=4, n_samples=20000)
+        d, _ = design_kappa2(up, tu, n_samples=20000)
     pb, c = d["P_bar"], d["certificate"]
     assert not pb["decrease_certified"] and pb["quadratic_lyapunov_margin_bound"] <= 0
     assert c["violations"]["decrease"] > 0

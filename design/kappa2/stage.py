@@ -29,6 +29,7 @@ exists to show where Sec. 6.1's "5 m" and "+-0.129 rad" come from (READINGS K2.9
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linprog
@@ -154,33 +155,56 @@ def e1_reach(A4, b4):
 # --------------------------------------------------------------------------------------------
 # the design
 # --------------------------------------------------------------------------------------------
-def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, Q_u, empc_Q, empc_R,
-                  empc_box, empc_horizon, polygon_sides, nominal_radius=0.0, n_samples=DEFAULT_SAMPLES,
-                  seed=DEFAULT_SEED, certify=True, progress=None, P_eps=1e-6):
-    """All kappa2 ingredients. Returns (ingredients dict, partition) with the mpQP partition."""
-    from design.mpqp.explorer import feasible_set, solve_mpqp
-    M, Q_e, Q_u = (np.asarray(v, float) for v in (M, Q_e, Q_u))
-    if not np.allclose(Q_e[:4, 4], 0.0, atol=0.0):
-        raise DesignError("kappa2: Q_e couples e1..e4 and e5; (5.46) requires a block-diagonal Q_e")
-    # 1. cylinder
-    Abar, bbar = cyl.input_set_ucheck(A_U, b_U, M, interpretation, nominal_radius)
-    geom = cyl.InputGeometry(Abar, bbar, omega0, radius, delta, k_w)
+@dataclass(frozen=True)
+class Kappa2Tuning:
+    """The case's kappa2 tuning (Appendix B): the NMPC weights, k_w, the eMPC (5.42) and the reading."""
+    interpretation: str              # adopted (M.U) | thesis_literal (M^-1.U), READINGS M1
+    k_w: float                       # per-step e5 gain (READINGS K2.2)
+    Q_e: np.ndarray                  # (5, 5) NMPC state weight
+    Q_u: np.ndarray                  # (3, 3) NMPC input weight
+    empc_Q: np.ndarray               # (4, 4) eMPC weights and state box (|e1|, |e2|, |e3|, |e4|)
+    empc_R: np.ndarray
+    empc_box: tuple
+    empc_horizon: int                # N_hat
+    polygon_sides: int               # the eMPC input set: a regular polygon in the cylinder's disk
+    nominal_radius: float = 0.0      # nominal input disk removed from U_bar (0: point stabilisation)
+
+    @classmethod
+    def from_case(cls, t, **changes):
+        return replace(cls(t.interpretation, t.k_w, t.k2_Q_e, t.k2_Q_u, t.empc_Q, t.empc_R, t.empc_state_box,
+                           t.empc_horizon, t.polygon_sides), **changes)
+
+
+def _cylinder(orbit, tu, progress):
+    """Step 1: U_bar and the max-volume cylinder (5.49-5.55)."""
+    Abar, bbar = cyl.input_set_ucheck(orbit["A_U"], orbit["b_U"], orbit["M"], tu.interpretation,
+                                      tu.nominal_radius)
+    geom = cyl.InputGeometry(Abar, bbar, orbit["omega0"], orbit["radius"], orbit["delta"], tu.k_w)
     cy = cyl.max_volume_cylinder(geom, AGREE_TOL)
-    u3, r_e, e5m = cy["u3_max"], cy["r_empc"], cy["e5_max"]
-    _progress(progress, f"kappa2: cylinder u3_max = {u3:.6g} rad/s^2, r_eMPC = {r_e:.6g}, "
-                        f"e5_max = {e5m:.6g} rad/s")
-    # 2. eMPC
-    axes = "separable" if separable(empc_Q, empc_R, empc_box, Q_e[:4, :4], polygon_sides) else "coupled"
+    _progress(progress, f"kappa2: cylinder u3_max = {cy['u3_max']:.6g} rad/s^2, r_eMPC = {cy['r_empc']:.6g}, "
+                        f"e5_max = {cy['e5_max']:.6g} rad/s")
+    return Abar, bbar, cy
+
+
+def _empc(orbit, tu, Q_e, r_e, progress):
+    """Step 2: the eMPC (5.42) as an mpQP and its explicit partition."""
+    from design.mpqp.explorer import solve_mpqp
+    axes = "separable" if separable(tu.empc_Q, tu.empc_R, tu.empc_box, Q_e[:4, :4], tu.polygon_sides) else "coupled"
     if axes == "coupled":
-        warnings.warn(f"kappa2: coupled 4-state eMPC ({polygon_sides} sides or coupled weights): its "
-                      f"partition grows very fast with the horizon ({empc_horizon})", stacklevel=2)
-    prob, lq = empc_problem(delta, empc_Q, empc_R, empc_box, polygon_sides, r_e, empc_horizon, axes)
+        warnings.warn(f"kappa2: coupled 4-state eMPC ({tu.polygon_sides} sides or coupled weights): its "
+                      f"partition grows very fast with the horizon ({tu.empc_horizon})", stacklevel=3)
+    prob, lq = empc_problem(orbit["delta"], tu.empc_Q, tu.empc_R, tu.empc_box, tu.polygon_sides, r_e,
+                            tu.empc_horizon, axes)
     part = solve_mpqp(prob, progress=None if progress is None else (
         lambda nr, nq, t: progress(f"kappa2: eMPC partition {nr} regions, queue {nq}, {t:.0f} s "
                                    f"({nr / max(t, 1e-9):.0f} regions/s; the total is not known in advance)")))
     _progress(progress, f"kappa2: eMPC partition {len(part.regions)} regions ({axes})")
-    # 3. X_t,1
-    rs = RegionSet.from_regions(part.regions)
+    return axes, prob, lq, part
+
+
+def _terminal_set_1(prob, part, rs, axes):
+    """Step 3: X_t,1, the eMPC's feasible set (per axis and as the 4-D product when separable)."""
+    from design.mpqp.explorer import feasible_set
     if axes == "separable":
         Af, bf, xcheck = axis_feasible_set(prob, rs)
         A4, b4 = product_polytope(Af, bf)
@@ -188,20 +212,18 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
         Af, bf = feasible_set(part)
         A4, b4 = Af, bf
         xcheck = {"method": "design.mpqp.feasible_set (hull of the region vertices)"}
-    reach = e1_reach(A4, b4)
-    # 4. terminal cost
-    Qt = q_tilde(M, Q_u)
-    lam = float(np.linalg.eigvalsh(Qt[:2, :2]).max())
-    qhat = float(np.linalg.eigvalsh(np.asarray(empc_R, float)).min())
-    Qs = Q_e[np.ix_(AX1, AX1)] if axes == "separable" else Q_e[:4, :4]
+    return Af, bf, A4, b4, xcheck
+
+
+def _P_bar(rs, prob, Qs, lam, geo, tu, eps, progress):
+    """Step 4a: P_bar bounding l_eMPC and, when some quadratic can, decreasing (READINGS K2.4, K2.7)."""
     rep = None if progress is None else (
         lambda it, h: progress(f"kappa2: P_bar iteration {it}: trace {h['trace']:.6g}, {h['new_cuts']} new cuts"))
-    geo = region_geometry(rs)
     theta, _ = lyapunov_margin_bound(rs, prob.A, prob.B, Qs, lam, geo)
     pb, why = None, None
     if theta > 0:
         try:
-            pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=P_eps, progress=rep, geometry=geo)
+            pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=eps, progress=rep, geometry=geo)
             decrease_certified = True
         except NoQuadratic as exc:
             why = str(exc)
@@ -213,18 +235,22 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
         # (quadratic) terminal cost can then only be the certified bound of l_eMPC; (5.58) is not
         # provable with it, and the exact scaled eMPC value below is recorded as the alternative.
         warnings.warn(f"kappa2: no quadratic terminal cost can satisfy the decrease (5.58) on X_t,1 "
-                      f"(N_hat = {empc_horizon}; {why}): publishing the bound-only P_bar", stacklevel=2)
-        pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=P_eps, conditions=("bound",), progress=rep,
+                      f"(N_hat = {tu.empc_horizon}; {why}): publishing the bound-only P_bar", stacklevel=3)
+        pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=eps, conditions=("bound",), progress=rep,
                           geometry=geo)
         decrease_certified = False
-    P_ax = pb["P_bar"]
+    return pb, decrease_certified, why, theta
+
+
+def _terminal_costs(P_ax, axes, Qt, Q_e, orbit, tu, r_e, prob, Qs, lam):
+    """Step 4b: the generic terminal cost (5.48) and the exact alternative (READINGS K2.5, K2.7)."""
     if axes == "separable":
         P4 = np.zeros((4, 4))
         P4[np.ix_(AX1, AX1)] = P_ax
         P4[np.ix_(AX2, AX2)] = P_ax
     else:
         P4 = P_ax
-    e5t = e5_terms(Qt, float(Q_e[4, 4]), omega0, radius, delta, k_w, mu_max=r_e)
+    e5t = e5_terms(Qt, float(Q_e[4, 4]), orbit["omega0"], orbit["radius"], orbit["delta"], tu.k_w, mu_max=r_e)
     a1, a2, a3, a4 = e5t["coefficients"]
     W = np.zeros((5, 5))
     W[:4, :4] = P4
@@ -242,38 +268,64 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
               "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
                      + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else ""),
               "scale_from": {"state": c_q, "input": lam / float(np.linalg.eigvalsh(np.asarray(prob.R, float)).min())}}
-    ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": e5m}
-    binding = pb["binding"]
+    return P4, e5t, tc, tc_alt
+
+
+def _P_bar_record(pb, P4, P_ax, axes, lam, Qs, eps, decrease_certified, why, theta):
+    return {"matrix": P4, "axis_block": P_ax if axes == "separable" else None,
+            "trace": float(np.trace(P4)), "eigenvalues": np.linalg.eigvalsh(P4),
+            "lambda_q": lam, "Q_s": Qs, "eps": eps, "certificate": pb["certificate"],
+            "certified": ("on every region, exactly (face enumeration): "
+                          + " and ".join({"bound": f"x'P_bar x - V_i(x) >= {eps / 2:g} V_i(x)",
+                                          "decrease": f"x'P_bar x - y'P_bar y - x'Q_s x - lambda_q |mu|^2 "
+                                                      f">= {eps / 2:g} (x'Q_s x + lambda_q |mu|^2)"}[k]
+                                         for k in pb["certificate"])),
+            "conditions_binding": pb["binding"], "decrease_certified": decrease_certified,
+            "decrease_not_certifiable": why,
+            "quadratic_lyapunov_margin_bound": theta,
+            "quadratic_lyapunov_margin_bound_meaning": (
+                "max over P >= 0, trace 1, of min over region vertices of (x'Px - y'Py) / stage; "
+                "<= 0 proves no quadratic terminal cost can satisfy (5.58) on X_t,1")}
+
+
+def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certify=True, progress=None,
+                  P_eps=1e-6):
+    """All kappa2 ingredients from the orbit data (M, omega0, radius, delta, A_U, b_U: orbit_inputs)
+    and the tuning (Kappa2Tuning). Returns (ingredients dict, partition) with the mpQP partition."""
+    Q_e, Q_u = np.asarray(tu.Q_e, float), np.asarray(tu.Q_u, float)
+    orbit = dict(orbit, M=np.asarray(orbit["M"], float))
+    if not np.allclose(Q_e[:4, 4], 0.0, atol=0.0):
+        raise DesignError("kappa2: Q_e couples e1..e4 and e5; (5.46) requires a block-diagonal Q_e")
+    Abar, bbar, cy = _cylinder(orbit, tu, progress)                                    # 1. cylinder
+    axes, prob, lq, part = _empc(orbit, tu, Q_e, cy["r_empc"], progress)              # 2. eMPC
+    rs = RegionSet.from_regions(part.regions)
+    Af, bf, A4, b4, xcheck = _terminal_set_1(prob, part, rs, axes)                     # 3. X_t,1
+    Qt = q_tilde(orbit["M"], Q_u)                                                      # 4. terminal cost
+    lam = float(np.linalg.eigvalsh(Qt[:2, :2]).max())
+    qhat = float(np.linalg.eigvalsh(np.asarray(tu.empc_R, float)).min())
+    Qs = Q_e[np.ix_(AX1, AX1)] if axes == "separable" else Q_e[:4, :4]
+    geo = region_geometry(rs)
+    pb, decrease_certified, why, theta = _P_bar(rs, prob, Qs, lam, geo, tu, P_eps, progress)
+    P4, e5t, tc, tc_alt = _terminal_costs(pb["P_bar"], axes, Qt, Q_e, orbit, tu, cy["r_empc"], prob, Qs, lam)
+    ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": cy["e5_max"]}
     out = {
         "input_set": {"space": "u_check = M F (local frame; m/s^2, m/s^2, rad/s^2)",
                       "U_bar": {"A": Abar, "b": bbar},
-                      "definition": ("M.U" if interpretation == "adopted" else "M^-1.U (thesis_literal)")
-                      + (f" minus a nominal disk of radius {nominal_radius}" if nominal_radius else
+                      "definition": ("M.U" if tu.interpretation == "adopted" else "M^-1.U (thesis_literal)")
+                      + (f" minus a nominal disk of radius {tu.nominal_radius}" if tu.nominal_radius else
                          " (point stabilisation: no nominal input)")},
         "cylinder": cy,
-        "X_t2": {"e5_max": e5m, "u3_max": u3, "relation": "e5_max = delta u3_max / k_w (READINGS K2.2)"},
-        "polygon": {**lq["polygon"], "half_side": float(lq["polygon"]["b"][0]) if polygon_sides == 4 else None},
-        "empc": {"axes": axes, "horizon": int(empc_horizon), "regions": len(part.regions),
+        "X_t2": {"e5_max": cy["e5_max"], "u3_max": cy["u3_max"],
+                 "relation": "e5_max = delta u3_max / k_w (READINGS K2.2)"},
+        "polygon": {**lq["polygon"], "half_side": float(lq["polygon"]["b"][0]) if tu.polygon_sides == 4 else None},
+        "empc": {"axes": axes, "horizon": int(tu.empc_horizon), "regions": len(part.regions),
                  "A": prob.A, "B": prob.B, "Q": prob.Q, "R": prob.R, "P": prob.P,
                  "lqr_K": lq["lqr_K"], "terminal_set_rows": int(len(prob.terminal_set[1])),
                  "qp_rows": part.stats.get("qp_rows"), "parameter_rows": part.stats.get("parameter_rows")},
-        "X_t1": {"A": A4, "b": b4, "e1_reach": reach, "cross_check": xcheck,
+        "X_t1": {"A": A4, "b": b4, "e1_reach": e1_reach(A4, b4), "cross_check": xcheck,
                  **({"axis": {"A": Af, "b": bf, "coordinates": "(position, velocity) of one axis"}}
                     if axes == "separable" else {})},
-        "P_bar": {"matrix": P4, "axis_block": P_ax if axes == "separable" else None,
-                  "trace": float(np.trace(P4)), "eigenvalues": np.linalg.eigvalsh(P4),
-                  "lambda_q": lam, "Q_s": Qs, "eps": P_eps, "certificate": pb["certificate"],
-                  "certified": ("on every region, exactly (face enumeration): "
-                                + " and ".join({"bound": f"x'P_bar x - V_i(x) >= {P_eps / 2:g} V_i(x)",
-                                                "decrease": f"x'P_bar x - y'P_bar y - x'Q_s x - lambda_q |mu|^2 "
-                                                            f">= {P_eps / 2:g} (x'Q_s x + lambda_q |mu|^2)"}[k]
-                                               for k in pb["certificate"])),
-                  "conditions_binding": binding, "decrease_certified": decrease_certified,
-                  "decrease_not_certifiable": why,
-                  "quadratic_lyapunov_margin_bound": theta,
-                  "quadratic_lyapunov_margin_bound_meaning": (
-                      "max over P >= 0, trace 1, of min over region vertices of (x'Px - y'Py) / stage; "
-                      "<= 0 proves no quadratic terminal cost can satisfy (5.58) on X_t,1")},
+        "P_bar": _P_bar_record(pb, P4, pb["P_bar"], axes, lam, Qs, P_eps, decrease_certified, why, theta),
         "assumption_thesis_Q_u": {
             "condition": "Q_hat_u - R^-T Q~_u R^-1 >= 0 for all alpha (Sec. 5.3.2), Q~_u = M^-T Q_u M^-1",
             "lambda_max_Q_tilde_u12": lam, "lambda_min_Q_hat_u": qhat, "holds": bool(qhat >= lam),
@@ -285,20 +337,26 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
         "terminal_set": ts,
     }
     if certify:
-        orbit = dict(M=M, omega0=omega0, radius=radius, delta=delta, A_U=A_U, b_U=b_U)
-        locator = Locator(rs, geometry=geo)
-        _progress(progress, f"kappa2: certificate on {n_samples} samples")
-        # what the design claims must hold (READINGS K2.8): everything under the adopted reading,
-        # except the quadratic's decrease when it was shown impossible (then recorded, not raised)
-        must = ("input", "invariance", "bound", "located", "decrease_alternative")
-        if decrease_certified:
-            must = must + ("decrease",)
-        c = kappa2_certificate(orbit, k_w, tc, ts, axes, locator, (Af, bf), Q_e, Q_u, n_samples, seed,
-                               raise_on=must if interpretation == "adopted" else (), tc_alt=tc_alt)
-        c["passed"] = not any(c["violations"].values())
-        c["must_hold"] = list(must)
-        out["certificate"] = c
+        out["certificate"] = _certify(orbit, tu, out, axes, Locator(rs, geometry=geo), (Af, bf), decrease_certified,
+                                      n_samples, seed, progress)
     return out, part
+
+
+def _certify(orbit, tu, out, axes, locator, axis_poly, decrease_certified, n_samples, seed, progress):
+    """Step 5: the sampled certificate (READINGS K2.8) of the terminal ingredients in ``out``."""
+    tc, ts, tc_alt = out["terminal_cost"], out["terminal_set"], out["terminal_cost_alternative"]
+    _progress(progress, f"kappa2: certificate on {n_samples} samples")
+    # what the design claims must hold (READINGS K2.8): everything under the adopted reading,
+    # except the quadratic's decrease when it was shown impossible (then recorded, not raised)
+    must = ("input", "invariance", "bound", "located", "decrease_alternative")
+    if decrease_certified:
+        must = must + ("decrease",)
+    c = kappa2_certificate(orbit, tu.k_w, tc, ts, axes, locator, axis_poly, np.asarray(tu.Q_e, float),
+                           np.asarray(tu.Q_u, float), n_samples, seed,
+                           raise_on=must if tu.interpretation == "adopted" else (), tc_alt=tc_alt)
+    c["passed"] = not any(c["violations"].values())
+    c["must_hold"] = list(must)
+    return c
 
 
 def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
@@ -311,10 +369,8 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
     if up["interpretation"] != t.interpretation:
         raise DesignError(f"kappa2: virtual_fault.json was made with interpretation {up['interpretation']!r}, "
                           f"the case says {t.interpretation!r}: rerun the orbit stage")
-    d, part = design_kappa2(**up, k_w=t.k_w, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, empc_Q=t.empc_Q,
-                            empc_R=t.empc_R, empc_box=t.empc_state_box, empc_horizon=t.empc_horizon,
-                            polygon_sides=t.polygon_sides, n_samples=n_samples, seed=seed,
-                            progress=progress)
+    orbit = {k: v for k, v in up.items() if k != "interpretation"}
+    d, part = design_kappa2(orbit, Kappa2Tuning.from_case(t), n_samples=n_samples, seed=seed, progress=progress)
     warn_if_tiny("kappa2", d["X_t1"]["e1_reach"], t.empc_state_box[0],
                  "tuning.kappa2.empc.horizon (X_t,1 grows with it), tuning.kappa2.k_w or tuning.kappa2.empc.R")
     c = d["certificate"]
