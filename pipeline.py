@@ -235,95 +235,84 @@ def cmd_check(args):
     return 0
 
 
+OUT_HELP = {"help": "artifact directory (default: artifacts/, for the cases under design/cases/ only; your own "
+                    "case needs --out DIR)"}
+CASE = (("case",), {"help": "case YAML (robot, faults, tuning)"})
+
+
+def _commands():
+    """(name, function, help, description, arguments) of every subcommand but simulate and report."""
+    stages = "; ".join(f"{s.name}: {s.help}" for s in STAGES)
+    return [
+        ("scenarios", cmd_scenarios, "fault scenarios of a robot: Table 3.1 and Table 3.2",
+         "Enumerate all failed-thruster subsets of a robot, group them into congruence classes under the layout's "
+         "symmetry group, and classify fault cases C1-C4 for stuck forces at 0 and f_max. Writes "
+         "OUT/<robot>/scenarios.json.",
+         [(("--robot",), {"required": True, "help": "robot description YAML"}),
+          (("--json",), {"action": "store_true", "help": "print the JSON object instead of the table"}),
+          (("--fault",), {"action": "append", "metavar": "NAME=FORCE",
+                          "help": "also classify this scenario (repeat for several failed thrusters)"}),
+          (("--out",), {"help": "artifact directory (default: artifacts/ for robots under design/robots/; other "
+                                "robots are not written without --out)"}),
+          (("--no-write",), {"action": "store_true", "help": "do not write scenarios.json"})]),
+        ("run", cmd_run, "run the design stages of a case file",
+         "Run the design stages of CASE and write OUT/<case name>/ (stage JSON, summary.json, manifest.json). "
+         "Nothing is written on error. The kappa2 stage solves the eMPC (5.42) as an mpQP: with the default "
+         "square input set (tuning.kappa2.empc.polygon_sides: 4) it is two copies of one 2-state problem; other "
+         "side counts give the coupled 4-state mpQP, whose partition grows very fast with the eMPC horizon "
+         "(already thousands of regions at horizon 1-2).",
+         [CASE, (("--out",), OUT_HELP),
+          (("--stage",), {"choices": STAGE_NAMES, "metavar": "STAGE",
+                          "help": "run only this stage (its inputs must exist): " + stages})]),
+        ("plot", cmd_plot, "terminal-set plot (Fig. 6.1) of a case",
+         "Draw the slices e2 = e4 = e5 = 0 of the kappa1 (red) and kappa2 (cyan) terminal sets in the e1-e3 "
+         "plane into OUT/<case>/terminal_sets.png, from the stage JSON.", [CASE, (("--out",), OUT_HELP)]),
+        ("verify", cmd_verify, "verify a case's eMPC partition against direct QP solves",
+         "Sample states of the eMPC state box and check: the explicit law equals a direct QP solve of (5.42) to "
+         "1e-7 and its cost to 1e-7 relative; every feasible state lies in a region (no holes); infeasible states "
+         "lie in none; region interiors do not overlap. Exit 1 on any failure.",
+         [CASE, (("--out",), OUT_HELP), (("--samples",), {"type": int, "default": 10000}),
+          (("--seed",), {"type": int, "default": 0})]),
+        ("horizon", cmd_horizon, "smallest eMPC horizon N_hat making kappa2 feasible from a start",
+         "Find the smallest eMPC horizon N_hat for which the kappa2 NMPC (5.12) with the terminal set "
+         "X_t,1(N_hat) x X_t,2 is feasible from START (READINGS K2.10): the one-axis controllable sets by "
+         "backward recursion, feasibility by the NMPC's phase-1 problem (IPOPT) verified by an Euler rollout, "
+         "bisection over N_hat, and an independent check of N_hat - 1. Prints JSON (N_hat, every horizon tried); "
+         "writes nothing. The case's eMPC must be separable (square input set).",
+         [CASE, (("--start",), {"nargs": 6, "type": float, "default": [5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
+                                "metavar": ("c1", "c2", "c3", "c4", "omega", "alpha"),
+                                "help": "orbit-centre start c (eq. 4.17; 5th entry omega); default Sec. 6.2's "
+                                        "(5, 5, 0.1, 0, 0, 0)"})]),
+        ("deps", cmd_deps, "print the make rules of `make artifacts` (from the stage table)",
+         "Print the make rules of every stage of every case in design/cases/, of the robots' scenario tables, of "
+         "the simulations in design/simulations.yaml and of REPORT.md (the Makefile includes them as "
+         "build/deps.mk). Each target is fresh when the sha256 of its inputs (case and robot files, upstream "
+         "artifacts, the source modules its stage imports, its command) equals the one recorded beside it by "
+         "`pipeline.py stamp`, so make rebuilds only what changed, whatever the file times. With CASE: only "
+         "that case's stages.",
+         [(("case",), {"nargs": "?", "help": "one case file (default: everything `make artifacts` builds)"})]),
+        ("stamp", cmd_stamp, "record a make target's inputs hash (used by the make rules)",
+         "Write the stamp .<name>.inputs of the target whose output is OUTPUT (repository-relative), after its "
+         "recipe succeeded; see `pipeline.py deps --help`.",
+         [(("output",), {"nargs": "?"}),
+          (("--all",), {"action": "store_true", "help": "stamp every target whose outputs exist (as they are)"})]),
+    ]
+
+
 def build_parser():
     stages = "\n".join(f"  {s.name:<9} {s.help}" for s in STAGES)
     p = argparse.ArgumentParser(prog="pipeline.py", description=__doc__.format(stages=stages),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
-
-    s = sub.add_parser("scenarios", help="fault scenarios of a robot: Table 3.1 and Table 3.2",
-                       description="Enumerate all failed-thruster subsets of a robot, group them into "
-                       "congruence classes under the layout's symmetry group, and classify fault cases "
-                       "C1-C4 for stuck forces at 0 and f_max. Writes OUT/<robot>/scenarios.json.")
-    s.add_argument("--robot", required=True, help="robot description YAML")
-    s.add_argument("--json", action="store_true", help="print the JSON object instead of the table")
-    s.add_argument("--fault", action="append", metavar="NAME=FORCE",
-                   help="also classify this scenario (repeat for several failed thrusters)")
-    s.add_argument("--out", help="artifact directory (default: artifacts/ for robots under design/robots/; "
-                   "other robots are not written without --out)")
-    s.add_argument("--no-write", action="store_true", help="do not write scenarios.json")
-    s.set_defaults(func=cmd_scenarios)
-
-    r = sub.add_parser("run", help="run the design stages of a case file",
-                       description="Run the design stages of CASE and write OUT/<case name>/ "
-                       "(stage JSON, summary.json, manifest.json). Nothing is written on error. "
-                       "The kappa2 stage solves the eMPC (5.42) as an mpQP: with the default square input "
-                       "set (tuning.kappa2.empc.polygon_sides: 4) it is two copies of one 2-state problem; "
-                       "other side counts give the coupled 4-state mpQP, whose partition grows very fast "
-                       "with the eMPC horizon (already thousands of regions at horizon 1-2).")
-    r.add_argument("case", help="case YAML (robot, faults, tuning)")
-    r.add_argument("--out", help="artifact directory (default: artifacts/, for the cases under design/cases/ "
-                    "only; your own case needs --out DIR)")
-    r.add_argument("--stage", choices=STAGE_NAMES, metavar="STAGE",
-                   help="run only this stage (its inputs must exist): " + "; ".join(
-                       f"{s.name}: {s.help}" for s in STAGES))
-    r.set_defaults(func=cmd_run)
-
-    pl = sub.add_parser("plot", help="terminal-set plot (Fig. 6.1) of a case",
-                        description="Draw the slices e2 = e4 = e5 = 0 of the kappa1 (red) and kappa2 (cyan) "
-                        "terminal sets in the e1-e3 plane into OUT/<case>/terminal_sets.png, from the stage JSON.")
-    pl.add_argument("case")
-    pl.add_argument("--out", help="artifact directory (default: artifacts/, for the cases under design/cases/ "
-                    "only; your own case needs --out DIR)")
-    pl.set_defaults(func=cmd_plot)
-
-    v = sub.add_parser("verify", help="verify a case's eMPC partition against direct QP solves",
-                       description="Sample states of the eMPC state box and check: the explicit law equals a "
-                       "direct QP solve of (5.42) to 1e-7 and its cost to 1e-7 relative; every feasible state "
-                       "lies in a region (no holes); infeasible states lie in none; region interiors do not "
-                       "overlap. Exit 1 on any failure.")
-    v.add_argument("case")
-    v.add_argument("--out", help="artifact directory (default: artifacts/, for the cases under design/cases/ "
-                    "only; your own case needs --out DIR)")
-    v.add_argument("--samples", type=int, default=10000)
-    v.add_argument("--seed", type=int, default=0)
-    v.set_defaults(func=cmd_verify)
-
+    for name, func, short, description, arguments in _commands():
+        c = sub.add_parser(name, help=short, description=description)
+        for flags, kwargs in arguments:
+            c.add_argument(*flags, **kwargs)
+        c.set_defaults(func=func)
     from design.report import reproduction as report
     from design.sim import cli as sim_cli
     sim_cli.register(sub)
     report.register(sub)
-
-    h = sub.add_parser("horizon", help="smallest eMPC horizon N_hat making kappa2 feasible from a start",
-                       description="Find the smallest eMPC horizon N_hat for which the kappa2 NMPC (5.12) with the "
-                       "terminal set X_t,1(N_hat) x X_t,2 is feasible from START (READINGS K2.10): the one-axis "
-                       "controllable sets by backward recursion, feasibility by the NMPC's phase-1 problem "
-                       "(IPOPT) verified by an Euler rollout, bisection over N_hat, and an independent check of "
-                       "N_hat - 1. Prints JSON (N_hat, every horizon tried); writes nothing. The case's eMPC "
-                       "must be separable (square input set).")
-    h.add_argument("case", help="case YAML")
-    h.add_argument("--start", nargs=6, type=float, default=[5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
-                   metavar=("c1", "c2", "c3", "c4", "omega", "alpha"),
-                   help="orbit-centre start c (eq. 4.17; 5th entry omega); default Sec. 6.2's (5, 5, 0.1, 0, 0, 0)")
-    h.set_defaults(func=cmd_horizon)
-
-    d = sub.add_parser("deps", help="print the make rules of `make artifacts` (from the stage table)",
-                       description="Print the make rules of every stage of every case in design/cases/, of the "
-                       "robots' scenario tables, of the simulations in design/simulations.yaml and of REPORT.md "
-                       "(the Makefile includes them as build/deps.mk). Each target is fresh when the sha256 of its "
-                       "inputs (case and robot files, upstream artifacts, the source modules its stage imports, "
-                       "its command) equals the one recorded beside it by `pipeline.py stamp`, so make rebuilds "
-                       "only what changed, whatever the file times. With CASE: only that case's stages.")
-    d.add_argument("case", nargs="?", help="one case file (default: everything `make artifacts` builds)")
-    d.set_defaults(func=cmd_deps)
-
-    st = sub.add_parser("stamp", help="record a make target's inputs hash (used by the make rules)",
-                        description="Write the stamp .<name>.inputs of the target whose output is OUTPUT "
-                        "(repository-relative), after its recipe succeeded; see `pipeline.py deps --help`.")
-    st.add_argument("output", nargs="?")
-    st.add_argument("--all", action="store_true", help="stamp every target whose outputs exist (as they are)")
-    st.set_defaults(func=cmd_stamp)
-
     c = sub.add_parser("check", help="regenerate committed artifacts and diff them",
                        description=__import__("design.check", fromlist=["x"]).__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
