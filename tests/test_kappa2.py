@@ -15,7 +15,7 @@ from design.kappa2.certificate import Locator, kappa2_certificate, polygon_verti
 from design.kappa2.cost import bound_quadratics, decrease_quadratics, q_tilde  # noqa: E402
 from design.kappa2.regions import RegionSet  # noqa: E402
 from design.geometry.quadratic_min import min_over_regions_2d, min_quadratic_on_polytope  # noqa: E402
-from design.geometry.polygons import polygon_hrep  # noqa: E402
+from design.geometry.polygons import polygon_hrep, regular_polygon  # noqa: E402
 from design.kappa2.controllable_sets import controllable_sets_2d  # noqa: E402
 from design.orbit.orbit_model import f_e5  # noqa: E402
 
@@ -101,10 +101,10 @@ def test_cylinder_plus_fblin_inside_input_set(orbit):
 
 
 def test_regular_polygon():
-    A, b, V = cyl.regular_polygon(4, 2.0)
+    A, b, V = regular_polygon(4, 2.0)
     assert np.allclose(np.abs(A).sum(axis=1), 1.0) and np.allclose(b, 2.0 / np.sqrt(2))
     for n in (3, 4, 6, 7):
-        A, b, V = cyl.regular_polygon(n, 1.5)
+        A, b, V = regular_polygon(n, 1.5)
         assert np.allclose(np.linalg.norm(V, axis=1), 1.5)
         assert np.max(V @ A.T - b) <= 1e-12           # vertices on the polygon
         assert np.sum(np.abs(V @ A.T - b) < 1e-12) == 2 * n

@@ -1,5 +1,7 @@
-"""Convex polygons in the plane as ccw vertex arrays: half-plane clipping (Sutherland-Hodgman),
-vertex simplification and the unit-norm H-representation."""
+"""Convex polygons in the plane as ccw vertex arrays: regular polygons, half-plane clipping
+(Sutherland-Hodgman), vertex simplification and the unit-norm H-representation."""
+import math
+
 import numpy as np
 
 
@@ -45,3 +47,19 @@ def polygon_hrep(V):
     A /= np.linalg.norm(A, axis=1)[:, None]
     b = np.einsum("ij,ij->i", A, V)
     return A, b
+
+
+def regular_polygon(sides, radius, phase=0.0):
+    """Regular polygon inscribed in the disk of `radius` (vertices on the circle) as (A, b, V).
+
+    Facet normals at angles phase + 2 pi k / sides (k = 0 along +u1 for phase 0), vertices at
+    phase + pi/sides + 2 pi k/sides; for 4 sides and phase 0 the axis-aligned square of half-side
+    radius / sqrt(2)."""
+    k = np.arange(sides)
+    th = phase + 2.0 * np.pi * k / sides
+    A = np.column_stack([np.cos(th), np.sin(th)])
+    A[np.abs(A) < 1e-15] = 0.0
+    b = np.full(sides, radius * math.cos(math.pi / sides))
+    phi = np.pi / sides + th
+    V = radius * np.column_stack([np.cos(phi), np.sin(phi)])
+    return A, b, V

@@ -42,7 +42,7 @@ from design.terminal import certificate as cert
 from design.terminal import ingredients as terminal
 from design.artifacts import provenance
 from design.errors import DesignError
-from design.orbit.orbit_model import euler_step, f_e5, rot3
+from design.orbit.orbit_model import A_FL, B_FL, euler_step, f_e5, rot3
 from design.orbit.stage import orbit_inputs
 
 RES_TOL = 1e-9          # relative residual of Riccati / Lyapunov equations, decoupling
@@ -55,10 +55,6 @@ ALPHA_GRID = 3600       # grid for c3 (0.1 degree)
 CERT_ALPHA_GRID = 64    # orientations crossed with special / extra boundary directions
 CERT_GRID_DIRECTIONS = 400
 
-A_C = np.zeros((5, 5))
-A_C[0, 2] = A_C[1, 3] = 1.0
-B_C = np.zeros((5, 3))
-B_C[2, 0] = B_C[3, 1] = B_C[4, 2] = 1.0
 E55 = np.diag([0.0, 0.0, 0.0, 0.0, 1.0])
 
 
@@ -74,7 +70,7 @@ def _sym(X):
 def linearised_system(delta):
     """A = I + delta A_c, B = delta B_c: Euler discretisation of the feedback-
     linearised 5-state system (5.1) (READINGS K1.1; the thesis' (5.15) lacks I, delta)."""
-    return np.eye(5) + delta * A_C, delta * B_C
+    return np.eye(5) + delta * A_FL, delta * B_FL
 
 
 def dlqr(A, B, Q, R):

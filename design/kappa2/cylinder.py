@@ -200,18 +200,3 @@ def max_volume_cylinder(geom, agree_tol=1e-6):
             "log_volume": sw["log_volume"], "min_slack": float(slack.min()),
             "ipopt": ip, "sweep": sw, "relative_difference": diff,
             "adopted": "sweep (exactly feasible); IPOPT agrees within the tolerance"}
-
-
-def regular_polygon(sides, radius):
-    """Regular polygon inscribed in the disk of `radius` (vertices on the circle) as (A, b, V).
-
-    Facet normals at angles 2 pi k / sides (k = 0 along +u1), vertices at pi/sides + 2 pi k/sides;
-    for 4 sides this is the axis-aligned square of half-side radius / sqrt(2)."""
-    k = np.arange(sides)
-    th = 2.0 * np.pi * k / sides
-    A = np.column_stack([np.cos(th), np.sin(th)])
-    A[np.abs(A) < 1e-15] = 0.0
-    b = np.full(sides, radius * math.cos(math.pi / sides))
-    phi = np.pi / sides + th
-    V = radius * np.column_stack([np.cos(phi), np.sin(phi)])
-    return A, b, V

@@ -38,6 +38,7 @@ from design.kappa2 import cylinder as cyl
 from design.artifacts import provenance
 from design.errors import DesignError
 from design.kappa2.certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, kappa2_certificate
+from design.geometry.polygons import regular_polygon
 from design.geometry.quadratic_min import region_geometry
 from design.kappa2.cost import NoQuadratic, design_P_bar, e5_terms, lyapunov_margin_bound, q_tilde
 from design.kappa2.regions import RegionSet
@@ -81,7 +82,7 @@ def empc_problem(delta, Q, R, box, sides, r_empc, horizon, axes):
     from design.mpqp.explorer import MPQPProblem
     from design.mpqp.output_admissible import lqr_output_admissible_set, lqr_terminal
     Q, R, box = (np.asarray(v, float) for v in (Q, R, box))
-    Ap, bp, Vp = cyl.regular_polygon(sides, r_empc)
+    Ap, bp, Vp = regular_polygon(sides, r_empc)
     if axes == "separable":
         A = np.array([[1.0, delta], [0.0, 1.0]])
         B = np.array([[0.0], [delta]])

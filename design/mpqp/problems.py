@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from design.geometry import polygons
+
 from design.mpqp.explorer import MPQPProblem
 from design.mpqp.output_admissible import lqr_output_admissible_set, lqr_terminal
 
@@ -27,10 +29,9 @@ def box(bounds):
 
 def regular_polygon(sides, radius, phase=0.0):
     """H-representation of the regular polygon with vertices on the circle of `radius`
-    (vertex k at angle phase + 2 pi k / sides)."""
-    ang = phase + (np.arange(sides) + 0.5) * 2 * np.pi / sides
-    H = np.column_stack([np.cos(ang), np.sin(ang)])
-    return H, np.full(sides, radius * np.cos(np.pi / sides))
+    (vertex k at angle phase + 2 pi k / sides; design/geometry/polygons.py)."""
+    A, b, _ = polygons.regular_polygon(sides, radius, phase + np.pi / sides)     # normals between vertices
+    return A, b
 
 
 def lqr_empc_problem(A, B, N, state_constraints, input_constraints, Q, R):

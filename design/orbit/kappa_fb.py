@@ -14,12 +14,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_are
 
 from design.errors import DesignError
-from design.orbit.orbit_model import f_e5, rot3
-
-A_FL = np.zeros((5, 5))
-A_FL[0, 2] = A_FL[1, 3] = 1.0
-B_FL = np.zeros((5, 3))
-B_FL[2, 0] = B_FL[3, 1] = B_FL[4, 2] = 1.0
+from design.orbit.orbit_model import A_FL, B_FL, f_e5, rot3
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,12 @@ import casadi as ca
 import numpy as np
 
 
+# The feedback-linearised error system (5.1): e1' = e3, e2' = e4, (e3, e4, e5)' = u (continuous time).
+A_FL = np.zeros((5, 5))
+A_FL[0, 2] = A_FL[1, 3] = 1.0
+B_FL = np.zeros((5, 3))
+B_FL[2, 0] = B_FL[3, 1] = B_FL[4, 2] = 1.0
+
 def _is_sym(*xs):
     return any(isinstance(x, (ca.SX, ca.MX, ca.DM)) for x in xs)
 
