@@ -5,7 +5,7 @@
 The baseline is the solver of git revision REV (default: 91f6cb4, the solver before issue 11),
 extracted with `git archive` into a temporary directory. Each solve runs in its own process
 (one BLAS thread), baseline and ours alternating per horizon, on Appendix B's one-axis eMPC
-(design.mpqp.problems.one_axis_problem) with the input bound of appendix_b_long's cylinder.
+(design.mpqp_problems.one_axis_problem) with the input bound of appendix_b_long's cylinder.
 Printed per horizon: wall and CPU seconds of both, the ratios, and the partition comparison:
 region count, identical active sets, the largest difference of the region data (A, b, F, g, H, f,
 c) after matching regions by active set, and the largest |u0 - u0_base| at sampled states
@@ -32,10 +32,10 @@ KEYS = ("A", "b", "F", "g", "H", "f", "c")
 def worker(N, umax, out):
     """Solve and pickle the partition (runs with PYTHONPATH at the solver under test)."""
     import time
-    try:                                       # the subpackage layout (issue 15)
+    try:                                   # the package layout of issue 15
         from design.mpqp.explorer import solve_mpqp
         from design.mpqp.problems import one_axis_problem
-    except ImportError:                        # a baseline revision before it
+    except ImportError:                    # the flat layout of the baseline commit
         from design.mpqp import solve_mpqp
         from design.mpqp_problems import one_axis_problem
     problem = one_axis_problem(N, u_max=umax)
