@@ -11,11 +11,11 @@ sys.path.insert(0, str(ROOT))
 
 from design.kappa2 import cylinder as cyl  # noqa: E402
 from design.kappa2.stage import Kappa2Tuning, design_kappa2, upstream_inputs  # noqa: E402
-from design.kappa2.certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
+from design.kappa2.certificate import Locator, kappa2_certificate  # noqa: E402
 from design.kappa2.cost import bound_quadratics, decrease_quadratics, q_tilde  # noqa: E402
 from design.kappa2.regions import RegionSet  # noqa: E402
 from design.geometry.quadratic_min import min_over_regions_2d, min_quadratic_on_polytope  # noqa: E402
-from design.geometry.polygons import polygon_hrep, regular_polygon  # noqa: E402
+from design.geometry.polygons import polygon_hrep, polygon_vertices, regular_polygon  # noqa: E402
 from design.kappa2.controllable_sets import controllable_sets_2d  # noqa: E402
 from design.orbit.orbit_model import f_e5  # noqa: E402
 

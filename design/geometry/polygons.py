@@ -1,5 +1,6 @@
 """Convex polygons in the plane as ccw vertex arrays: regular polygons, half-plane clipping
-(Sutherland-Hodgman), vertex simplification and the unit-norm H-representation."""
+(Sutherland-Hodgman), vertex enumeration of {A x <= b}, vertex simplification and the unit-norm
+H-representation."""
 import math
 
 import numpy as np
@@ -63,3 +64,25 @@ def regular_polygon(sides, radius, phase=0.0):
     phi = np.pi / sides + th
     V = radius * np.column_stack([np.cos(phi), np.sin(phi)])
     return A, b, V
+
+
+def polygon_vertices(A, b, tol=1e-10):
+    """Vertices of the bounded 2-D polygon {A x <= b}, counter-clockwise."""
+    A, b = np.atleast_2d(np.asarray(A, float)), np.asarray(b, float)
+    pts = []
+    for i in range(len(b)):
+        for j in range(i + 1, len(b)):
+            M = A[[i, j]]
+            if abs(np.linalg.det(M)) < 1e-14:
+                continue
+            x = np.linalg.solve(M, b[[i, j]])
+            if np.all(A @ x <= b + tol * max(1.0, np.abs(b).max())):
+                pts.append(x)
+    P = np.array(pts)
+    c = P.mean(axis=0)
+    P = P[np.argsort(np.arctan2(P[:, 1] - c[1], P[:, 0] - c[0]))]
+    keep = np.ones(len(P), bool)
+    for k in range(1, len(P)):
+        if np.max(np.abs(P[k] - P[k - 1])) < 1e-12:
+            keep[k] = False
+    return P[keep]

@@ -23,6 +23,7 @@ import numpy as np
 from design.terminal import certificate as cert
 from design.terminal import ingredients as terminal
 from design.errors import DesignError
+from design.geometry.polygons import polygon_vertices
 from design.orbit.orbit_model import euler_step, f_e5
 
 CERT_TOL = 1e-9
@@ -138,28 +139,6 @@ def _bbox(A, b):
         lo[i] = linprog(e, A_ub=A, b_ub=b, bounds=[(None, None)] * n, method="highs").fun
         hi[i] = -linprog(-e, A_ub=A, b_ub=b, bounds=[(None, None)] * n, method="highs").fun
     return lo, hi
-
-
-def polygon_vertices(A, b, tol=1e-10):
-    """Vertices of the bounded 2-D polygon {A x <= b}, counter-clockwise."""
-    A, b = np.atleast_2d(np.asarray(A, float)), np.asarray(b, float)
-    pts = []
-    for i in range(len(b)):
-        for j in range(i + 1, len(b)):
-            M = A[[i, j]]
-            if abs(np.linalg.det(M)) < 1e-14:
-                continue
-            x = np.linalg.solve(M, b[[i, j]])
-            if np.all(A @ x <= b + tol * max(1.0, np.abs(b).max())):
-                pts.append(x)
-    P = np.array(pts)
-    c = P.mean(axis=0)
-    P = P[np.argsort(np.arctan2(P[:, 1] - c[1], P[:, 0] - c[0]))]
-    keep = np.ones(len(P), bool)
-    for k in range(1, len(P)):
-        if np.max(np.abs(P[k] - P[k - 1])) < 1e-12:
-            keep[k] = False
-    return P[keep]
 
 
 # --------------------------------------------------------------------------------------------

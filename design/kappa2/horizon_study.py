@@ -112,7 +112,7 @@ def smallest_horizon(orbit_json, tuning, e0, n_lo=1, n_hi=None, progress=None):
         raise DesignError("smallest_horizon: only the separable (square) eMPC is supported")
     prob, _ = empc_problem(up["delta"], t.empc_Q, t.empc_R, t.empc_state_box, t.polygon_sides,
                            cy["r_empc"], 1, "separable")
-    from design.kappa2.certificate import polygon_vertices
+    from design.geometry.polygons import polygon_vertices
     Vt = polygon_vertices(*prob.terminal_set)
     Hx, hx = prob.state_constraints
     hu = prob.input_constraints[1]

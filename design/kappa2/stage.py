@@ -121,7 +121,7 @@ def axis_feasible_set(prob, rs, tol=1e-9):
     cross-checked against the partition: every region vertex lies in it and every one of its
     vertices lies in the convex hull of the region vertices (so it equals the union of the regions)."""
     from scipy.spatial import ConvexHull
-    from design.kappa2.certificate import polygon_vertices
+    from design.geometry.polygons import polygon_vertices
     from design.geometry.polygons import polygon_hrep
     from design.kappa2.controllable_sets import controllable_sets_2d
     Hx, hx = prob.state_constraints
