@@ -119,3 +119,9 @@ def test_status_line_is_not_one_line_per_message():
     line("kappa2: P_bar iteration 1")
     assert log.getvalue().splitlines() == ["  kappa2: eMPC partition 0 regions", "  kappa2: eMPC partition 499 regions",
                                            "  kappa2: P_bar iteration 1"]
+
+
+def test_summary_without_stage_files_is_an_input_error(tmp_path):
+    r = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "run", str(APPENDIX_B), "--stage", "summary",
+                        "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert r.returncode == 2 and "stage summary needs virtual_fault.json" in r.stderr, r.stderr
