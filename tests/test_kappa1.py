@@ -1,5 +1,6 @@
 """Issue 4: kappa1 terminal ingredients (Sec. 5.2) and their sampled certificate."""
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -160,14 +161,14 @@ def test_appendix_b_certificate(appb):
 
 
 def _cert(d, orbit, case, **over):
-    up = k1.upstream_inputs(orbit)
     t = case.tuning
-    args = dict(K=np.array(d["K"]), P=np.array(d["P"]), beta=d["beta"], tc=d["terminal_cost"],
-                Q_e=t.k1_Q_e, Q_u=t.k1_Q_u, M=up["M"], omega0=up["omega0"], radius=up["radius"],
-                delta=up["delta"], A_U=up["A_U"], b_U=up["b_U"], c1=d["c1"], C=np.array(d["C_tilde"]),
-                n_samples=20_000, seed=7)
-    args.update(over)
-    return k1.kappa1_certificate(**args)
+    law = dict(K=np.array(d["K"]), P=np.array(d["P"]), beta=d["beta"], tc=d["terminal_cost"], c1=d["c1"],
+               C=np.array(d["C_tilde"]))
+    opts = dict(n_samples=20_000, seed=7)
+    law.update({k: v for k, v in over.items() if k in law})
+    opts.update({k: v for k, v in over.items() if k not in law})
+    return k1.kappa1_certificate(k1.TerminalLaw(**law), k1.upstream_inputs(orbit),
+                                 k1.StageCost(t.k1_Q_e, t.k1_Q_u), **opts)
 
 
 def test_tampered_beta_doubled_fails(appb):
@@ -232,7 +233,7 @@ def test_printed_cubic_still_passes_certificate(appb):
 def test_terminal_control_numpy_casadi_and_linearising(appb):
     import casadi as ca
     _, orbit, d = appb
-    up = k1.upstream_inputs(orbit)
+    up = dataclasses.asdict(k1.upstream_inputs(orbit))
     K, M = np.array(d["K"]), up["M"]
     e_sym = ca.SX.sym("e", 6)
     fun = ca.Function("k", [e_sym], [k1.terminal_control(e_sym, K, up["omega0"], up["radius"], M)])
@@ -277,18 +278,18 @@ def test_coupled_e5_loop_rejected(appb):
     Q = np.eye(5)
     Q[0, 4] = Q[4, 0] = 0.3                                # couples e1 and e5
     with pytest.raises(DesignError, match="decouple"):
-        k1.design_kappa1(**k1.upstream_inputs(orbit), Q_e=np.eye(5), Q_u=np.eye(3), Q_lin=Q,
+        k1.design_kappa1(k1.upstream_inputs(orbit), k1.StageCost(np.eye(5), np.eye(3)), Q_lin=Q,
                          R_lin=10 * np.eye(3), certify=False)
 
 
 def test_max_accel_shrinks_c1_and_can_be_infeasible(appb):
     _, orbit, d = appb
     up = k1.upstream_inputs(orbit)
-    kw = dict(Q_e=np.eye(5), Q_u=np.eye(3), Q_lin=np.eye(5), R_lin=10 * np.eye(3), certify=False)
-    d2 = k1.design_kappa1(**up, max_accel=0.05, **kw)
+    kw = dict(cost=k1.StageCost(np.eye(5), np.eye(3)), Q_lin=np.eye(5), R_lin=10 * np.eye(3), certify=False)
+    d2 = k1.design_kappa1(up, max_accel=0.05, **kw)
     assert d2["c1"] == pytest.approx(d["c1"] - 0.05, rel=1e-12) and d2["beta"] < d["beta"]
     with pytest.raises(DesignError, match="c1"):
-        k1.design_kappa1(**up, max_accel=1.0, **kw)
+        k1.design_kappa1(up, max_accel=1.0, **kw)
 
 
 def test_stage_json_keys_and_determinism(appb):

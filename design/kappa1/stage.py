@@ -32,6 +32,8 @@ The terminal cost and set are published only in the generic form of
 ``design/terminal.py`` (which also evaluates them, numpy and casadi).
 """
 
+from dataclasses import dataclass
+
 import casadi as ca
 import cvxpy as cp
 import numpy as np
@@ -222,9 +224,49 @@ def terminal_control(e, K, omega0, radius, M):
 
 
 # --------------------------------------------------------------- 5. certificate
-def _margin_function(K, P, beta, tc, Q_e, Q_u, M, omega0, radius, delta, A_U, b_U, c1, C):
+@dataclass(frozen=True)
+class OrbitInputs:
+    """The orbit stage's data kappa1 needs (design/orbit/stage.py orbit_inputs): U = {A_U F <= b_U}
+    in the local frame (F_virt excluded), M, omega0, radius and the sampling time delta."""
+    M: np.ndarray
+    omega0: float
+    radius: float
+    delta: float
+    A_U: np.ndarray
+    b_U: np.ndarray
+
+    @classmethod
+    def of(cls, M, omega0, radius, delta, A_U, b_U):
+        return cls(np.asarray(M, float), float(omega0), float(radius), float(delta),
+                   np.asarray(A_U, float), np.asarray(b_U, float))
+
+
+@dataclass(frozen=True)
+class StageCost:
+    """The MPC's stage cost e'Q_e e + F'Q_u F."""
+    Q_e: np.ndarray
+    Q_u: np.ndarray
+
+
+@dataclass(frozen=True)
+class TerminalLaw:
+    """The terminal ingredients the certificate checks: the law (5.13) with gain K, X_term =
+    {e'Pe <= beta}, the terminal cost tc (generic form of design/terminal/ingredients.py), the
+    input ball radius c1 (5.31) and C~ of the bound (5.34)."""
+    K: np.ndarray
+    P: np.ndarray
+    beta: float
+    tc: dict
+    c1: float
+    C: np.ndarray
+
+
+def _margin_function(law, orbit, cost):
     """casadi Function e (6) -> relative margins, each >= 0 when satisfied:
     input (one per row of U), ball, bound, invariance, decrease (see MARGIN_SCALES)."""
+    K, P, beta, tc, c1, C = law.K, law.P, law.beta, law.tc, law.c1, law.C
+    M, omega0, radius, delta, A_U, b_U = orbit.M, orbit.omega0, orbit.radius, orbit.delta, orbit.A_U, orbit.b_U
+    Q_e, Q_u = cost.Q_e, cost.Q_u
     e = ca.SX.sym("e", 6)
     F = terminal_control(e, K, omega0, radius, M)
     e_next = euler_step(e, F, omega0, radius, M, delta)
@@ -271,21 +313,19 @@ def extreme_directions(P, C):
     return list((Li.T @ V).T)
 
 
-def kappa1_certificate(K, P, beta, tc, Q_e, Q_u, M, omega0, radius, delta, A_U, b_U, c1, C,
-                       n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, raise_on_violation=True):
+def kappa1_certificate(law, orbit, cost, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, raise_on_violation=True):
     """Check the terminal law (5.13) on the Euler model (5.10) on samples of
     X_term = {e'Pe <= beta} (READINGS K1.8): (a) F in U, (b) e+ in X_term, (c) the
     decrease (5.39), and the two links of the thesis' derivation, (5.31) ||M F|| <= c1
     and (5.34) e'C~e <= c1^2. Returns the certificate dict; raises DesignError naming
     the worst sample on a violation (unless raise_on_violation is False)."""
-    A_U, b_U, M = np.asarray(A_U, float), np.asarray(b_U, float), np.asarray(M, float)
-    S = certificate_samples(P, beta, n_samples, seed, extreme_directions(P, C))
-    fun = _margin_function(K, P, beta, tc, Q_e, Q_u, M, omega0, radius, delta, A_U, b_U, c1, C)
+    S = certificate_samples(law.P, law.beta, n_samples, seed, extreme_directions(law.P, law.C))
+    fun = _margin_function(law, orbit, cost)
     inp, ball, bound, inv, dec = cert.evaluate_columns(fun, S)
     values = {"input": inp.min(axis=1), "ball": ball[:, 0], "bound": bound[:, 0],
               "invariance": inv[:, 0], "decrease": dec[:, 0]}
     # the casadi evaluation must agree with the numpy one (orbit_model, terminal.py)
-    _spot_check(S, values, K, P, beta, tc, Q_e, Q_u, M, omega0, radius, delta, A_U, b_U)
+    _spot_check(S, values, law, orbit, cost)
     report = cert.margin_report([cert.Margin(k, v, MARGIN_SCALES[k]) for k, v in values.items()],
                                 S, CERT_TOL)
     if raise_on_violation:
@@ -301,9 +341,12 @@ def kappa1_certificate(K, P, beta, tc, Q_e, Q_u, M, omega0, radius, delta, A_U, 
                         f"directions, each with {CERT_ALPHA_GRID} orientations in [0, 2 pi)"}
 
 
-def _spot_check(S, values, K, P, beta, tc, Q_e, Q_u, M, omega0, radius, delta, A_U, b_U, n=64):
+def _spot_check(S, values, law, orbit, cost, n=64):
     """Recompute (a)-(c) on n samples with numpy, orbit_model.euler_step and
     terminal.terminal_cost; DesignError if the vectorised casadi margins differ."""
+    K, P, beta, tc = law.K, law.P, law.beta, law.tc
+    M, omega0, radius, delta, A_U, b_U = orbit.M, orbit.omega0, orbit.radius, orbit.delta, orbit.A_U, orbit.b_U
+    Q_e, Q_u = cost.Q_e, cost.Q_u
     for i in np.linspace(0, len(S) - 1, n).astype(int):
         e = S[i]
         F = terminal_control(e, K, omega0, radius, M)
@@ -319,29 +362,28 @@ def _spot_check(S, values, K, P, beta, tc, Q_e, Q_u, M, omega0, radius, delta, A
 
 
 # ------------------------------------------------------------------- the design
-def design_kappa1(M, omega0, radius, delta, A_U, b_U, Q_e, Q_u, Q_lin, R_lin, max_accel=0.0,
-                  n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, e5_cubic="corrected", certify=True):
+def design_kappa1(orbit, cost, Q_lin, R_lin, max_accel=0.0, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED,
+                  e5_cubic="corrected", certify=True):
     """All kappa1 terminal ingredients (a dict of plain numbers and arrays).
 
-    M, omega0, radius, delta, A_U, b_U: the orbit stage's data (U = {A F <= b}, local
-    frame, F_virt excluded); Q_e, Q_u: the MPC's stage cost; Q_lin, R_lin: the linear
-    controller's weights (K, P). max_accel: the trajectory's maximal acceleration,
+    orbit: the orbit stage's data (OrbitInputs); cost: the MPC's stage cost (StageCost);
+    Q_lin, R_lin: the linear controller's weights (K, P). max_accel: the trajectory's maximal acceleration,
     subtracted from c1 (5.33); the certificate checks point stabilisation (chi'' = 0).
     e5_cubic: "corrected" (default) or "thesis_printed" (analysis only, READINGS K1.3).
     The interpretation option (READINGS M1) does not enter: (5.28) prints M.U itself
     (READINGS K1.4)."""
-    M = np.asarray(M, float)
+    M, omega0, radius, delta = orbit.M, orbit.omega0, orbit.radius, orbit.delta
     A, B = linearised_system(delta)
     K, P, res_dare = dlqr(A, B, Q_lin, R_lin)
     A_K = A - B @ K
     if np.abs(np.linalg.eigvals(A_K)).max() >= 1.0:
         raise DesignError("kappa1: A_K is not Schur stable")
-    P_Q, res_q = dlyap(A_K, Q_e)
+    P_Q, res_q = dlyap(A_K, cost.Q_e)
     P_K, res_k = dlyap(A_K, K.T @ K)
     K_w, coupling = e5_loop_factor(A_K, K, delta)
-    qn = q_u_tilde_norm(M, Q_u)
+    qn = q_u_tilde_norm(M, cost.Q_u)
     tc = terminal_cost_form(P_Q, P_K, qn, omega0, radius, K_w, e5_cubic)
-    ball = input_ball_radius(A_U, b_U, M)
+    ball = input_ball_radius(orbit.A_U, orbit.b_U, M)
     c1 = ball - float(max_accel)
     if not c1 > 0:
         raise DesignError(f"kappa1: c1 = {c1!r} <= 0: the trajectory's acceleration {max_accel!r} "
@@ -366,20 +408,19 @@ def design_kappa1(M, omega0, radius, delta, A_U, b_U, Q_e, Q_u, Q_lin, R_lin, ma
                          "e5_coupling": coupling, "sdp": res_sdp,
                          "beta_sdp_vs_closed_form": abs(b_sdp - b_cf) / b_cf}}
     if certify:
-        out["certificate"] = kappa1_certificate(K, P, beta, tc, Q_e, Q_u, M, omega0, radius, delta,
-                                                A_U, b_U, c1, C, n_samples, seed)
+        out["certificate"] = kappa1_certificate(TerminalLaw(K, P, beta, tc, c1, C), orbit, cost, n_samples, seed)
     return out
 
 
 def upstream_inputs(orbit):
-    """M, omega0, radius, delta, A_U, b_U from virtual_fault.json (not live objects)."""
-    return orbit_inputs(orbit, "kappa1")
+    """OrbitInputs (M, omega0, radius, delta, A_U, b_U) from virtual_fault.json (not live objects)."""
+    return OrbitInputs.of(**orbit_inputs(orbit, "kappa1"))
 
 
 def kappa1_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
     """Stage "kappa1": {"kappa1.json": {...}} from upstream {"orbit": virtual_fault.json}."""
     t = case.tuning
-    d = design_kappa1(**upstream_inputs(upstream["orbit"]), Q_e=t.k1_Q_e, Q_u=t.k1_Q_u,
+    d = design_kappa1(upstream_inputs(upstream["orbit"]), StageCost(t.k1_Q_e, t.k1_Q_u),
                       Q_lin=t.k1_Q_lin, R_lin=t.k1_R_lin, n_samples=n_samples, seed=seed)
     terminal.warn_if_tiny("kappa1", d["e1_max"], t.empc_state_box[0],
                           "tuning.kappa1.Q_lin / R_lin (the linear controller's K and P) or tuning.radius")
