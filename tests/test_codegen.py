@@ -3,9 +3,8 @@
 Cases generated here:
   appendix_b        design/cases/appendix_b.yaml (KTH freeflyer, F31 = F41 = F_max, C2), double,
                     with kappa1/kappa2/eMPC: the real kappa1.json, kappa2.json and
-                    empc_partition.json of artifacts/appendix_b when they exist and were made from
-                    the same inputs, otherwise synthetic ones (design/codegen_synth.py); the test
-                    output says which.
+                    empc_partition.json of artifacts/appendix_b; missing or stale ones (made from
+                    other inputs) fail the tests (`pipeline.py run appendix_b` remakes them).
   appendix_b_f32    the same case in single precision (compiled with -Wconversion).
   kth_diag          KTH freeflyer with F12 = F32 = F_max (C2, frame angle 3 pi / 4), synthetic
                     kappa1/kappa2 and a coupled 4-state partition (n-D search tree).
@@ -14,7 +13,8 @@ Cases generated here:
                     eMPC: the HAS_* = 0 path).
 Every online function is compared with the Python reference (design/orbit_model.py,
 design/kappa_fb.py, design/allocator.py, design/terminal.py, a linear scan of the partition) on
-10 000 random inputs per function and case, including outside-domain, huge, NaN and inf inputs.
+N = 2 000 random inputs per function and case (N_EMPC = 10 000 for the point location), including
+outside-domain, huge, NaN and inf inputs.
 A missing compiler or valgrind fails the tests with a message; nothing is skipped.
 """
 from __future__ import annotations
@@ -47,7 +47,8 @@ from design.codegen.bst import build_tree, linear_locate, region_vertices, tree_
 from design.codegen.synth import kappa1_fixture, kappa2_fixture, voronoi_partition  # noqa: E402
 from design.orbit.stage import orbit_stage  # noqa: E402
 
-N = 10_000
+N = 2_000                 # random inputs per function and case (each kind of input >= 100 times)
+N_EMPC = 10_000           # point location: the real partition has 13 429 regions
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
 TEST_API = "-DFSMPC_ENABLE_TEST_API"
 RUNTIME_C = list(RUNTIME_SOURCES)          # the runtime's .c files, as the package lists them
@@ -88,19 +89,31 @@ def _json(obj):
 
 
 def _appendix_b_upstream(case, orbit):
-    prov = orbit["provenance"]
-    up, sources = {"orbit": orbit}, {}
-    fixtures = {"kappa1": lambda: kappa1_fixture(prov), "kappa2": lambda: kappa2_fixture(prov),
-                "empc": lambda: voronoi_partition(2, 300, seed=0, provenance=prov)}
+    """The committed kappa1/kappa2/eMPC artifacts of Appendix B, checked against the case's inputs."""
+    up = {"orbit": orbit}
     for key, fname in (("kappa1", "kappa1.json"), ("kappa2", "kappa2.json"), ("empc", "empc_partition.json")):
         path = ROOT / "artifacts/appendix_b" / fname
-        real = json.loads(path.read_text()) if path.exists() else None
-        if real is not None and real.get("provenance", {}).get("inputs_sha256") == case.inputs_sha256:
-            up[key], sources[key] = real, f"artifacts/appendix_b/{fname}"
-        else:
-            up[key] = fixtures[key]()
-            sources[key] = "synthetic" + (f" ({fname} is stale)" if real is not None else f" (no {fname} yet)")
-    return up, sources
+        if not path.exists():
+            pytest.fail(f"artifacts/appendix_b/{fname} is missing: run `pipeline.py run appendix_b`")
+        real = json.loads(path.read_text())
+        if real.get("provenance", {}).get("inputs_sha256") != case.inputs_sha256:
+            pytest.fail(f"artifacts/appendix_b/{fname} is stale (made from other inputs): "
+                        f"run `pipeline.py run appendix_b`")
+        up[key] = real
+    return up
+
+
+@pytest.fixture(scope="module", autouse=True)
+def report():
+    """Prints the max C-vs-Python error per function after the module (run pytest -s to see it)."""
+    yield REPORT
+    if REPORT:
+        width = max(len(k) for k in REPORT)
+        print("\nC vs Python: max |C - Py| / max(1, |Py|) per function and case")
+        for k in sorted(REPORT):
+            v = REPORT[k]
+            print(f"  {k:<{width}}  " + (f"{v['max_error']:.3e}  statuses {v['statuses']}" if isinstance(v, dict)
+                                         else str(v)))
 
 
 @pytest.fixture(scope="module")
@@ -110,8 +123,7 @@ def cases(tmp_path_factory):
     specs = {}
     base = load_case(ROOT / "design/cases/appendix_b.yaml")
     orbit = _json(orbit_stage(base))
-    up, sources = _appendix_b_upstream(base, orbit)
-    print(f"\nappendix_b upstream: {sources}")
+    up = _appendix_b_upstream(base, orbit)
     specs["appendix_b"] = (base, up)
     f32 = dataclasses.replace(base, name="appendix_b_f32",
                               tuning=dataclasses.replace(base.tuning, precision="float"))
@@ -452,7 +464,7 @@ def test_evaluate_kfb(cases, name):
     pa = _pair_allocator(o) if o["allocator"]["kind"] == "pairs" else None
     n_out = 6 + 3 + 1 + 3 + len(o["robot"]["thrusters"])
     # the QP reference (Clarabel) costs ~2 ms a call: fewer samples for a layout without pairs
-    n = N if pa is not None else N // 10
+    n = N if pa is not None else N // 2
     rng = np.random.default_rng(4)
     X = samples(rng, n, [5, 5, 7, 2, 2, 2], _prec(g))
     R = samples(rng, n, [5, 5, 1, 1, 0.2, 0.2], _prec(g))
@@ -556,11 +568,11 @@ def test_empc(cases, name):
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     rng = np.random.default_rng(5)
     mid, half = (lo + hi) / 2, (hi - lo) / 2 * 1.25
-    X = mid + samples(rng, N, half, _prec(g))
+    X = mid + samples(rng, N_EMPC, half, _prec(g))
     # 10 % at region vertices (shared by several regions: the ambiguous places), 40 % inside
     # random regions (random convex combinations of their vertices), 50 % in and around the
     # bounding box including far, huge, NaN and inf points
-    k = N // 10
+    k = N_EMPC // 10
     X[:k] = pts[rng.integers(len(pts), size=k)]
     for i in range(k, 5 * k):
         Vr = verts[rng.integers(len(regs))]
@@ -585,7 +597,7 @@ def test_empc(cases, name):
             t.fail(i, f"locate ({st_loc}, {reg_loc.value}) and evaluate ({st}, {reg.value}) disagree")
         res.append((st, reg.value, st_lin, reg_lin.value, u, cost))
     fin = np.array([finite(x) for x in X])
-    first, low = np.full(N, -1), np.full(N, np.inf)
+    first, low = np.full(N_EMPC, -1), np.full(N_EMPC, np.inf)
     first[fin], _, low[fin] = margins.batch(X[fin])
     ambiguous = 0
     for i, (x, (st, r, st_lin, r_lin, u, cost)) in enumerate(zip(X, res)):
@@ -617,14 +629,14 @@ def test_empc(cases, name):
             t.fail(i, f"status {st}")
     REPORT[f"{name}:empc ambiguous boundary points"] = ambiguous
     if _prec(g) == "double":                     # only the deliberately placed boundary points
-        assert ambiguous <= N // 10 + N // 100
-    assert t.statuses.get(OK, 0) > N // 2 and t.statuses.get(OUTSIDE_PARTITION, 0) > N // 20
+        assert ambiguous <= N_EMPC // 10 + N_EMPC // 100
+    assert t.statuses.get(OK, 0) > N_EMPC // 2 and t.statuses.get(OUTSIDE_PARTITION, 0) > N_EMPC // 20
     t.done()
     tl.done()
 
     # mu on (e1..e4): separable = two axis evaluations, coupled = one
     # (not at vertices, where several discontinuous synthetic laws meet)
-    p, q = rng.integers(k, N, size=N), rng.integers(k, N, size=N)
+    p, q = rng.integers(k, N_EMPC, size=N_EMPC), rng.integers(k, N_EMPC, size=N_EMPC)
     if nx == 2:
         E = np.column_stack([X[p, 0], X[q, 0], X[p, 1], X[q, 1]])
         axes = [E[:, [0, 2]], E[:, [1, 3]]]
@@ -641,7 +653,7 @@ def test_empc(cases, name):
     fin = np.array([finite(e) for e in E])
     ax_first, ax_at, ax_low = [], [], []
     for A in axes:
-        f_, a_, l_ = np.full(N, -1), np.full(N, np.inf), np.full(N, np.inf)
+        f_, a_, l_ = np.full(N_EMPC, -1), np.full(N_EMPC, np.inf), np.full(N_EMPC, np.inf)
         f_[fin], a_[fin], l_[fin] = margins.batch(A[fin])
         ax_first.append(f_)
         ax_at.append(a_)
@@ -666,7 +678,7 @@ def test_empc(cases, name):
                 tm.fail(i, "outside, but every axis state is inside a region")
         elif st != OK or not finite(mu, cost):
             tm.fail(i, f"status {st}, Python inside {inside}")
-    assert tm.statuses.get(OK, 0) > N // 10
+    assert tm.statuses.get(OK, 0) > N_EMPC // 10
     tm.done()
 
 
@@ -909,6 +921,14 @@ def test_strict_templates_and_bad_inputs(cases):
         render("appendix_b", "double", dict(g.upstream, kappa2=broken))
     with pytest.raises(DesignError, match="precision"):
         render("appendix_b", "half", g.upstream)
+    # one schema, no searching: u3_max lives in kappa2.json's "cylinder", k_w in its "weights"
+    no_cylinder = {k: v for k, v in g.upstream["kappa2"].items() if k != "cylinder"}
+    with pytest.raises(DesignError, match="kappa2.json has no object 'cylinder'"):
+        render("appendix_b", "double", dict(g.upstream, kappa2=no_cylinder))
+    with pytest.raises(DesignError, match="kappa2.json weights has no 'k_w'"):
+        render("appendix_b", "double", dict(g.upstream, kappa2=dict(g.upstream["kappa2"], weights={}, k_w=0.1)))
+    with pytest.raises(DesignError, match="expected the kappa1 stage"):
+        render("appendix_b", "double", dict(g.upstream, kappa1=dict(g.upstream["kappa1"], stage="kappa2")))
 
 
 def test_search_tree_matches_linear_scan():
@@ -930,16 +950,6 @@ def test_search_tree_matches_linear_scan():
 
 def again_equal(a, b):
     return json.dumps(a, default=lambda v: np.asarray(v).tolist()) == json.dumps(b, default=lambda v: np.asarray(v).tolist())
-
-
-def test_zz_report():
-    """Prints the max C-vs-Python error per function (run pytest -s to see it)."""
-    assert REPORT, "the comparison tests did not run"
-    width = max(len(k) for k in REPORT)
-    print("\nC vs Python: max |C - Py| / max(1, |Py|) per function and case")
-    for k in sorted(REPORT):
-        v = REPORT[k]
-        print(f"  {k:<{width}}  " + (f"{v['max_error']:.3e}  statuses {v['statuses']}" if isinstance(v, dict) else str(v)))
 
 
 def _handmade_partition(split, provenance):

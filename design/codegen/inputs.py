@@ -12,7 +12,8 @@ import re
 import numpy as np
 
 from design.codegen.bst import build_tree
-from design.errors import DesignError
+from design.errors import DesignError, InputError
+from design.terminal.artifact import terminal_from_json
 
 # membership tolerances (absolute, on unit-norm rows, times the scale of the data) and the
 # allocator's feasibility tolerance (relative, as design/orbit/allocator.py FEAS_TOL)
@@ -134,8 +135,17 @@ def _terminal_cost(d, where):
             "a2": float(poly[0]), "a3": float(poly[1]), "a4": float(poly[2])}
 
 
+def _checked(d, stage):
+    """The schema check of the one terminal-ingredients reader (design/terminal/artifact.py)."""
+    try:
+        terminal_from_json(d, stage, f"{stage}.json")
+    except InputError as exc:
+        raise DesignError(f"codegen: {exc}") from None
+
+
 def kappa1_context(d):
     w = "kappa1.json"
+    _checked(d, "kappa1")
     ts = d["terminal_set"]
     if ts.get("kind") != "ellipsoid":
         raise DesignError(f"codegen: {w} terminal_set.kind must be 'ellipsoid', got {ts.get('kind')!r}")
@@ -146,6 +156,7 @@ def kappa1_context(d):
 
 def kappa2_context(d):
     w = "kappa2.json"
+    _checked(d, "kappa2")
     ts = d["terminal_set"]
     if ts.get("kind") != "polytope_interval":
         raise DesignError(f"codegen: {w} terminal_set.kind must be 'polytope_interval', got {ts.get('kind')!r}")
@@ -154,22 +165,17 @@ def kappa2_context(d):
         raise DesignError(f"codegen: {w} terminal_set.A has no rows")
     return {"cost": _terminal_cost(d, w), "A": A, "b": _mat(ts, "b", (len(A),), f"{w} terminal_set"),
             "rows": len(A), "e5_max": _num(ts, "e5_max", f"{w} terminal_set"),
-            "P_bar": (_square(d["P_bar"], "matrix", (4, 5), f"{w} P_bar") if isinstance(d.get("P_bar"), dict)
-                      else _square(d, "P_bar", (4, 5), w)),
-            "k_w": _num(_where(d, "k_w", ("weights",)), "k_w", w),
-            "u3_max": _num(_where(d, "u3_max", ("cylinder", "X_t2")), "u3_max", w),
-            "r_empc": _num(_where(d, "r_empc", ("cylinder",)), "r_empc", w)}
+            "P_bar": _square(_section(d, "P_bar", w), "matrix", (4, 5), f"{w} P_bar"),
+            "k_w": _num(_section(d, "weights", w), "k_w", f"{w} weights"),
+            "u3_max": _num(_section(d, "cylinder", w), "u3_max", f"{w} cylinder"),
+            "r_empc": _num(_section(d, "cylinder", w), "r_empc", f"{w} cylinder")}
 
 
-def _where(d, key, sections):
-    """The dict holding ``key``: d itself or the first of d[section] that has it (kappa2.json keeps
-    k_w under "weights" and u3_max, r_empc under "cylinder")."""
-    if key in d and not isinstance(d[key], dict):
-        return d
-    for sec in sections:
-        if isinstance(d.get(sec), dict) and key in d[sec]:
-            return d[sec]
-    raise DesignError(f"codegen: kappa2.json has no {key!r} (looked at the top level and in {sections})")
+def _section(d, key, where):
+    """d[key], which the stage's schema makes an object (DesignError naming the field otherwise)."""
+    if not isinstance(d.get(key), dict):
+        raise DesignError(f"codegen: {where} has no object {key!r} (not the kappa2 stage's schema)")
+    return d[key]
 
 
 def empc_context(d, precision):

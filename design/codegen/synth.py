@@ -76,7 +76,8 @@ def kappa1_fixture(provenance, seed=1):
             "terminal_cost": {"W": _spd(rng, 5).tolist(), "e5_abs": 0.0,
                               "e5_poly": [float(rng.uniform(0, 2)), float(rng.normal()), float(rng.uniform(0, 1))]},
             "terminal_set": {"kind": "ellipsoid", "P": P.tolist(), "beta": 0.5},
-            "K": (rng.normal(size=(3, 5)) * 0.3).tolist(), "P": P.tolist(), "provenance": provenance}
+            "K": (rng.normal(size=(3, 5)) * 0.3).tolist(), "P": P.tolist(), "max_accel": 0.0,
+            "provenance": provenance}
 
 
 def kappa2_fixture(provenance, seed=2, sides=8):
