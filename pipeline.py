@@ -233,6 +233,22 @@ def cmd_check(args):
     return 0
 
 
+def cmd_library(args):
+    """Fault library of a robot (issue 13): classes, kinds, one design per micro_orbit class."""
+    from design.artifacts import dumps
+    from design.library_jobs import build_library, parse_overrides
+    tuning = args.tuning or str(ROOT / "design" / "cases" / "appendix_b.yaml")
+    data, timings = build_library(args.robot, args.max_failures, tuning, args.out,
+                                  parse_overrides(args.set), workers=args.jobs, progress=_progress)
+    designed = sum(1 for _, how in timings.values() if how == "designed")
+    print(f"library {data['robot']}: {data['scenarios']} scenarios, {data['classes']} classes, "
+          f"{data['kinds']['micro_orbit']['classes']} micro_orbit entries ({designed} designed, "
+          f"{len(timings) - designed} reused); wrote {Path(args.out) / data['robot']}", file=sys.stderr)
+    if args.json:
+        sys.stdout.write(dumps(data))
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="pipeline.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -284,6 +300,23 @@ def build_parser():
     from design import report, simulate
     simulate.register(sub)
     report.register(sub)
+
+    lb = sub.add_parser("library", help="fault library of a robot: every scenario, one design per class",
+                        description="Enumerate every scenario with at most K failed thrusters, each stuck at 0 "
+                        "or f_max; group them into congruence classes (as `scenarios`); classify each class "
+                        "micro_orbit / nominal / uncontrollable; design each micro_orbit class's "
+                        "representative once as an ordinary case (OUT/<robot>/library/cases/*.yaml, run like "
+                        "`pipeline.py run`), in parallel and incrementally; write OUT/<robot>/library.json.")
+    lb.add_argument("--robot", required=True, help="robot description YAML")
+    lb.add_argument("--max-failures", type=int, required=True, metavar="K")
+    lb.add_argument("--tuning", metavar="CASE.yaml", help="case file whose tuning is used "
+                    "(default: design/cases/appendix_b.yaml)")
+    lb.add_argument("--set", action="append", metavar="KEY.PATH=VALUE",
+                    help="override one tuning value (YAML), e.g. kappa2.empc.horizon=10; repeatable")
+    lb.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
+    lb.add_argument("--json", action="store_true", help="print library.json")
+    lb.add_argument("-j", "--jobs", type=int, default=1, help="designs run in parallel (processes)")
+    lb.set_defaults(func=cmd_library)
 
     d = sub.add_parser("deps", help="print make dependencies of a case file")
     d.add_argument("case")
