@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import combinations
 
 import casadi as ca
 import numpy as np
@@ -183,6 +184,41 @@ def solve_ipopt(geom, start=None):
             "status": stats["return_status"], "active_rows": _active_rows(geom, rr, uu)}
 
 
+def polish_optimum(geom, u_guess, tol=1e-6):
+    """The maximiser of phi(u) = 2 log r(u) + log 2u in closed form near ``u_guess`` (READINGS L3).
+
+    On a piece where row i is the minimum, r(u) = c0 - c1 u - c2 u^2 with c0 = b_i/n_i,
+    c1 = a3_i/n_i + 2 omega0 r delta/k_w, c2 = r (delta/k_w)^2, and phi'(u) = 0 is
+    -5 c2 u^2 - 3 c1 u + c0 = 0; at a kink of rows i, j the maximiser is where the two lines
+    meet, u = (b_i/n_i - b_j/n_j) / (a3_i/n_i - a3_j/n_j). The candidates of the rows active near
+    u_guess are evaluated exactly and the best is returned, so that the answer is a function of the
+    set of rows, not of their order or of the search's last steps (congruent scenarios agree to
+    rounding). Returns None when no candidate is near u_guess."""
+    plane = geom.n12 > ZERO_ROW
+    n, b, a3 = geom.n12[plane], geom.b[plane], geom.a3[plane]
+    lines = (b - a3 * u_guess) / n
+    rows = np.flatnonzero(lines <= lines.min() + tol * max(1.0, abs(lines.min())))
+    k = geom.delta / geom.k_w
+    c2 = geom.radius * k * k
+    cands = []
+    for i in rows:
+        c0, c1 = b[i] / n[i], a3[i] / n[i] + 2.0 * geom.omega0 * geom.radius * k
+        cands.append((-3.0 * c1 + math.sqrt(9.0 * c1 * c1 + 20.0 * c2 * c0)) / (10.0 * c2) if c2 > 0
+                     else c0 / (3.0 * c1))
+    for i, j in combinations(rows, 2):
+        den = a3[i] / n[i] - a3[j] / n[j]
+        if abs(den) > 1e-300:
+            cands.append((b[i] / n[i] - b[j] / n[j]) / den)
+    best = None
+    for u in cands:
+        r = radius_for(geom, u)
+        if u > 0 and r > 0 and abs(u - u_guess) <= tol * max(1.0, u_guess):
+            v = log_volume(r, u)
+            if best is None or v > best[0] or (v == best[0] and u < best[1]):
+                best = (v, u, r)
+    return best
+
+
 def max_volume_cylinder(geom, agree_tol=1e-6):
     """Both methods; raises DesignError when they disagree by more than agree_tol (relative)."""
     ip = solve_ipopt(geom)
@@ -194,12 +230,16 @@ def max_volume_cylinder(geom, agree_tol=1e-6):
         raise DesignError(f"cylinder (5.55): IPOPT {ip['u3_max']:.9g}, {ip['r_empc']:.9g} and the sweep "
                           f"{sw['u3_max']:.9g}, {sw['r_empc']:.9g} disagree")
     u, r = sw["u3_max"], sw["r_empc"]
+    polished = polish_optimum(geom, u)
+    if polished is not None and polished[0] >= sw["log_volume"] - 1e-12 * max(1.0, abs(sw["log_volume"])):
+        u, r = polished[1], polished[2]           # closed form on the active rows (READINGS L3)
     # exact feasibility margin of the adopted cylinder
     slack = geom.b - geom.n12 * (r + geom.rho(u)) - geom.a3 * u
     return {"u3_max": u, "r_empc": r, "e5_max": geom.e5_max(u), "rho_fblin": geom.rho(u),
-            "log_volume": sw["log_volume"], "min_slack": float(slack.min()),
+            "log_volume": log_volume(r, u), "min_slack": float(slack.min()),
             "ipopt": ip, "sweep": sw, "relative_difference": diff,
-            "adopted": "sweep (exactly feasible); IPOPT agrees within the tolerance"}
+            "adopted": "closed form on the sweep's active rows (READINGS L3), else the sweep; IPOPT and "
+                       "the sweep agree within the tolerance"}
 
 
 def shrunk_rows(geom, u3_max):

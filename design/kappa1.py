@@ -362,7 +362,9 @@ def design_kappa1(M, omega0, radius, delta, A_U, b_U, Q_e, Q_u, Q_lin, R_lin, ma
     b_cf = beta_closed_form(P, C, c1)
     if abs(b_sdp - b_cf) > SDP_AGREE * b_cf:
         raise DesignError(f"kappa1: SDP beta {b_sdp!r} and closed-form beta {b_cf!r} disagree")
-    beta = min(b_sdp, b_cf)                               # READINGS K1.7
+    # READINGS K1.7, L3: the closed form (an eigenvalue, exact to rounding) once the SDP agrees, so
+    # that congruent scenarios publish the same beta (the SDP's last digits follow its iterates)
+    beta = b_cf
     Pi = np.linalg.inv(P)
     out = {"A": A, "B": B, "K": K, "P": P, "A_K": A_K, "P_Q": P_Q, "P_K": P_K,
            "Q_u_tilde_norm": qn, "K_omega": K_w, "e5_cubic": e5_cubic,

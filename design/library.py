@@ -135,3 +135,20 @@ def dispatch_rows(plan):
 def kind_counts(plan):
     return {k: {"classes": sum(c.kind == k for c in plan.classes),
                 "scenarios": sum(len(c.members) for c in plan.classes if c.kind == k)} for k in KINDS}
+
+
+def plan_json(plan):
+    """The plan as JSON (everything library.json holds but the designs)."""
+    robot = plan.robot
+    entries = []
+    for ci, c in enumerate(plan.classes):
+        entries.append({"id": ci, "name": entry_name(robot, c.representative),
+                        "failed": named(robot, c.representative), "kind": c.kind, "fault_case": c.fault_case,
+                        "orientation_controllable": c.orientation_controllable, "reason": c.reason,
+                        "members": len(c.members),
+                        "member_scenarios": [{"failed": named(robot, m.faults), "element": m.element}
+                                             for m in c.members]})
+    return {"robot": robot.name, "robot_file": robot.source, "max_failures": plan.max_failures,
+            "group_order": len(plan.group), "group": [g.to_json() for g in plan.group],
+            "scenarios": plan.scenarios, "classes": len(plan.classes), "kinds": kind_counts(plan),
+            "entries": entries, "dispatch": dispatch_rows(plan)}

@@ -31,7 +31,7 @@ from . import TOOL_VERSION
 from .artifacts import provenance, read_json, write_atomic, write_json
 from .case import _tuning, inputs_hash, load_case
 from .errors import DesignError, InputError
-from .library import dispatch_rows, entry_name, kind_counts, named, plan_library
+from .library import entry_name, named, plan_json, plan_library
 from .robot import load_robot
 from .validate import Reader, load_yaml
 
@@ -167,30 +167,19 @@ def prune(lib, jobs):
 
 
 def library_json(plan, tuning_path, overrides, raw_tuning, lib, folder_name):
-    """library.json: the plan, every entry's kind and (micro_orbit) design summary."""
-    robot = plan.robot
-    entries = []
-    for ci, c in enumerate(plan.classes):
-        e = {"id": ci, "name": entry_name(robot, c.representative), "failed": named(robot, c.representative),
-             "kind": c.kind, "fault_case": c.fault_case, "orientation_controllable": c.orientation_controllable,
-             "reason": c.reason, "members": len(c.members),
-             "member_scenarios": [{"failed": named(robot, m.faults), "element": m.element} for m in c.members]}
+    """library.json: the plan and, per micro_orbit entry, its case, files and design summary."""
+    data = plan_json(plan)
+    for c, e in zip(plan.classes, data["entries"]):
         if c.kind == "micro_orbit":
-            name = case_name(robot, c.representative)
+            name = case_name(plan.robot, c.representative)
             e["case"] = f"{folder_name}/cases/{name}.yaml"
             e["files"] = f"{folder_name}/entries/{name}"
             e["design"] = read_json(lib / "entries" / name / "summary.json")
-        entries.append(e)
     raw_robot = (lib / "robot.yaml").read_bytes()
     over = [[".".join(p), v] for p, v in overrides]
     sha = inputs_hash(raw_robot, raw_tuning, str(plan.max_failures).encode(), json.dumps(over).encode())
-    return {"robot": robot.name, "robot_file": robot.source, "max_failures": plan.max_failures,
-            "tuning": {"file": Path(tuning_path).name, "sha256": hashlib.sha256(raw_tuning).hexdigest(),
-                       "overrides": over},
-            "group_order": len(plan.group), "group": [g.to_json() for g in plan.group],
-            "scenarios": plan.scenarios, "classes": len(plan.classes), "kinds": kind_counts(plan),
-            "entries": entries, "dispatch": dispatch_rows(plan),
-            "readings": "READINGS L1-L3", "provenance": provenance(sha)}
+    tuning = {"file": Path(tuning_path).name, "sha256": hashlib.sha256(raw_tuning).hexdigest(), "overrides": over}
+    return {**data, "tuning": tuning, "readings": "READINGS L1-L3", "provenance": provenance(sha)}
 
 
 def build_library(robot_path, max_failures, tuning_path, out, overrides=(), workers=1, progress=None):
