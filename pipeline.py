@@ -218,6 +218,10 @@ def cmd_check(args):
                 run_stages(case, out, [*_stages(), "summary"])
             elif robot_file.exists():
                 write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
+                if (folder / "library.json").exists():
+                    from design.library_jobs import regenerate_library
+                    regenerate_library(folder, tmp, robot_file, full=args.library_full, workers=args.jobs,
+                                       progress=_progress)
             else:
                 drift.append(f"{folder.name}: no case or robot file in design/ produces it")
                 continue
@@ -235,17 +239,38 @@ def cmd_check(args):
 
 def cmd_library(args):
     """Fault library of a robot (issue 13): classes, kinds, one design per micro_orbit class."""
+    import shlex
     from design.artifacts import dumps
-    from design.library_jobs import build_library, parse_overrides
+    from design.library_jobs import build_library, job_command, parse_overrides
     tuning = args.tuning or str(ROOT / "design" / "cases" / "appendix_b.yaml")
-    data, timings = build_library(args.robot, args.max_failures, tuning, args.out,
-                                  parse_overrides(args.set), workers=args.jobs, progress=_progress)
+    data, timings = build_library(args.robot, args.max_failures, tuning, args.out, parse_overrides(args.set),
+                                  workers=args.jobs, progress=_progress, plan_only=args.plan_only)
+    if args.plan_only:
+        for case, _ in timings:
+            print(shlex.join(job_command(case)))
+        print(f"library: {len(timings)} jobs to run (one per line); then rerun without --plan-only to "
+              f"assemble library.json", file=sys.stderr)
+        return 0
     designed = sum(1 for _, how in timings.values() if how == "designed")
     print(f"library {data['robot']}: {data['scenarios']} scenarios, {data['classes']} classes, "
           f"{data['kinds']['micro_orbit']['classes']} micro_orbit entries ({designed} designed, "
           f"{len(timings) - designed} reused); wrote {Path(args.out) / data['robot']}", file=sys.stderr)
     if args.json:
         sys.stdout.write(dumps(data))
+    return 0
+
+
+def cmd_library_job(args):
+    """One class of a fault library: `run` its case file into ../entries/, then stamp it."""
+    from design.artifacts import StagingDir
+    from design.case import load_case
+    from design.library_jobs import write_stamp
+    case = load_case(args.case)
+    target = Path(args.case).resolve().parent.parent / "entries" / case.name
+    with StagingDir(target) as tmp:
+        run_stages(case, tmp, [*_stages(), "summary"])
+    write_stamp(args.case, target)
+    print(f"{case.name}: wrote {target}", file=sys.stderr)
     return 0
 
 
@@ -316,7 +341,17 @@ def build_parser():
     lb.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
     lb.add_argument("--json", action="store_true", help="print library.json")
     lb.add_argument("-j", "--jobs", type=int, default=1, help="designs run in parallel (processes)")
+    lb.add_argument("--plan-only", action="store_true",
+                    help="write the case files and print the stale jobs' command lines (one per line) for "
+                    "another executor (make -j, a cluster, Dask, Ray); design nothing")
     lb.set_defaults(func=cmd_library)
+
+    lj = sub.add_parser("library-job", help="design one class of a fault library (a job of `library`)",
+                        description="Run every stage of a library case file (OUT/<robot>/library/cases/X.yaml) "
+                        "into OUT/<robot>/library/entries/X/ and stamp it with the hash of its inputs and "
+                        "of the code, so that `library` reuses it.")
+    lj.add_argument("case")
+    lj.set_defaults(func=cmd_library_job)
 
     d = sub.add_parser("deps", help="print make dependencies of a case file")
     d.add_argument("case")
@@ -326,6 +361,10 @@ def build_parser():
                        description=__import__("design.check", fromlist=["x"]).__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     c.add_argument("--artifacts", default=str(DEFAULT_OUT), help="committed artifact directory")
+    c.add_argument("--library-full", action="store_true",
+                   help="redesign every fault-library entry (default: reuse the committed entries whose job "
+                   "key, the hash of their inputs and of the code, and files are unchanged)")
+    c.add_argument("-j", "--jobs", type=int, default=1, help="library designs run in parallel")
     c.set_defaults(func=cmd_check)
     return p
 

@@ -8,6 +8,11 @@ because solvers differ in their last digits across machines. Binary files (PNG)
 must exist in both. Simulation runs (``sim/``) are not regenerated here: they are
 outputs of ``pipeline.py simulate`` (with wall-clock solve times) rebuilt by
 ``make artifacts``. Each drift is printed as one readable line.
+
+A robot's fault library (``artifacts/<robot>/library.json`` and ``library/``) is rebuilt from
+its recorded inputs (K, tuning file, overrides): the plan, the dispatch table and the case files
+always; the entry designs only where a job's key (the hash of its inputs and of the code) or its
+files changed, unless ``--library-full`` redesigns them all.
 """
 
 import json

@@ -28,7 +28,7 @@ from pathlib import Path
 import yaml
 
 from . import TOOL_VERSION
-from .artifacts import provenance, read_json, write_atomic, write_json
+from .artifacts import provenance, read_json, sha256_file, write_atomic, write_json
 from .case import _tuning, inputs_hash, load_case
 from .errors import DesignError, InputError
 from .library import entry_name, named, plan_json, plan_library
@@ -112,36 +112,47 @@ def write_jobs(plan, robot_path, tuning, lib):
     return jobs
 
 
-def job_key(case_path, code):
+def job_key(case_path, code=None):
     case = load_case(case_path)
-    return {"inputs_sha256": case.inputs_sha256, "code_sha256": code, "tool_version": TOOL_VERSION}
+    return {"inputs_sha256": case.inputs_sha256, "code_sha256": code or code_sha256(), "tool_version": TOOL_VERSION}
+
+
+def write_stamp(case_path, entry):
+    """After a successful ``pipeline.py run`` of the job: its key beside its files."""
+    write_json(Path(entry) / JOB_STAMP, job_key(case_path))
 
 
 def is_current(entry, key):
-    stamp = entry / JOB_STAMP
-    return (entry / "manifest.json").exists() and stamp.exists() and read_json(stamp) == key
+    """The entry was made by this job (stamp) and its files are the ones its manifest lists."""
+    stamp, manifest = entry / JOB_STAMP, entry / "manifest.json"
+    if not (manifest.exists() and stamp.exists() and read_json(stamp) == key):
+        return False
+    files = read_json(manifest)["files"]
+    return all((entry / f).is_file() and sha256_file(entry / f) == h for f, h in files.items())
 
 
-def job_command(case_path, entries_dir):
-    return [sys.executable, str(PIPELINE), "run", str(case_path), "--out", str(entries_dir)]
+def job_command(case_path):
+    """The job as one command line (any executor can run it; it writes its entry and stamp)."""
+    return [sys.executable, str(PIPELINE), "library-job", str(case_path)]
+
+
+def stale_jobs(jobs):
+    code = code_sha256()
+    return [(c, e) for c, e in jobs if not is_current(e, job_key(c, code))]
 
 
 def run_jobs(jobs, workers=1, progress=None):
-    """Run the stale jobs, ``workers`` at a time; DesignError naming every failed one.
+    """Run the stale jobs, ``workers`` processes at a time; DesignError naming every failed one.
     Returns {case name: (seconds, 'designed' | 'reused')}."""
-    code = code_sha256()
-    keys = {case: job_key(case, code) for case, _ in jobs}
-    todo = [(c, e) for c, e in jobs if not is_current(e, keys[c])]
+    todo = stale_jobs(jobs)
     done = {c.stem: (0.0, "reused") for c, e in jobs if (c, e) not in todo}
 
     def one(job):
         case, entry = job
         t0 = time.perf_counter()
-        res = subprocess.run(job_command(case, entry.parent), capture_output=True, text=True,
-                             env={"OPENBLAS_NUM_THREADS": "1", **os.environ})
+        res = subprocess.run(job_command(case), capture_output=True, text=True,
+                             env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
         dt = time.perf_counter() - t0
-        if res.returncode == 0:
-            write_json(entry / JOB_STAMP, keys[case])
         if progress:
             progress(f"library: {case.stem} {'designed' if res.returncode == 0 else 'FAILED'} in {dt:.0f} s")
         return case, dt, res
@@ -178,13 +189,21 @@ def library_json(plan, tuning_path, overrides, raw_tuning, lib, folder_name):
     raw_robot = (lib / "robot.yaml").read_bytes()
     over = [[".".join(p), v] for p, v in overrides]
     sha = inputs_hash(raw_robot, raw_tuning, str(plan.max_failures).encode(), json.dumps(over).encode())
-    tuning = {"file": Path(tuning_path).name, "sha256": hashlib.sha256(raw_tuning).hexdigest(), "overrides": over}
+    tuning = {"file": _display(tuning_path), "sha256": hashlib.sha256(raw_tuning).hexdigest(), "overrides": over}
     return {**data, "tuning": tuning, "readings": "READINGS L1-L3", "provenance": provenance(sha)}
 
 
-def build_library(robot_path, max_failures, tuning_path, out, overrides=(), workers=1, progress=None):
-    """The whole library of one robot into OUT/<robot>/; returns (library dict, job timings).
-    library.json is removed first and written last: it never describes half-built entries."""
+def _display(path):
+    """A path relative to the project (no absolute paths in artifacts), else its name."""
+    p = Path(path).resolve()
+    return p.relative_to(ROOT).as_posix() if p.is_relative_to(ROOT) else p.name
+
+
+def build_library(robot_path, max_failures, tuning_path, out, overrides=(), workers=1, progress=None,
+                  plan_only=False):
+    """The whole library of one robot into OUT/<robot>/; returns (library dict or None, job timings
+    or the list of jobs with ``plan_only``). library.json is removed first and written last: it never
+    describes half-built entries. ``plan_only``: write the case files, run nothing."""
     robot = load_robot(robot_path)
     if max_failures < 0:
         raise InputError("--max-failures", str(max_failures), "must be >= 0")
@@ -195,7 +214,23 @@ def build_library(robot_path, max_failures, tuning_path, out, overrides=(), work
     (folder / "library.json").unlink(missing_ok=True)
     jobs = write_jobs(plan, robot_path, tuning, lib)
     prune(lib, jobs)
+    if plan_only:
+        return None, stale_jobs(jobs)
     timings = run_jobs(jobs, workers, progress)
     data = library_json(plan, tuning_path, overrides, raw_tuning, lib, "library")
     write_json(folder / "library.json", data)
     return data, timings
+
+
+def regenerate_library(committed, out_root, robot_path, full=False, workers=1, progress=None):
+    """``pipeline.py check``: rebuild a committed library from its own recorded inputs (K, tuning
+    file, overrides) into OUT_ROOT/<robot>/. Unless ``full``, the committed entries are copied first,
+    so that only jobs whose key (inputs, code) or files changed are designed again."""
+    committed = Path(committed)
+    old = read_json(committed / "library.json")
+    tuning = ROOT / old["tuning"]["file"]
+    overrides = [(tuple(k.split(".")), v) for k, v in old["tuning"]["overrides"]]
+    target = Path(out_root) / committed.name
+    if not full and (committed / "library").is_dir():
+        shutil.copytree(committed / "library", target / "library", dirs_exist_ok=True)
+    return build_library(robot_path, int(old["max_failures"]), tuning, out_root, overrides, workers, progress)
