@@ -62,6 +62,22 @@ $(CASES:%=case-%): case-%: artifacts/%/manifest.json
 artifacts/%/scenarios.json: design/robots/%.yaml $(ORBIT_SRC) design/scenarios.py | $(STAMP)
 	$(PY) pipeline.py scenarios --robot $< > /dev/null
 
+# --- fault libraries (issue 13): one per robot, its K, its tuning (default Appendix B) ------
+# K per robot keeps `make test` in budget: the KTH robot's K = 2 holds 8 micro_orbit designs; the
+# Astrobee layout's K = 1 is all nominal (K = 2 would add 7 designs). LIBRARY_JOBS processes each.
+LIBRARY_K_kth_freeflyer := 2
+LIBRARY_K_astrobee_planar := 1
+LIBRARY_TUNING := design/cases/appendix_b.yaml
+LIBRARY_JOBS ?= 2
+LIBRARIES := $(foreach r,$(ROBOTS),$(if $(LIBRARY_K_$(r)),$(r)))
+LIB_SRC := $(sort $(ORBIT_SRC) $(K1_SRC) $(K2_SRC) $(CG_SRC) design/library.py design/library_jobs.py \
+           design/library_c.py design/dispatch.py $(wildcard templates/library/*))
+.PHONY: $(LIBRARIES:%=library-%)
+artifacts/%/library.json: design/robots/%.yaml $(LIBRARY_TUNING) $(LIB_SRC) | $(STAMP)
+	$(PY) pipeline.py library --robot $< --max-failures $(LIBRARY_K_$*) \
+	    --tuning $(or $(LIBRARY_TUNING_$*),$(LIBRARY_TUNING)) -j $(LIBRARY_JOBS)
+$(LIBRARIES:%=library-%): library-%: artifacts/%/library.json
+
 # --- closed-loop simulations (Ch. 6) and the reproduction report ---------------------
 # name | case | simulate options. Starts the thesis uses but our feasible sets exclude
 # exit 3 by design (reported in their metrics.json); those rules accept status 3.
@@ -92,10 +108,11 @@ endef
 $(foreach s,$(SIMS),$(eval $(call SIM_RULE,$(word 1,$(subst /, ,$(s))),$(word 2,$(subst /, ,$(s))))))
 
 artifacts/REPORT.md: $(foreach s,$(SIMS),artifacts/$(word 1,$(subst /, ,$(s)))/sim/$(word 2,$(subst /, ,$(s)))/metrics.json) $(ROBOTS:%=artifacts/%/scenarios.json) \
-                     $(CASES:%=artifacts/%/manifest.json) design/report.py
+                     $(CASES:%=artifacts/%/manifest.json) $(LIBRARIES:%=artifacts/%/library.json) design/report.py \
+                     design/library_report.py
 	$(PY) pipeline.py report
 
-artifacts: $(CASES:%=case-%) $(ROBOTS:%=artifacts/%/scenarios.json) artifacts/REPORT.md
+artifacts: $(CASES:%=case-%) $(ROBOTS:%=artifacts/%/scenarios.json) $(LIBRARIES:%=library-%) artifacts/REPORT.md
 
 # --- tests ---------------------------------------------------------------------------
 # The unit tests and the regeneration check run side by side (2 cores).

@@ -264,12 +264,14 @@ def cmd_library_job(args):
     """One class of a fault library: `run` its case file into ../entries/, then stamp it."""
     from design.artifacts import StagingDir
     from design.case import load_case
-    from design.library_jobs import write_stamp
+    from design.artifacts import write_json
+    from design.library_jobs import JOB_STAMP, job_key
     case = load_case(args.case)
+    key = job_key(args.case)                  # before the stages: the code that runs them
     target = Path(args.case).resolve().parent.parent / "entries" / case.name
     with StagingDir(target) as tmp:
         run_stages(case, tmp, [*_stages(), "summary"])
-    write_stamp(args.case, target)
+    write_json(target / JOB_STAMP, key)
     print(f"{case.name}: wrote {target}", file=sys.stderr)
     return 0
 

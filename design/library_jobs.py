@@ -117,11 +117,6 @@ def job_key(case_path, code=None):
     return {"inputs_sha256": case.inputs_sha256, "code_sha256": code or code_sha256(), "tool_version": TOOL_VERSION}
 
 
-def write_stamp(case_path, entry):
-    """After a successful ``pipeline.py run`` of the job: its key beside its files."""
-    write_json(Path(entry) / JOB_STAMP, job_key(case_path))
-
-
 def is_current(entry, key):
     """The entry was made by this job (stamp) and its files are the ones its manifest lists."""
     stamp, manifest = entry / JOB_STAMP, entry / "manifest.json"
@@ -218,6 +213,8 @@ def build_library(robot_path, max_failures, tuning_path, out, overrides=(), work
         return None, stale_jobs(jobs)
     timings = run_jobs(jobs, workers, progress)
     data = library_json(plan, tuning_path, overrides, raw_tuning, lib, "library")
+    from .library_c import write_library_c
+    data["c_package"] = {"folder": "library/c", "files": write_library_c(data, lib, robot)}
     write_json(folder / "library.json", data)
     return data, timings
 

@@ -456,6 +456,8 @@ def build_report(art):
              "labelled *thesis* quote the thesis (`../shared/seed`), with its section; everything else is ours. "
              "Readings (ids like M1, G3, S.1) are in `design/READINGS.md`.", ""]
     _sec_ch3(art, lines)
+    from .library_report import library_section
+    library_section(art, lines, _table, _fmt)
     _sec_ch4(cases, lines)
     _sec_ch5(cases, lines)
     _sec_solve(cases, lines)

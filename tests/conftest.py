@@ -34,3 +34,22 @@ def appendix_b_dict():
     data = yaml.safe_load(APPENDIX_B.read_text())
     data["robot"] = str(KTH)
     return data
+
+
+@pytest.fixture(scope="session")
+def quick_library(tmp_path_factory):
+    """Issue 13: the KTH K = 2 library plan with two representatives designed (F11 = F21 = F_max,
+    F11 = F31 = F_max) at a short eMPC horizon (5: congruence does not need 50). Returns
+    (plan, library folder, tuning mapping)."""
+    from design.library import plan_library
+    from design.library_jobs import case_name, library_tuning, run_jobs, write_jobs
+    from design.robot import load_robot
+    robot = load_robot(KTH)
+    tuning, t, _ = library_tuning(APPENDIX_B, [(("kappa2", "empc", "horizon"), 5)])
+    plan = plan_library(robot, 2, t.radius)
+    lib = tmp_path_factory.mktemp("library") / "kth_freeflyer" / "library"
+    jobs = write_jobs(plan, KTH, tuning, lib)
+    wanted = {case_name(robot, c.representative) for c in plan.classes
+              if c.representative in (((0, 1.75), (2, 1.75)), ((0, 1.75), (4, 1.75)))}
+    run_jobs([j for j in jobs if j[0].stem in wanted], workers=2)
+    return plan, lib, tuning

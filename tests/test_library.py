@@ -8,13 +8,12 @@ import pytest
 from conftest import APPENDIX_B, ASTROBEE, KTH, run_cli
 from design.dispatch import (STUCK_TOL, DispatchedController, EntryController, dispatch)
 from design.library import plan_json, plan_library
-from design.library_jobs import case_name, library_tuning, run_jobs, write_jobs
+from design.library_jobs import case_name
 from design.orbit_model import plant_rhs, robot_state
 from design.robot import load_robot
 from design.symmetry import canonical_scenario, congruence_classes, symmetry_group
 
 RADIUS = 0.5
-QUICK = [(("kappa2", "empc", "horizon"), 5)]       # small eMPC partitions: congruence does not need 50
 
 
 @pytest.fixture(scope="module")
@@ -161,20 +160,6 @@ def test_k1_library_cli_has_no_designs(tmp_path):
 
 
 # ----------------------------------------------------------------- congruence of the designs
-@pytest.fixture(scope="module")
-def quick_library(tmp_path_factory, robots):
-    """The KTH K=2 plan with two representatives designed (quick eMPC horizon)."""
-    robot = robots["kth"]
-    tuning, t, _ = library_tuning(APPENDIX_B, QUICK)
-    plan = plan_library(robot, 2, t.radius)
-    lib = tmp_path_factory.mktemp("library") / "kth_freeflyer" / "library"
-    jobs = write_jobs(plan, KTH, tuning, lib)
-    wanted = {case_name(robot, c.representative) for c in plan.classes
-              if c.representative in (((0, 1.75), (2, 1.75)), ((0, 1.75), (4, 1.75)))}
-    run_jobs([j for j in jobs if j[0].stem in wanted], workers=2)
-    return plan, lib, tuning
-
-
 def _direct(robot, faults, tuning, tmp, rep_folder):
     """The scenario designed directly as its own case: orbit and kappa1 stages and the cylinder
     (5.55). F31 = F41 = F_max (Appendix B) also runs the whole kappa2 stage, with its own eMPC

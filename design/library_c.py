@@ -1,0 +1,115 @@
+"""C package of a fault library (issue 13): the fixed dispatch runtime
+(templates/library/fsmpc_library.[ch]), the generated library data
+(fsmpc_<robot>_library.[ch]: entries, group elements, dispatch rows) and a Makefile fragment
+listing every entry's generated C (OUT/<robot>/library/entries/<case>/c/). Written into
+OUT/<robot>/library/c/. The Python reference is design/dispatch.py (READINGS L2).
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from . import TOOL_VERSION
+from .artifacts import StagingDir, read_json, write_atomic
+from .codegen import TEMPLATES, TYPES_VERSION, environment
+from .dispatch import Isometry
+from .errors import DesignError
+
+RUNTIME = ("fsmpc_library.h", "fsmpc_library.c")
+KIND_MACRO = {"micro_orbit": "FSMPC_LIB_MICRO_ORBIT", "nominal": "FSMPC_LIB_NOMINAL",
+              "uncontrollable": "FSMPC_LIB_UNCONTROLLABLE"}
+FUNCTIONS = ("centre_state", "error_state", "kappa_fb", "empc_mu", "local_to_body", "allocate")
+PART_OF = {"empc_mu": "empc", "allocate": "allocator"}
+
+
+def _entry(lib_dir, e):
+    """Template data of one entry: its functions (NULL where absent) and constants."""
+    out = {"id": e["id"], "label": ", ".join(f"{k}={v!r}" for k, v in e["failed"].items()) or "no failure",
+           "kind": e["kind"], "kind_macro": KIND_MACRO[e["kind"]], "members": e["members"], "case": None,
+           "fn": {f: "NULL" for f in FUNCTIONS}, "c": [0.0] * 6}
+    folder = Path(lib_dir).parent / e["files"] if e.get("files") else None
+    if e["kind"] != "micro_orbit" or folder is None or not (folder / "c" / "codegen.json").exists():
+        return out
+    cg = read_json(folder / "c" / "codegen.json")
+    vf = read_json(folder / "virtual_fault.json")
+    k2 = read_json(folder / "kappa2.json")
+    case = cg["case"]
+    out["case"] = case
+    out["fn"] = {f: (f"fsmpc_{case}_{f}" if cg["parts"].get(PART_OF.get(f, ""), True) else "NULL")
+                 for f in FUNCTIONS}
+    v = vf["virtual_fault"]
+    out["c"] = [vf["robot"]["mass"], vf["robot"]["inertia"], v["radius"], v["omega0"], vf["delta"],
+                k2["weights"]["k_w"]]
+    out["precision"] = cg["precision"]
+    return out
+
+
+def _element(g):
+    iso = Isometry.from_json(g)
+    return {"Q": np.asarray(g["Q"], float).ravel(), "psi": iso.psi, "det": iso.det, "perm": list(iso.perm),
+            "description": g["description"]}
+
+
+def _rows(library, robot_fmax):
+    rows = []
+    for r in library["dispatch"]:
+        names = list(r["failed"])
+        at_max = sum(1 << library["thrusters"].index(n) for n in names
+                     if r["failed"][n] == robot_fmax[library["thrusters"].index(n)])
+        rows.append({"mask": r["mask"], "at_max": at_max, "entry": r["class"], "element": r["element"]})
+    return sorted(rows, key=lambda r: (r["mask"], r["at_max"]))
+
+
+def library_c_files(library, lib_dir, robot):
+    """{file name: text} of the package."""
+    if robot.n > 32:
+        raise DesignError(f"library C: {robot.n} thrusters, the dispatch mask holds at most 32")
+    library = dict(library, thrusters=robot.names)
+    entries = [_entry(lib_dir, e) for e in library["entries"]]
+    precisions = {e["precision"] for e in entries if e["case"]}
+    if len(precisions) > 1:
+        raise DesignError(f"library C: entries generated for different precisions {sorted(precisions)}")
+    precision = precisions.pop() if precisions else "double"
+    ctx = {"robot": robot.name, "ROBOT": robot.name.upper(), "tool_version": TOOL_VERSION,
+           "inputs_sha256": library["provenance"]["inputs_sha256"], "scenarios": library["scenarios"],
+           "classes": library["classes"], "max_failures": library["max_failures"],
+           "micro_orbit": library["kinds"]["micro_orbit"]["classes"], "n_thrusters": robot.n,
+           "thrusters": [{"name": t.name, "index": i} for i, t in enumerate(robot.thrusters)],
+           "f_max": robot.f_max, "entries": entries, "elements": [_element(g) for g in library["group"]],
+           "rows": _rows(library, list(robot.f_max)), "precision": precision}
+    env = environment()
+    files = {f"fsmpc_{robot.name}_library.h": env.get_template("library/fsmpc_robot_library.h.j2").render(ctx),
+             f"fsmpc_{robot.name}_library.c": env.get_template("library/fsmpc_robot_library.c.j2").render(ctx)}
+    for name in RUNTIME:
+        files[name] = (TEMPLATES / "library" / name).read_text()
+    files["fsmpc_types.h"] = env.get_template("fsmpc_types.h.j2").render(types_version=TYPES_VERSION)
+    cases = [e["case"] for e in entries if e["case"]]
+    files["Makefile.inc"] = _makefile(robot.name, cases, precision)
+    return files
+
+
+def _makefile(robot, cases, precision):
+    """Makefile fragment: sources and include paths of the package (relative paths only)."""
+    R = f"FSMPC_{robot.upper()}_LIB"
+    srcs = " \\\n    ".join([f"$({R}_DIR)/fsmpc_library.c", f"$({R}_DIR)/fsmpc_{robot}_library.c"]
+                           + [f"$({R}_DIR)/../entries/{c}/c/fsmpc_{c}.c" for c in cases])
+    incs = " ".join([f"-I$({R}_DIR)"] + [f"-I$({R}_DIR)/../entries/{c}/c" for c in cases])
+    flag = "1" if precision == "float" else "0"
+    return (f"# Fault library of {robot}: dispatch runtime, library data and every entry's controllers.\n"
+            f"# Generated by the fsmpc toolchain {TOOL_VERSION}; do not edit. Relative paths only.\n"
+            f"# Usage: include path/to/library/c/Makefile.inc, compile $({R}_SRCS) with $({R}_CPPFLAGS).\n"
+            f"{R}_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))\n"
+            f"{R}_SRCS := {srcs}\n"
+            f"{R}_CPPFLAGS := {incs} -DFSMPC_REAL_IS_FLOAT={flag}\n"
+            f"{R}_LDLIBS := -lm\n")
+
+
+def write_library_c(library, lib_dir, robot):
+    """Render the package into LIB_DIR/c/ atomically (a temporary directory, then rename)."""
+    files = library_c_files(library, lib_dir, robot)
+    with StagingDir(Path(lib_dir) / "c") as tmp:
+        for old in Path(tmp).iterdir():
+            old.unlink()
+        for name, text in files.items():
+            write_atomic(Path(tmp) / name, text)
+    return sorted(files)

@@ -1,0 +1,178 @@
+"""Issue 13: the C package of a fault library (dispatch runtime + library data + entries),
+compiled with strict flags, against the Python reference (design/dispatch.py), under valgrind and
+ASan/UBSan. A missing compiler or valgrind fails the tests (nothing is skipped)."""
+import ctypes
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from design.dispatch import DispatchedController, EntryController, dispatch
+from design.library import plan_json
+from design.library_c import write_library_c
+from design.library_jobs import case_name
+from design.orbit_model import robot_state
+
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
+ENTRY_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]     # as tests/test_codegen.py
+NOT_IN_LIBRARY, NOT_MICRO_ORBIT, NOT_AVAILABLE = 16, 17, 19
+
+
+def require(tool):
+    path = shutil.which(tool)
+    if path is None:
+        pytest.fail(f"'{tool}' is not on PATH: the library C tests need it (apt-get install gcc valgrind)")
+    return path
+
+
+def run(cmd):
+    res = subprocess.run([str(c) for c in cmd], capture_output=True, text=True)
+    if res.returncode != 0:
+        pytest.fail(f"command failed ({res.returncode}): {' '.join(map(str, cmd))}\n{res.stdout}\n{res.stderr}")
+    return res
+
+
+class Handle(ctypes.Structure):
+    _fields_ = [("lib", ctypes.c_void_p), ("entry", ctypes.c_void_p), ("element", ctypes.c_void_p),
+                ("entry_index", ctypes.c_uint32), ("element_index", ctypes.c_uint32), ("kind", ctypes.c_int32)]
+
+
+@pytest.fixture(scope="module")
+def package(quick_library):
+    plan, lib, _ = quick_library
+    data = plan_json(plan)
+    data["provenance"] = {"inputs_sha256": "0" * 64}
+    for c, e in zip(plan.classes, data["entries"]):
+        name = case_name(plan.robot, c.representative)
+        if (lib / "entries" / name / "summary.json").exists():
+            e["files"] = f"library/entries/{name}"
+    write_library_c(data, lib, plan.robot)
+    cdir = lib / "c"
+    entry_dirs = sorted(p.parent for p in lib.glob("entries/*/c/codegen.json"))
+    return plan, lib, data, cdir, entry_dirs
+
+
+def _objects(cc, cdir, entry_dirs, out, extra=()):
+    inc = ["-I", cdir] + [a for d in entry_dirs for a in ("-I", d)]
+    objs = []
+    for src, flags in [(cdir / "fsmpc_library.c", STRICT), (cdir / "fsmpc_kth_freeflyer_library.c", STRICT)] + \
+            [(d / f"fsmpc_{d.parent.name}.c", ENTRY_FLAGS) for d in entry_dirs]:
+        obj = out / (src.stem + ".o")
+        run([cc, *flags, *extra, "-O1", "-fPIC", *inc, "-c", "-o", obj, src])
+        objs.append(obj)
+    return objs
+
+
+@pytest.fixture(scope="module")
+def clib(package, tmp_path_factory):
+    cc = require("cc")
+    plan, lib, data, cdir, entry_dirs = package
+    out = tmp_path_factory.mktemp("libc")
+    so = out / "libfsmpc_kth_library.so"
+    run([cc, "-shared", "-o", so, *_objects(cc, cdir, entry_dirs, out), "-lm"])
+    return ctypes.CDLL(str(so))
+
+
+def _dispatch_c(clib, mask, stuck):
+    h = Handle()
+    arr = (ctypes.c_double * 8)(*stuck)
+    st = clib.fsmpc_kth_freeflyer_dispatch(ctypes.c_uint32(mask), arr, ctypes.byref(h))
+    return st, h
+
+
+def test_c_dispatch_equals_python_for_every_scenario(package, clib):
+    plan, lib, data, _, _ = package
+    robot = plan.robot
+    for c in plan.classes:
+        for m in c.members:
+            mask = sum(1 << i for i, _ in m.faults)
+            stuck = np.zeros(robot.n)
+            for i, f in m.faults:
+                stuck[i] = f
+            st, h = _dispatch_c(clib, mask, stuck)
+            ref = dispatch(data, robot, dict(m.faults))
+            assert st == 0 and ref.status == "ok"
+            assert (h.entry_index, h.element_index) == (ref.entry["id"], ref.element)
+    # statuses: not 0 / f_max, three failures, unknown bits
+    assert _dispatch_c(clib, 0b10001, [0.5, 0, 0, 0, 1.75, 0, 0, 0])[0] == NOT_IN_LIBRARY
+    assert _dispatch_c(clib, 0b111, [0.0] * 8)[0] == NOT_IN_LIBRARY
+    assert _dispatch_c(clib, 1 << 9, [0.0] * 8)[0] == NOT_IN_LIBRARY
+    st, h = _dispatch_c(clib, 0b1, [1.75 * (1 - 5e-10)] + [0.0] * 7)
+    assert st == 0
+
+
+def test_c_controllers_equal_python_reference(package, clib):
+    """kappa_fb and the eMPC terminal controller through the dispatch (isometry in and out), for every
+    member of the designed classes (rotations and reflections), against design/dispatch.py."""
+    plan, lib, data, _, _ = package
+    robot = plan.robot
+    rng = np.random.default_rng(7)
+    clib.fsmpc_lib_kappa_fb.argtypes = clib.fsmpc_lib_empc_terminal.argtypes = [
+        ctypes.POINTER(Handle), ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_double)]
+    n_fb = n_em = 0
+    for c in plan.classes:
+        folder = lib / "entries" / case_name(robot, c.representative)
+        if not (folder / "summary.json").exists():
+            continue
+        rep = EntryController(folder, robot)
+        for m in c.members:
+            ref = dispatch(data, robot, dict(m.faults))
+            py = DispatchedController(rep, ref.isometry)
+            stuck = np.zeros(robot.n)
+            for i, f in m.faults:
+                stuck[i] = f
+            st, h = _dispatch_c(clib, sum(1 << i for i, _ in m.faults), stuck)
+            assert st == 0
+            for _ in range(60):
+                e = np.concatenate([rng.uniform(-0.03, 0.03, 5), rng.uniform(0, 2 * np.pi, 1)])
+                x_rep = robot_state(e + np.array([0, 0, 0, 0, rep.omega0, 0]), rep.radius, rep.frame_angle)
+                x = _state_out(ref.isometry, x_rep)            # a state near the orbit, in the own frame
+                xa = (ctypes.c_double * 6)(*x)
+                out = (ctypes.c_double * 8)()
+                for fn, pyfn in ((clib.fsmpc_lib_kappa_fb, py.kappa_fb), (clib.fsmpc_lib_empc_terminal, py.empc_terminal)):
+                    status = fn(ctypes.byref(h), xa, out)
+                    expect = pyfn(x)
+                    if np.isnan(expect).any():
+                        assert status != 0
+                        continue
+                    assert status == 0
+                    got = np.array(out[:])
+                    assert np.abs(got - expect).max() <= 1e-9 * max(1.0, np.abs(expect).max()), (m.faults, x)
+                    n_fb += fn is clib.fsmpc_lib_kappa_fb
+                    n_em += fn is clib.fsmpc_lib_empc_terminal
+    assert n_fb >= 600 and n_em >= 500
+
+
+def _state_out(iso, x_rep):
+    """Inverse of Isometry.state_in (W is an involution, det = +-1)."""
+    x_rep = np.asarray(x_rep, float)
+    W, d = iso.W, iso.det
+    p, v = W @ x_rep[[0, 1]], W @ x_rep[[3, 4]]
+    return np.array([p[0], p[1], d * (x_rep[2] - iso.psi), v[0], v[1], d * x_rep[5]])
+
+
+def test_c_package_under_valgrind_and_sanitizers(package, tmp_path):
+    cc, vg = require("cc"), require("valgrind")
+    plan, lib, data, cdir, entry_dirs = package
+    main = ROOT / "tests" / "c" / "library_main.c"
+    inc = ["-I", cdir] + [a for d in entry_dirs for a in ("-I", d)]
+    for name, extra, runner in (("vg", ["-g"], [vg, "--error-exitcode=1", "--leak-check=full", "-q"]),
+                                ("asan", ["-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"], [])):
+        out = tmp_path / name
+        out.mkdir()
+        objs = _objects(cc, cdir, entry_dirs, out, extra)
+        exe = out / "library_main"
+        run([cc, *STRICT, *extra, "-O1", "-DLIB=fsmpc_kth_freeflyer_library", *inc, "-o", exe, main, *objs, "-lm"])
+        res = run([*runner, exe])
+        assert "fails 0" in res.stdout and f"rows {data['scenarios']}" in res.stdout, res.stdout
+
+
+def test_c_refuses_fast_math(package, tmp_path):
+    cc = require("cc")
+    _, _, _, cdir, _ = package
+    res = subprocess.run([cc, *STRICT, "-ffast-math", "-I", str(cdir), "-c", "-o", str(tmp_path / "x.o"),
+                          str(cdir / "fsmpc_library.c")], capture_output=True, text=True)
+    assert res.returncode != 0 and "ffast-math" in res.stderr
