@@ -153,13 +153,13 @@ fsmpc_lib_status fsmpc_lib_state_in(const fsmpc_lib_handle *h, const fsmpc_real 
     return FSMPC_LIB_OK;
 }
 
-/* Error state of the representative for the robot's own state. */
+/* Error state of the representative for the robot's own state (and the output checked). */
 static fsmpc_lib_status fsmpc_lib_error(const fsmpc_lib_handle *h, const fsmpc_real x[FSMPC_LIB_NX],
-                                        fsmpc_real e[FSMPC_LIB_NX])
+                                        const fsmpc_real *thrust, fsmpc_real e[FSMPC_LIB_NX])
 {
     fsmpc_real xr[FSMPC_LIB_NX], c[FSMPC_LIB_NX];
     fsmpc_lib_status st;
-    if (h == NULL || h->entry == NULL || h->lib == NULL || x == NULL) {
+    if (h == NULL || h->entry == NULL || h->lib == NULL || x == NULL || thrust == NULL) {
         return FSMPC_LIB_NULL_ARGUMENT;
     }
     if (h->kind != FSMPC_LIB_MICRO_ORBIT) {
@@ -207,11 +207,7 @@ fsmpc_lib_status fsmpc_lib_kappa_fb(const fsmpc_lib_handle *h, const fsmpc_real 
                                     fsmpc_real *thrust)
 {
     fsmpc_real e[FSMPC_LIB_NX], F[3];
-    fsmpc_lib_status st;
-    if (thrust == NULL) {
-        return FSMPC_LIB_NULL_ARGUMENT;
-    }
-    st = fsmpc_lib_error(h, x, e);
+    fsmpc_lib_status st = fsmpc_lib_error(h, x, thrust, e);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
@@ -231,11 +227,7 @@ fsmpc_lib_status fsmpc_lib_empc_terminal(const fsmpc_lib_handle *h, const fsmpc_
     fsmpc_real e[FSMPC_LIB_NX], mu[2], uc[3], F[3];
     fsmpc_real ca, sa, e5;
     const fsmpc_lib_entry *en;
-    fsmpc_lib_status st;
-    if (thrust == NULL) {
-        return FSMPC_LIB_NULL_ARGUMENT;
-    }
-    st = fsmpc_lib_error(h, x, e);
+    fsmpc_lib_status st = fsmpc_lib_error(h, x, thrust, e);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
