@@ -37,11 +37,20 @@ def _entry(lib_dir, e):
     out["case"] = case
     out["fn"] = {f: (f"fsmpc_{case}_{f}" if cg["parts"].get(PART_OF.get(f, ""), True) else "NULL")
                  for f in FUNCTIONS}
+    out["fn"]["empc_mu"] = empc_law(case, cg)
     v = vf["virtual_fault"]
     out["c"] = [vf["robot"]["mass"], vf["robot"]["inertia"], v["radius"], v["omega0"], vf["delta"],
                 k2["weights"]["k_w"]]
     out["precision"] = cg["precision"]
     return out
+
+
+def empc_law(case, codegen):
+    """The one place where an entry's eMPC table is chosen: today the entry's own partition
+    (fsmpc_<case>_empc_mu). A table shared by several entries (the normalized eMPC table of the
+    compact-eMPC issue, for entries whose state box is inactive) is to be returned here, with
+    the entry's scaling, once codegen emits it; entries with identical eMPC problems then share it."""
+    return f"fsmpc_{case}_empc_mu" if codegen["parts"].get("empc") else "NULL"
 
 
 def _element(g):

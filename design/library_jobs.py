@@ -18,6 +18,7 @@ import copy
 import hashlib
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -152,6 +153,7 @@ def run_jobs(jobs, workers=1, progress=None):
             progress(f"library: {case.stem} {'designed' if res.returncode == 0 else 'FAILED'} in {dt:.0f} s")
         return case, dt, res
     failed = []
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         for case, dt, res in pool.map(one, todo):
             if res.returncode != 0:
@@ -160,6 +162,10 @@ def run_jobs(jobs, workers=1, progress=None):
             done[case.stem] = (dt, "designed")
     if failed:
         raise DesignError("library: design failed for " + "; ".join(failed))
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if progress and todo:
+        progress(f"library: {len(todo)} jobs used {cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime:.0f} "
+                 f"CPU seconds")
     return done
 
 

@@ -254,3 +254,18 @@ def test_congruent_designs_agree(quick_library, robots, tmp_path):
         rv = rep_summary["virtual_fault"]
         assert np.allclose(d.isometry.body_force_out(rv["F_virt"]), v["F_virt"], rtol=1e-9, atol=1e-12)
         assert v["omega0"] == pytest.approx(rv["omega0"], rel=1e-12)
+
+
+def test_check_covers_the_library(tmp_path):
+    """`check` rebuilds a committed library (K = 1: no designs, fast) and reports drift in it."""
+    art = tmp_path / "art"
+    assert run_cli("scenarios", "--robot", KTH, "--out", art).returncode == 0
+    assert run_cli("library", "--robot", KTH, "--max-failures", "1", "--out", art).returncode == 0
+    r = run_cli("check", "--artifacts", art)
+    assert r.returncode == 0, r.stdout + r.stderr
+    path = art / "kth_freeflyer" / "library.json"
+    data = json.loads(path.read_text())
+    data["entries"][1]["members"] += 1
+    path.write_text(json.dumps(data))
+    r = run_cli("check", "--artifacts", art)
+    assert r.returncode == 1 and "library.json/entries[1]/members" in r.stdout
