@@ -15,7 +15,7 @@ ROBOTS := $(sort $(basename $(notdir $(wildcard design/robots/*.yaml))))
 SRC := pipeline.py $(wildcard design/*.py)
 TEMPLATES := $(wildcard templates/*)
 
-.PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc clean $(CASES:%=case-%)
+.PHONY: setup artifacts test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc bench-library clean $(CASES:%=case-%)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -129,8 +129,12 @@ check: $(STAMP)
 	$(PY) pipeline.py check
 
 # --- benchmarks (not part of the tests) ----------------------------------------------
-bench: bench-empc bench-mpqp bench-pointloc
+bench: bench-empc bench-mpqp bench-pointloc bench-library
 	$(PY) bench/bench_scenarios.py
+
+# fault library: compiled size of the C package, dispatch cost in callgrind instructions
+bench-library: artifacts/kth_freeflyer/library.json | $(STAMP)
+	$(PY) bench/bench_library.py --library artifacts/kth_freeflyer
 
 bench-empc: $(STAMP)
 	bash bench/run_empc.sh

@@ -15,11 +15,11 @@ def _size(folder):
 def _row(art_robot, e, fmt):
     d = e.get("design") or {}
     vf, k1, k2 = d.get("virtual_fault", {}), d.get("kappa1", {}), d.get("kappa2", {})
-    cert = [(k1.get("certificate") or {}).get("worst_decrease_margin", None) is not None,
-            (k2.get("certificate") or {}).get("passed")]
+    cert = ["certificate" in k1, (k2.get("certificate") or {}).get("passed") is True]
     failed = ", ".join(f"{k}={'F_max' if v else '0'}" for k, v in e["failed"].items()) or "none"
     if e["kind"] != "micro_orbit":
-        return [e["id"], failed, e["kind"], e["fault_case"], e["members"], "", "", "", "", "", "", e["reason"]]
+        why = "allocator with the stuck forces" if e["kind"] == "nominal" else e["reason"]
+        return [e["id"], failed, e["kind"], e["fault_case"], e["members"], "", "", "", "", "", "", why]
     size = _size(art_robot / e["files"]) if e.get("files") else 0
     return [e["id"], failed, e["kind"], e["fault_case"], e["members"], fmt(vf.get("omega0")),
             fmt(k1.get("beta")), fmt(k2.get("r_empc")), (k2.get("empc") or {}).get("regions", ""),
