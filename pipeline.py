@@ -276,6 +276,36 @@ def cmd_library_job(args):
     return 0
 
 
+def _library_parsers(sub):
+    """`library` and `library-job` (issue 13)."""
+    lb = sub.add_parser("library", help="fault library of a robot: every scenario, one design per class",
+                        description="Enumerate every scenario with at most K failed thrusters, each stuck at 0 "
+                        "or f_max; group them into congruence classes (as `scenarios`); classify each class "
+                        "micro_orbit / nominal / uncontrollable; design each micro_orbit class's "
+                        "representative once as an ordinary case (OUT/<robot>/library/cases/*.yaml, run like "
+                        "`pipeline.py run`), in parallel and incrementally; write OUT/<robot>/library.json.")
+    lb.add_argument("--robot", required=True, help="robot description YAML")
+    lb.add_argument("--max-failures", type=int, required=True, metavar="K")
+    lb.add_argument("--tuning", metavar="CASE.yaml", help="case file whose tuning is used "
+                    "(default: design/cases/appendix_b.yaml)")
+    lb.add_argument("--set", action="append", metavar="KEY.PATH=VALUE",
+                    help="override one tuning value (YAML), e.g. kappa2.empc.horizon=10; repeatable")
+    lb.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
+    lb.add_argument("--json", action="store_true", help="print library.json")
+    lb.add_argument("-j", "--jobs", type=int, default=1, help="designs run in parallel (processes)")
+    lb.add_argument("--plan-only", action="store_true",
+                    help="write the case files and print the stale jobs' command lines (one per line) for "
+                    "another executor (make -j, a cluster, Dask, Ray); design nothing")
+    lb.set_defaults(func=cmd_library)
+
+    lj = sub.add_parser("library-job", help="design one class of a fault library (a job of `library`)",
+                        description="Run every stage of a library case file (OUT/<robot>/library/cases/X.yaml) "
+                        "into OUT/<robot>/library/entries/X/ and stamp it with the hash of its inputs and "
+                        "of the code, so that `library` reuses it.")
+    lj.add_argument("case")
+    lj.set_defaults(func=cmd_library_job)
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="pipeline.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -328,32 +358,7 @@ def build_parser():
     simulate.register(sub)
     report.register(sub)
 
-    lb = sub.add_parser("library", help="fault library of a robot: every scenario, one design per class",
-                        description="Enumerate every scenario with at most K failed thrusters, each stuck at 0 "
-                        "or f_max; group them into congruence classes (as `scenarios`); classify each class "
-                        "micro_orbit / nominal / uncontrollable; design each micro_orbit class's "
-                        "representative once as an ordinary case (OUT/<robot>/library/cases/*.yaml, run like "
-                        "`pipeline.py run`), in parallel and incrementally; write OUT/<robot>/library.json.")
-    lb.add_argument("--robot", required=True, help="robot description YAML")
-    lb.add_argument("--max-failures", type=int, required=True, metavar="K")
-    lb.add_argument("--tuning", metavar="CASE.yaml", help="case file whose tuning is used "
-                    "(default: design/cases/appendix_b.yaml)")
-    lb.add_argument("--set", action="append", metavar="KEY.PATH=VALUE",
-                    help="override one tuning value (YAML), e.g. kappa2.empc.horizon=10; repeatable")
-    lb.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
-    lb.add_argument("--json", action="store_true", help="print library.json")
-    lb.add_argument("-j", "--jobs", type=int, default=1, help="designs run in parallel (processes)")
-    lb.add_argument("--plan-only", action="store_true",
-                    help="write the case files and print the stale jobs' command lines (one per line) for "
-                    "another executor (make -j, a cluster, Dask, Ray); design nothing")
-    lb.set_defaults(func=cmd_library)
-
-    lj = sub.add_parser("library-job", help="design one class of a fault library (a job of `library`)",
-                        description="Run every stage of a library case file (OUT/<robot>/library/cases/X.yaml) "
-                        "into OUT/<robot>/library/entries/X/ and stamp it with the hash of its inputs and "
-                        "of the code, so that `library` reuses it.")
-    lj.add_argument("case")
-    lj.set_defaults(func=cmd_library_job)
+    _library_parsers(sub)
 
     d = sub.add_parser("deps", help="print make dependencies of a case file")
     d.add_argument("case")

@@ -209,7 +209,10 @@ def build_library(robot_path, max_failures, tuning_path, out, overrides=(), work
     if max_failures < 0:
         raise InputError("--max-failures", str(max_failures), "must be >= 0")
     tuning, t, raw_tuning = library_tuning(tuning_path, overrides)
-    plan = plan_library(robot, max_failures, t.radius)
+    try:
+        plan = plan_library(robot, max_failures, t.radius)
+    except ValueError as exc:                  # more thrusters than the exhaustive enumeration allows
+        raise InputError(robot_path, "thrusters", str(exc)) from None
     folder = Path(out) / robot.name
     lib = folder / "library"
     (folder / "library.json").unlink(missing_ok=True)
