@@ -114,7 +114,7 @@ def entry_name(robot, faults):
     for i, f in faults:
         tag = "max" if f == robot.thrusters[i].f_max else "0" if f == 0.0 else repr(f).replace(".", "p")
         parts.append(f"{robot.thrusters[i].name}_{tag}")
-    name = "__".join(parts) or "none"
+    name = "_".join(parts) or "none"      # single underscores: "__" is reserved in C++ identifiers
     return "".join(c if c.isascii() and (c.isalnum() or c == "_") else "_" for c in name)
 
 
