@@ -84,8 +84,10 @@ def test_kth_k2_kinds(plans):
             assert e["fault_case"] in ("C2", "C3") and e["orientation_controllable"]
     # Appendix B's scenario is micro_orbit, represented by F11 = F21 = F_max
     b = next(e for e in data["entries"] if e["failed"] == {"F11": 1.75, "F21": 1.75})
-    assert b["kind"] == "micro_orbit" and {"failed": {"F31": 1.75, "F41": 1.75}, "element": 3} in \
-        [dict(m, element=3) for m in b["member_scenarios"] if m["failed"] == {"F31": 1.75, "F41": 1.75}]
+    assert b["kind"] == "micro_orbit" and b["members"] == 4
+    m = next(m for m in b["member_scenarios"] if m["failed"] == {"F31": 1.75, "F41": 1.75})
+    assert data["group"][m["element"]]["det"] == 1          # reached by a rotation (READINGS L2)
+    assert data["kinds"]["micro_orbit"] == {"classes": 8, "scenarios": 56}
 
 
 # ----------------------------------------------------------------- dispatch = `scenarios`
