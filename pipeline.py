@@ -25,11 +25,11 @@ DEFAULT_OUT = ROOT / "artifacts"
 
 def _stages():
     """Stage registry: name -> (function(case, upstream) -> {file: json}, upstream names)."""
-    from design.codegen import codegen_stage
-    from design.kappa1 import kappa1_stage
-    from design.kappa2 import kappa2_stage
-    from design.orbit_stage import orbit_stage
-    from design.plots import plots_stage
+    from design.codegen.stage import codegen_stage
+    from design.kappa1.stage import kappa1_stage
+    from design.kappa2.stage import kappa2_stage
+    from design.orbit.stage import orbit_stage
+    from design.report.terminal_sets import plots_stage
     stages = {
         "orbit": (lambda case, up: {"virtual_fault.json": orbit_stage(case)}, ()),
         "kappa1": (kappa1_stage, ("orbit",)),
@@ -52,8 +52,8 @@ OPTIONAL_UPSTREAM = {"plots": ("kappa2",), "codegen": ("kappa1", "kappa2", "empc
 
 def cmd_scenarios(args):
     from design.artifacts import dumps, write_json
-    from design.robot import load_robot
-    from design.scenarios import format_table, scenario_table
+    from design.scenarios.robot import load_robot
+    from design.scenarios.table import format_table, scenario_table
     robot = load_robot(args.robot)
     table = scenario_table(robot)
     if args.fault:
@@ -73,8 +73,8 @@ def cmd_scenarios(args):
 
 def _classify_given(robot, items, source):
     from design.errors import InputError
-    from design.input_sets import fault_case
-    from design.symmetry import canonical_scenario, congruence_classes
+    from design.orbit.input_sets import fault_case
+    from design.scenarios.symmetry import canonical_scenario, congruence_classes
     faults = {}
     for item in items:
         name, _, value = item.partition("=")
@@ -165,9 +165,9 @@ def cmd_verify(args):
     from design.artifacts import read_json
     from design.case import load_case
     import numpy as np
-    from design.mpqp import CriticalRegion, MPQPProblem, Partition
-    from design.mpqp_kkt import condense
-    from design.mpqp_verify import verify_partition
+    from design.mpqp.explorer import CriticalRegion, MPQPProblem, Partition
+    from design.mpqp.kkt import condense
+    from design.mpqp.verification import verify_partition
     case = load_case(args.case)
     path = Path(args.out) / case.name / STAGE_FILES["empc"]
     if not path.exists():
@@ -201,8 +201,8 @@ def cmd_check(args):
     import tempfile
     from design.check import diff_folders, REL_TOL, ABS_TOL
     from design.case import load_case
-    from design.robot import load_robot
-    from design.scenarios import scenario_table
+    from design.scenarios.robot import load_robot
+    from design.scenarios.table import scenario_table
     from design.artifacts import write_json
     art = Path(args.artifacts)
     drift = []
@@ -219,7 +219,7 @@ def cmd_check(args):
             elif robot_file.exists():
                 write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
                 if (folder / "library.json").exists():
-                    from design.library_jobs import regenerate_library
+                    from design.library.jobs import regenerate_library
                     regenerate_library(folder, tmp, robot_file, full=args.library_full, workers=args.jobs,
                                        progress=_progress)
             else:
@@ -241,7 +241,7 @@ def cmd_library(args):
     """Fault library of a robot (issue 13): classes, kinds, one design per micro_orbit class."""
     import shlex
     from design.artifacts import dumps
-    from design.library_jobs import build_library, job_command, parse_overrides
+    from design.library.jobs import build_library, job_command, parse_overrides
     tuning = args.tuning or str(ROOT / "design" / "cases" / "appendix_b.yaml")
     data, timings = build_library(args.robot, args.max_failures, tuning, args.out, parse_overrides(args.set),
                                   workers=args.jobs, progress=_progress, plan_only=args.plan_only)
@@ -265,7 +265,7 @@ def cmd_library_job(args):
     from design.artifacts import StagingDir
     from design.case import load_case
     from design.artifacts import write_json
-    from design.library_jobs import JOB_STAMP, job_key
+    from design.library.jobs import JOB_STAMP, job_key
     case = load_case(args.case)
     key = job_key(args.case)                  # before the stages: the code that runs them
     target = Path(args.case).resolve().parent.parent / "entries" / case.name
@@ -354,8 +354,9 @@ def build_parser():
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(func=cmd_verify)
 
-    from design import report, simulate
-    simulate.register(sub)
+    from design.report import reproduction as report
+    from design.sim import cli as sim_cli
+    sim_cli.register(sub)
     report.register(sub)
 
     _library_parsers(sub)

@@ -20,8 +20,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from design.library_c import write_library_c  # noqa: E402
-from design.robot import load_robot  # noqa: E402
+from design.codegen.library import write_library_c  # noqa: E402
+from design.scenarios.robot import load_robot  # noqa: E402
 
 FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic"]
 

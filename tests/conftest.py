@@ -41,9 +41,9 @@ def quick_library(tmp_path_factory):
     """Issue 13: the KTH K = 2 library plan with two representatives designed (F11 = F21 = F_max,
     F11 = F31 = F_max) at a short eMPC horizon (5: congruence does not need 50). Returns
     (plan, library folder, tuning mapping)."""
-    from design.library import plan_library
-    from design.library_jobs import case_name, library_tuning, run_jobs, write_jobs
-    from design.robot import load_robot
+    from design.library.plan import plan_library
+    from design.library.jobs import case_name, library_tuning, run_jobs, write_jobs
+    from design.scenarios.robot import load_robot
     robot = load_robot(KTH)
     tuning, t, _ = library_tuning(APPENDIX_B, [(("kappa2", "empc", "horizon"), 5)])
     plan = plan_library(robot, 2, t.radius)

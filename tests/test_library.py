@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from conftest import APPENDIX_B, ASTROBEE, KTH, run_cli
-from design.dispatch import (STUCK_TOL, DispatchedController, EntryController, dispatch)
-from design.library import plan_json, plan_library
-from design.library_jobs import case_name
-from design.orbit_model import plant_rhs, robot_state
-from design.robot import load_robot
-from design.symmetry import canonical_scenario, congruence_classes, symmetry_group
+from design.library.dispatch import (STUCK_TOL, DispatchedController, EntryController, dispatch)
+from design.library.plan import plan_json, plan_library
+from design.library.jobs import case_name
+from design.orbit.orbit_model import plant_rhs, robot_state
+from design.scenarios.robot import load_robot
+from design.scenarios.symmetry import canonical_scenario, congruence_classes, symmetry_group
 
 RADIUS = 0.5
 
@@ -132,7 +132,7 @@ def test_isometry_is_physics(robots, plans):
     robot = robots["kth"]
     lib = plan_json(plans["kth"])
     rng = np.random.default_rng(1)
-    from design.dispatch import Isometry
+    from design.library.dispatch import Isometry
     for g in lib["group"]:
         iso = Isometry.from_json(g)
         for _ in range(20):
@@ -170,10 +170,10 @@ def _direct(robot, faults, tuning, tmp, rep_folder):
     import yaml
     from design.artifacts import jsonable, write_json
     from design.case import load_case
-    from design.cylinder import InputGeometry, input_set_ucheck, max_volume_cylinder
-    from design.kappa1 import kappa1_stage
-    from design.kappa2 import kappa2_stage
-    from design.orbit_stage import orbit_inputs, orbit_stage
+    from design.kappa2.cylinder import InputGeometry, input_set_ucheck, max_volume_cylinder
+    from design.kappa1.stage import kappa1_stage
+    from design.kappa2.stage import kappa2_stage
+    from design.orbit.stage import orbit_inputs, orbit_stage
     path = tmp / "direct.yaml"
     named_faults = {robot.thrusters[i].name: f for i, f in faults}
     path.write_text(yaml.safe_dump({"name": "direct", "robot": str(KTH), "tuning": tuning, "faults": named_faults}))
@@ -245,7 +245,7 @@ def test_congruent_designs_agree(quick_library, robots, tmp_path):
     # reflected members: the same orbit data up to the isometry (the dispatched controller orbits
     # at -omega0 in the robot's own frame, the mirror image of the representative's, READINGS L2)
     assert reflected
-    from design.orbit_stage import orbit_stage
+    from design.orbit.stage import orbit_stage
     from design.case import load_case
     import yaml
     for m, d, rep_summary in reflected[:2]:

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from design.dispatch import DispatchedController, EntryController, dispatch
-from design.library import plan_json
-from design.library_c import write_library_c
-from design.library_jobs import case_name
-from design.orbit_model import robot_state
+from design.library.dispatch import DispatchedController, EntryController, dispatch
+from design.library.plan import plan_json
+from design.codegen.library import write_library_c
+from design.library.jobs import case_name
+from design.orbit.orbit_model import robot_state
 
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
 ENTRY_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]     # as tests/test_codegen.py
