@@ -4,6 +4,7 @@ counts, the kinds and one row per entry (READINGS L1-L3)."""
 from pathlib import Path
 
 from design.artifacts import read_json
+from design.report.markdown import fmt, table
 
 
 def _size(folder):
@@ -12,7 +13,7 @@ def _size(folder):
     return sum(p.stat().st_size for p in c.glob("fsmpc_*.[ch]")) if c.is_dir() else 0
 
 
-def _row(art_robot, e, fmt):
+def _row(art_robot, e):
     d = e.get("design") or {}
     vf, k1, k2 = d.get("virtual_fault", {}), d.get("kappa1", {}), d.get("kappa2", {})
     cert = ["certificate" in k1, (k2.get("certificate") or {}).get("passed") is True]
@@ -26,7 +27,7 @@ def _row(art_robot, e, fmt):
             "passed" if all(cert) else "**failed**", f"{size / 1e6:.2f} MB", ""]
 
 
-def library_section(art, lines, table, fmt):
+def library_section(art, lines):
     """Append the section for every artifacts/<robot>/library.json (nothing if there is none)."""
     libs = sorted(Path(art).glob("*/library.json"))
     if not libs:
@@ -43,6 +44,6 @@ def library_section(art, lines, table, fmt):
                   f"{lib['classes']} classes (symmetry group of order {lib['group_order']}); "
                   + ", ".join(f"{n} {v['classes']} classes / {v['scenarios']} scenarios" for n, v in k.items())
                   + f"; tuning `{lib['tuning']['file']}`.", ""]
-        rows = [_row(path.parent, e, fmt) for e in lib["entries"]]
+        rows = [_row(path.parent, e) for e in lib["entries"]]
         lines += table(["id", "representative", "kind", "case", "members", "omega0", "beta", "r_eMPC",
                         "eMPC regions", "certificates", "C source", "reason"], rows) + [""]

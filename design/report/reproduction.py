@@ -341,7 +341,7 @@ def build_report(art):
              "Readings (ids like M1, G3, S.1) are in `design/READINGS.md`.", ""]
     _sec_ch3(art, lines)
     from design.report.library import library_section
-    library_section(art, lines, _table, _fmt)
+    library_section(art, lines)
     _sec_ch4(cases, lines)
     _sec_ch5(cases, lines)
     _sec_solve(cases, lines)
