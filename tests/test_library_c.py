@@ -1,5 +1,5 @@
 """Issue 13: the C package of a fault library (dispatch runtime + library data + entries),
-compiled with strict flags, against the Python reference (design/dispatch.py), under valgrind and
+compiled with strict flags, against the Python reference (design/library/dispatch.py), under valgrind and
 ASan/UBSan. A missing compiler or valgrind fails the tests (nothing is skipped)."""
 import ctypes
 import shutil
@@ -106,7 +106,7 @@ def test_c_dispatch_equals_python_for_every_scenario(package, clib):
 
 def test_c_controllers_equal_python_reference(package, clib):
     """kappa_fb and the eMPC terminal controller through the dispatch (isometry in and out), for every
-    member of the designed classes (rotations and reflections), against design/dispatch.py."""
+    member of the designed classes (rotations and reflections), against design/library/dispatch.py."""
     plan, lib, data, _, _ = package
     robot = plan.robot
     rng = np.random.default_rng(7)
