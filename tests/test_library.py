@@ -145,20 +145,10 @@ def test_isometry_is_physics(robots, plans):
             assert np.allclose(mapped, rep, atol=1e-12), g
 
 
-def test_bad_stuck_input_cli(tmp_path):
+def test_bad_tuning_input_cli(tmp_path):
     r = run_cli("library", "--robot", KTH, "--max-failures", "1", "--set", "kappa2.k_w=2", "--out", tmp_path)
     assert r.returncode == 2 and "appendix_b.yaml: tuning.kappa2.k_w" in r.stderr
     assert not (tmp_path / "kth_freeflyer" / "library.json").exists()
-
-
-def test_k1_library_cli_has_no_designs(tmp_path):
-    """K = 1 on the KTH robot: every class is nominal, nothing to design (fast)."""
-    r = run_cli("library", "--robot", KTH, "--max-failures", "1", "--out", tmp_path, "--json")
-    assert r.returncode == 0, r.stderr
-    data = json.loads(r.stdout)
-    assert (data["scenarios"], data["classes"]) == (17, 3)
-    assert data["kinds"]["micro_orbit"]["classes"] == 0
-    assert json.loads((tmp_path / "kth_freeflyer" / "library.json").read_text()) == data
 
 
 # ----------------------------------------------------------------- congruence of the designs
@@ -258,15 +248,19 @@ def test_congruent_designs_agree(quick_library, robots, tmp_path):
         assert v["omega0"] == pytest.approx(rv["omega0"], rel=1e-12)
 
 
-def test_check_covers_the_library(tmp_path):
-    """`check` rebuilds a committed library (K = 1: no designs, fast) and reports drift in it."""
+def test_k1_library_cli_and_check(tmp_path):
+    """K = 1 on the KTH robot: every class is nominal, nothing to design (fast); `check` rebuilds the
+    committed library and reports drift in it."""
     art = tmp_path / "art"
     assert run_cli("scenarios", "--robot", KTH, "--out", art).returncode == 0
-    assert run_cli("library", "--robot", KTH, "--max-failures", "1", "--out", art).returncode == 0
+    r = run_cli("library", "--robot", KTH, "--max-failures", "1", "--out", art, "--json")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)
+    assert (data["scenarios"], data["classes"], data["kinds"]["micro_orbit"]["classes"]) == (17, 3, 0)
+    path = art / "kth_freeflyer" / "library.json"
+    assert json.loads(path.read_text()) == data
     r = run_cli("check", "--artifacts", art)
     assert r.returncode == 0, r.stdout + r.stderr
-    path = art / "kth_freeflyer" / "library.json"
-    data = json.loads(path.read_text())
     data["entries"][1]["members"] += 1
     path.write_text(json.dumps(data))
     r = run_cli("check", "--artifacts", art)
