@@ -8,8 +8,9 @@ from conftest import ROOT, run_cli
 
 
 def _copy(tmp_path, name):
+    """The committed folder without its fault library (issue 13: tests/test_library.py checks it)."""
     dst = tmp_path / "artifacts" / name
-    shutil.copytree(ROOT / "artifacts" / name, dst)
+    shutil.copytree(ROOT / "artifacts" / name, dst, ignore=shutil.ignore_patterns("library", "library.json"))
     return dst
 
 
