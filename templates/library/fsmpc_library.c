@@ -43,9 +43,9 @@ static int fsmpc_lib_element_ok(const fsmpc_lib *lib, const fsmpc_lib_element *g
 static uint32_t fsmpc_lib_popcount(uint32_t v)
 {
     uint32_t n = 0u;
-    uint32_t i;
-    for (i = 0u; i < 32u; ++i) {
-        n += (v >> i) & 1u;
+    while (v != 0u && n < 32u) {             /* one iteration per set bit, at most 32 */
+        v &= v - 1u;
+        ++n;
     }
     return n;
 }
