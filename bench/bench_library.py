@@ -7,6 +7,7 @@ instructions (valgrind callgrind, repeatable on a loaded machine): fsmpc_lib_dis
     .venv/bin/python bench/bench_library.py [--library artifacts/kth_freeflyer] [--reps 20] [--json OUT]
 
 The library folder must hold library.json and library/ (run `pipeline.py library` first).
+Last recorded result: bench/bench_library.json.
 """
 import argparse
 import json
