@@ -41,12 +41,18 @@ PIPELINE = ROOT / "pipeline.py"
 JOB_STAMP = ".job.json"
 
 
+# The library's own code (plan, jobs, dispatch, C package, report) does not enter a job's result.
+NOT_IN_JOBS = ("design/library/", "design/codegen/library.py", "design/report/library.py", "templates/library/")
+
+
 def code_sha256():
-    """sha256 over the design code and templates: a job's result depends on them."""
+    """sha256 over the design code and templates a job's result depends on (conservatively: all of
+    design/ and templates/ but the library's own files)."""
     h = hashlib.sha256()
     files = [PIPELINE, *sorted((ROOT / "design").rglob("*.py")), *sorted((ROOT / "templates").rglob("*"))]
     for p in files:
-        if p.is_file() and "__pycache__" not in p.parts:
+        rel = p.relative_to(ROOT).as_posix()
+        if p.is_file() and "__pycache__" not in p.parts and not rel.startswith(NOT_IN_JOBS):
             h.update(p.relative_to(ROOT).as_posix().encode())
             h.update(p.read_bytes())
     return h.hexdigest()
