@@ -211,7 +211,7 @@ def cmd_check(args):
         for folder in sorted(p for p in art.iterdir() if p.is_dir() and not p.name.startswith(".")):
             case_file = ROOT / "design" / "cases" / f"{folder.name}.yaml"
             robot_file = ROOT / "design" / "robots" / f"{folder.name}.yaml"
-            out = tmp / folder.name
+            out, verified = tmp / folder.name, []
             if case_file.exists():
                 case = load_case(case_file)
                 out.mkdir()
@@ -220,12 +220,13 @@ def cmd_check(args):
                 write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
                 if (folder / "library.json").exists():
                     from design.library.jobs import regenerate_library
-                    regenerate_library(folder, tmp, robot_file, full=args.library_full, workers=args.jobs,
-                                       progress=_progress)
+                    _, timings = regenerate_library(folder, tmp, robot_file, full=args.library_full,
+                                                    workers=args.jobs, progress=_progress)
+                    verified = [f"library/entries/{n}/" for n, (_, how) in timings.items() if how == "reused"]
             else:
                 drift.append(f"{folder.name}: no case or robot file in design/ produces it")
                 continue
-            d = diff_folders(folder, out, f"artifacts/{folder.name}")
+            d = diff_folders(folder, out, f"artifacts/{folder.name}", verified)
             print(f"check {folder.name}: {'ok' if not d else f'{len(d)} differences'}", file=sys.stderr)
             drift += d
     if drift:

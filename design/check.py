@@ -12,7 +12,8 @@ outputs of ``pipeline.py simulate`` (with wall-clock solve times) rebuilt by
 A robot's fault library (``artifacts/<robot>/library.json`` and ``library/``) is rebuilt from
 its recorded inputs (K, tuning file, overrides): the plan, the dispatch table and the case files
 always; the entry designs only where a job's key (the hash of its inputs and of the code) or its
-files changed, unless ``--library-full`` redesigns them all.
+files changed, unless ``--library-full`` redesigns them all; a reused entry (its files match its
+manifest's sha256 sums) is not compared again.
 """
 
 import json
@@ -76,7 +77,9 @@ def diff_text(a, b, where, out):
                 break
 
 
-def diff_folders(committed, regenerated, label):
+def diff_folders(committed, regenerated, label, verified=()):
+    """``verified``: relative folder prefixes whose files are known identical (a fault-library entry
+    reused because its manifest's sha256 sums match): present in both, not compared again."""
     committed, regenerated = Path(committed), Path(regenerated)
     files_a = {p.relative_to(committed).as_posix() for p in committed.rglob("*") if p.is_file()
                and not p.name.startswith(".") and p.relative_to(committed).parts[0] != SIM_DIR}
@@ -85,7 +88,7 @@ def diff_folders(committed, regenerated, label):
     out = [f"{label}/{f}: only in the committed artifacts" for f in sorted(files_a - files_b)]
     out += [f"{label}/{f}: missing from the committed artifacts" for f in sorted(files_b - files_a)]
     for f in sorted(files_a & files_b):
-        if f.split("/")[-1] in SKIP:
+        if f.split("/")[-1] in SKIP or f.startswith(tuple(verified)):
             continue
         pa, pb = committed / f, regenerated / f
         if f.endswith(".json"):
