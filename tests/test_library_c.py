@@ -176,3 +176,33 @@ def test_c_refuses_fast_math(package, tmp_path):
     res = subprocess.run([cc, *STRICT, "-ffast-math", "-I", str(cdir), "-c", "-o", str(tmp_path / "x.o"),
                           str(cdir / "fsmpc_library.c")], capture_output=True, text=True)
     assert res.returncode != 0 and "ffast-math" in res.stderr
+
+
+def test_c_dispatch_other_layout(tmp_path):
+    """The Astrobee layout (K = 2, no designs needed for dispatch): the C dispatch returns, for every
+    scenario, the class and element of the Python plan, which test_library checks against `scenarios`."""
+    from conftest import ASTROBEE
+    from design.library.plan import plan_library
+    from design.scenarios.robot import load_robot
+    cc = require("cc")
+    robot = load_robot(ASTROBEE)
+    plan = plan_library(robot, 2, 0.5)
+    data = plan_json(plan)
+    data["provenance"] = {"inputs_sha256": "0" * 64}
+    lib = tmp_path / "astrobee_planar" / "library"
+    lib.mkdir(parents=True)
+    write_library_c(data, lib, robot)
+    cdir = lib / "c"
+    so = tmp_path / "libastro.so"
+    run([cc, *STRICT, "-O1", "-fPIC", "-shared", "-I", cdir, "-o", so, cdir / "fsmpc_library.c",
+         cdir / "fsmpc_astrobee_planar_library.c", "-lm"])
+    clib = ctypes.CDLL(str(so))
+    n = 0
+    for row in data["dispatch"]:
+        stuck = (ctypes.c_double * robot.n)(*[row["failed"].get(t.name, 0.0) for t in robot.thrusters])
+        h = Handle()
+        st = clib.fsmpc_astrobee_planar_dispatch(ctypes.c_uint32(row["mask"]), stuck, ctypes.byref(h))
+        assert st == 0 and (h.entry_index, h.element_index, h.kind) == \
+            (row["class"], row["element"], {"micro_orbit": 0, "nominal": 1}.get(data["entries"][row["class"]]["kind"], 2))
+        n += 1
+    assert n == data["scenarios"] == 289
