@@ -64,7 +64,7 @@ artifacts/%/scenarios.json: design/robots/%.yaml $(ORBIT_SRC) design/scenarios/t
 
 # --- fault libraries (issue 13): one per robot, its K, its tuning (default Appendix B) ------
 # K per robot keeps `make test` in budget: the KTH robot's K = 2 holds 8 micro_orbit designs; the
-# Astrobee layout's K = 1 is all nominal (K = 2 would add 7 designs). LIBRARY_JOBS processes each.
+# Astrobee layout's K = 1 is all nominal (K = 2 would add 4 designs). LIBRARY_JOBS processes each.
 LIBRARY_K_kth_freeflyer := 2
 LIBRARY_K_astrobee_planar := 1
 LIBRARY_TUNING := design/cases/appendix_b.yaml
