@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from design.codegen.library import write_library_c  # noqa: E402
+from design.codegen.stage import RUNTIME_SOURCES  # noqa: E402
 from design.scenarios.robot import load_robot  # noqa: E402
 
 FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic"]
@@ -44,7 +45,7 @@ def compile_package(folder, out):
     entry_dirs = sorted(p.parent for p in lib.glob("entries/*/c/codegen.json"))
     inc = ["-I", cdir] + [a for d in entry_dirs for a in ("-I", d)]
     objs, sizes = [], {}
-    for src in [cdir / "fsmpc_library.c", cdir / f"fsmpc_{robot.name}_library.c"] + \
+    for src in [cdir / f for f in RUNTIME_SOURCES] + [cdir / "fsmpc_library.c", cdir / f"fsmpc_{robot.name}_library.c"] + \
             [d / f"fsmpc_{d.parent.name}.c" for d in entry_dirs]:
         obj = out / (src.stem + ".o")
         run(["cc", *FLAGS, *inc, "-c", "-o", obj, src])

@@ -37,6 +37,16 @@ def appendix_b_dict():
 
 
 @pytest.fixture(scope="session")
+def appendix_b_orbit():
+    """virtual_fault.json of Appendix B as the orbit stage writes it now (not the committed file)."""
+    import json
+    from design.artifacts import dumps
+    from design.case import load_case
+    from design.orbit.stage import orbit_stage
+    return json.loads(dumps(orbit_stage(load_case(APPENDIX_B))))
+
+
+@pytest.fixture(scope="session")
 def quick_library(tmp_path_factory):
     """Issue 13: the KTH K = 2 library plan with two representatives designed (F11 = F21 = F_max,
     F11 = F31 = F_max) at a short eMPC horizon (5: congruence does not need 50). Returns

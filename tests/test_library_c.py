@@ -13,11 +13,11 @@ from conftest import ROOT
 from design.library.dispatch import DispatchedController, EntryController, dispatch
 from design.library.plan import plan_json
 from design.codegen.library import write_library_c
+from design.codegen.stage import RUNTIME_SOURCES
 from design.library.jobs import case_name
 from design.orbit.orbit_model import robot_state
 
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
-ENTRY_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]     # as tests/test_codegen.py
 NOT_IN_LIBRARY, NOT_MICRO_ORBIT, NOT_AVAILABLE = 16, 17, 19
 
 
@@ -58,8 +58,9 @@ def package(quick_library):
 def _objects(cc, cdir, entry_dirs, out, extra=()):
     inc = ["-I", cdir] + [a for d in entry_dirs for a in ("-I", d)]
     objs = []
-    for src, flags in [(cdir / "fsmpc_library.c", STRICT), (cdir / "fsmpc_kth_freeflyer_library.c", STRICT)] + \
-            [(d / f"fsmpc_{d.parent.name}.c", ENTRY_FLAGS) for d in entry_dirs]:
+    for src, flags in [(cdir / f, STRICT) for f in RUNTIME_SOURCES] + \
+            [(cdir / "fsmpc_library.c", STRICT), (cdir / "fsmpc_kth_freeflyer_library.c", STRICT)] + \
+            [(d / f"fsmpc_{d.parent.name}.c", STRICT) for d in entry_dirs]:
         obj = out / (src.stem + ".o")
         run([cc, *flags, *extra, "-O1", "-fPIC", *inc, "-c", "-o", obj, src])
         objs.append(obj)
@@ -194,8 +195,8 @@ def test_c_dispatch_other_layout(tmp_path):
     write_library_c(data, lib, robot)
     cdir = lib / "c"
     so = tmp_path / "libastro.so"
-    run([cc, *STRICT, "-O1", "-fPIC", "-shared", "-I", cdir, "-o", so, cdir / "fsmpc_library.c",
-         cdir / "fsmpc_astrobee_planar_library.c", "-lm"])
+    run([cc, *STRICT, "-O1", "-fPIC", "-shared", "-I", cdir, "-o", so, *[cdir / f for f in RUNTIME_SOURCES],
+         cdir / "fsmpc_library.c", cdir / "fsmpc_astrobee_planar_library.c", "-lm"])
     clib = ctypes.CDLL(str(so))
     n = 0
     for row in data["dispatch"]:

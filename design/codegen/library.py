@@ -11,46 +11,38 @@ import numpy as np
 
 from design import TOOL_VERSION
 from design.artifacts import StagingDir, read_json, write_atomic
-from design.codegen.stage import TEMPLATES, TYPES_VERSION, environment
+from design.codegen.stage import RUNTIME_HEADERS, RUNTIME_SOURCES, TEMPLATES, environment
 from design.library.dispatch import Isometry
 from design.errors import DesignError
 
 RUNTIME = ("fsmpc_library.h", "fsmpc_library.c")
 KIND_MACRO = {"micro_orbit": "FSMPC_LIB_MICRO_ORBIT", "nominal": "FSMPC_LIB_NOMINAL",
               "uncontrollable": "FSMPC_LIB_UNCONTROLLABLE"}
-FUNCTIONS = ("centre_state", "error_state", "kappa_fb", "empc_mu", "local_to_body", "allocate")
-PART_OF = {"empc_mu": "empc", "allocate": "allocator"}
 
 
 def _entry(lib_dir, e):
-    """Template data of one entry: its functions (NULL where absent) and constants."""
+    """Template data of one entry: its scenario data object (NULL unless a designed micro_orbit
+    entry) and the terminal controller's constants."""
     out = {"id": e["id"], "label": ", ".join(f"{k}={v!r}" for k, v in e["failed"].items()) or "no failure",
            "kind": e["kind"], "kind_macro": KIND_MACRO[e["kind"]], "members": e["members"], "case": None,
-           "fn": {f: "NULL" for f in FUNCTIONS}, "c": [0.0] * 6}
+           "scenario": "NULL", "k_w": 0.0, "delta": 0.0}
     folder = Path(lib_dir).parent / e["files"] if e.get("files") else None
     if e["kind"] != "micro_orbit" or folder is None or not (folder / "c" / "codegen.json").exists():
         return out
     cg = read_json(folder / "c" / "codegen.json")
     vf = read_json(folder / "virtual_fault.json")
     k2 = read_json(folder / "kappa2.json")
-    case = cg["case"]
-    out["case"] = case
-    out["fn"] = {f: (f"fsmpc_{case}_{f}" if cg["parts"].get(PART_OF.get(f, ""), True) else "NULL")
-                 for f in FUNCTIONS}
-    out["fn"]["empc_mu"] = empc_law(case, cg)
-    v = vf["virtual_fault"]
-    out["c"] = [vf["robot"]["mass"], vf["robot"]["inertia"], v["radius"], v["omega0"], vf["delta"],
-                k2["weights"]["k_w"]]
-    out["precision"] = cg["precision"]
+    out.update(case=cg["case"], scenario=scenario_symbol(cg["case"]), k_w=float(k2["weights"]["k_w"]),
+               delta=float(vf["delta"]), precision=cg["precision"])
     return out
 
 
-def empc_law(case, codegen):
-    """The one place where an entry's eMPC table is chosen: today the entry's own partition
-    (fsmpc_<case>_empc_mu). A table shared by several entries (the normalized eMPC table of the
-    compact-eMPC issue, for entries whose state box is inactive) is to be returned here, with
-    the entry's scaling, once codegen emits it; entries with identical eMPC problems then share it."""
-    return f"fsmpc_{case}_empc_mu" if codegen["parts"].get("empc") else "NULL"
+def scenario_symbol(case):
+    """The one place where an entry's tables are chosen: today the entry's own generated scenario
+    (fsmpc_<case>_scenario, its eMPC partition included). A table shared by several entries (the
+    normalized eMPC table of the compact-eMPC issue, for entries whose state box is inactive) is
+    to be referenced here once codegen emits it."""
+    return f"&fsmpc_{case}_scenario"
 
 
 def _element(g):
@@ -91,7 +83,8 @@ def library_c_files(library, lib_dir, robot):
              f"fsmpc_{robot.name}_library.c": env.get_template("library/fsmpc_robot_library.c.j2").render(ctx)}
     for name in RUNTIME:
         files[name] = (TEMPLATES / "library" / name).read_text()
-    files["fsmpc_types.h"] = env.get_template("fsmpc_types.h.j2").render(types_version=TYPES_VERSION)
+    for name in RUNTIME_HEADERS + RUNTIME_SOURCES:                # issue 10's fixed runtime, once
+        files[name] = (TEMPLATES / "runtime" / name).read_text(encoding="ascii")
     cases = [e["case"] for e in entries if e["case"]]
     files["Makefile.inc"] = _makefile(robot.name, cases, precision)
     return files
@@ -100,7 +93,8 @@ def library_c_files(library, lib_dir, robot):
 def _makefile(robot, cases, precision):
     """Makefile fragment: sources and include paths of the package (relative paths only)."""
     R = f"FSMPC_{robot.upper()}_LIB"
-    srcs = " \\\n    ".join([f"$({R}_DIR)/fsmpc_library.c", f"$({R}_DIR)/fsmpc_{robot}_library.c"]
+    srcs = " \\\n    ".join([f"$({R}_DIR)/{f}" for f in RUNTIME_SOURCES]
+                           + [f"$({R}_DIR)/fsmpc_library.c", f"$({R}_DIR)/fsmpc_{robot}_library.c"]
                            + [f"$({R}_DIR)/../entries/{c}/c/fsmpc_{c}.c" for c in cases])
     incs = " ".join([f"-I$({R}_DIR)"] + [f"-I$({R}_DIR)/../entries/{c}/c" for c in cases])
     flag = "1" if precision == "float" else "0"

@@ -4,10 +4,11 @@ gains and the allocator data of one case, as ``virtual_fault.json``."""
 import numpy as np
 
 from design.orbit.allocator import pair_allocator
+from design.orbit.artifact import orbit_from_json
 from design.artifacts import provenance
 from design.errors import DesignError, InputError, NotApplicable
 from design.orbit.kappa_fb import lqr_gains
-from design.scenarios.symmetry import canonical_scenario, congruence_classes, symmetry_group
+from design.scenarios.symmetry import canonical_scenario, congruence_classes, symmetry_group, warn_loose_symmetry
 from design.orbit.virtual_fault import micro_orbit
 
 
@@ -28,14 +29,13 @@ def allocator_json(robot, faults):
 
 
 def orbit_inputs(orbit, stage):
-    """M, omega0, radius, delta, A_U, b_U from virtual_fault.json (not live objects), as
-    the downstream stages (kappa1, kappa2) need them; U must have an interior."""
-    U = orbit["sets"]["U"]
-    if U.get("E") or int(U.get("dim", 3)) != 3:
+    """M, omega0, radius, delta, A_U, b_U from virtual_fault.json (its one reader,
+    design/orbit/artifact.py), as the downstream stages (kappa1, kappa2) need them; U must have
+    an interior."""
+    o = orbit_from_json(orbit)
+    if not o.U_interior:
         raise DesignError(f"{stage}: U has no interior (equality rows): no terminal set")
-    return dict(M=np.array(orbit["M"], float), omega0=float(orbit["virtual_fault"]["omega0"]),
-                radius=float(orbit["virtual_fault"]["radius"]), delta=float(orbit["delta"]),
-                A_U=np.array(U["A"], float), b_U=np.array(U["b"], float))
+    return dict(M=o.M, omega0=o.omega0, radius=o.radius, delta=o.delta, A_U=o.U_A, b_U=o.U_b)
 
 
 def orbit_stage(case):
@@ -44,6 +44,7 @@ def orbit_stage(case):
         mo = micro_orbit(robot, case.faults, t.radius)
     except NotApplicable as exc:
         raise InputError(case.path, "faults", str(exc)) from None
+    warn_loose_symmetry(robot)
     group = symmetry_group(robot)
     canon, k = canonical_scenario(robot, congruence_classes(robot, group), case.faults)
     gains = lqr_gains(t.kfb_Q, t.kfb_R)
@@ -78,3 +79,8 @@ def orbit_stage(case):
                     "canonical_scenario": canonical, "virtual_fault": vf, "kappa_fb": kfb},
         "provenance": provenance(case.inputs_sha256),
     }
+
+
+def orbit_files(case, upstream=None, progress=None):
+    """Stage "orbit" in the form of the stage table: {"virtual_fault.json": orbit_stage(case)}."""
+    return {"virtual_fault.json": orbit_stage(case)}

@@ -165,18 +165,18 @@ static fsmpc_lib_status fsmpc_lib_error(const fsmpc_lib_handle *h, const fsmpc_r
     if (h->kind != FSMPC_LIB_MICRO_ORBIT) {
         return FSMPC_LIB_NOT_MICRO_ORBIT;
     }
-    if (h->entry->centre_state == NULL || h->entry->error_state == NULL) {
+    if (h->entry->scenario == NULL || h->entry->scenario->n_thrusters != (int32_t)h->lib->n_thrusters) {
         return FSMPC_LIB_CORRUPT_TABLE;
     }
     st = fsmpc_lib_state_in(h, x, xr);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
-    st = (fsmpc_lib_status)h->entry->centre_state(xr, c);
+    st = fsmpc_rt_centre_state(h->entry->scenario, xr, c);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
-    return (fsmpc_lib_status)h->entry->error_state(c, NULL, e);
+    return fsmpc_rt_error_state(h->entry->scenario, c, NULL, e);
 }
 
 /* F_local of the representative -> the robot's own thruster forces. */
@@ -184,16 +184,17 @@ static fsmpc_lib_status fsmpc_lib_thrust_out(const fsmpc_lib_handle *h, const fs
                                              fsmpc_real *thrust)
 {
     fsmpc_real F_body[3], rep[FSMPC_LIB_MAX_THRUSTERS];
+    const fsmpc_scenario *s = h->entry->scenario;
     fsmpc_lib_status st;
     uint32_t i;
-    if (h->entry->local_to_body == NULL || h->entry->allocate == NULL) {
+    if (s->pairs == NULL && s->qp == NULL) {
         return FSMPC_LIB_NOT_AVAILABLE;
     }
-    st = (fsmpc_lib_status)h->entry->local_to_body(F_local, F_body);
+    st = fsmpc_rt_local_to_body(s, F_local, F_body);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
-    st = (fsmpc_lib_status)h->entry->allocate(F_body, rep);
+    st = fsmpc_rt_allocate(s, F_body, rep);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
@@ -211,10 +212,7 @@ fsmpc_lib_status fsmpc_lib_kappa_fb(const fsmpc_lib_handle *h, const fsmpc_real 
     if (st != FSMPC_LIB_OK) {
         return st;
     }
-    if (h->entry->kappa_fb == NULL) {
-        return FSMPC_LIB_NOT_AVAILABLE;
-    }
-    st = (fsmpc_lib_status)h->entry->kappa_fb(e, NULL, F, NULL, NULL);
+    st = fsmpc_rt_kappa_fb(h->entry->scenario, e, NULL, F, NULL, NULL);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
@@ -227,15 +225,18 @@ fsmpc_lib_status fsmpc_lib_empc_terminal(const fsmpc_lib_handle *h, const fsmpc_
     fsmpc_real e[FSMPC_LIB_NX], mu[2], uc[3], F[3];
     fsmpc_real ca, sa, e5;
     const fsmpc_lib_entry *en;
+    const fsmpc_scenario *s;
+    uint32_t i;
     fsmpc_lib_status st = fsmpc_lib_error(h, x, thrust, e);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
     en = h->entry;
-    if (en->empc_mu == NULL) {
+    s = en->scenario;
+    if (s->empc == NULL || s->M_inv == NULL) {
         return FSMPC_LIB_NOT_AVAILABLE;
     }
-    st = (fsmpc_lib_status)en->empc_mu(e, mu, NULL);
+    st = fsmpc_rt_empc_mu(s->empc, e, mu, NULL);
     if (st != FSMPC_LIB_OK) {
         return st;
     }
@@ -244,12 +245,11 @@ fsmpc_lib_status fsmpc_lib_empc_terminal(const fsmpc_lib_handle *h, const fsmpc_
     e5 = e[4];
     /* (5.43): u = R(a)^-1 (mu, 0) + (0, f(e5), -k_w e5 / delta), f(e5) = (2 omega0 + e5) e5 r */
     uc[0] = ca * mu[0] + sa * mu[1];
-    uc[1] = -sa * mu[0] + ca * mu[1] + ((fsmpc_real)2 * en->omega0 + e5) * e5 * en->radius;
+    uc[1] = -sa * mu[0] + ca * mu[1] + ((fsmpc_real)2 * s->omega0 + e5) * e5 * s->radius;
     uc[2] = -en->k_w * e5 / en->delta;
-    /* F = M^-1 u, M of eq. (4.15): M^-1 = [[m, 0, m r], [0, m, 0], [0, 0, J]] */
-    F[0] = en->mass * (uc[0] + en->radius * uc[2]);
-    F[1] = en->mass * uc[1];
-    F[2] = en->inertia * uc[2];
+    for (i = 0u; i < 3u; ++i) {              /* F = M^-1 u, M of eq. (4.15) */
+        F[i] = s->M_inv[3u * i] * uc[0] + s->M_inv[3u * i + 1u] * uc[1] + s->M_inv[3u * i + 2u] * uc[2];
+    }
     if (!fsmpc_lib_finite(F, 3u)) {
         return FSMPC_LIB_NONFINITE_INPUT;
     }

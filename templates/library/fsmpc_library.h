@@ -27,7 +27,7 @@
 #define FSMPC_LIBRARY_H
 
 #include <stdint.h>
-#include "fsmpc_types.h"
+#include "fsmpc_runtime.h"
 
 #ifdef __FAST_MATH__
 #error "fsmpc_library: do not compile with -ffast-math (NaN checks and rounding are part of the contract)"
@@ -41,40 +41,30 @@ extern "C" {
 #define FSMPC_LIB_NX 6                      /**< robot state (x1, y1, alpha, x2, y2, omega) */
 #define FSMPC_LIB_STUCK_TOL 1e-9            /**< stuck-force classification, relative to f_max */
 
-/** Status of the library functions (values 0..5 are those of fsmpc_status). */
-typedef enum {
-    FSMPC_LIB_OK = 0,
-    FSMPC_LIB_OUTSIDE_PARTITION = 1,        /**< state outside the entry's eMPC partition */
-    FSMPC_LIB_OUTSIDE_TERMINAL_SET = 2,
-    FSMPC_LIB_NONFINITE_INPUT = 3,          /**< NaN/inf state or stuck force */
-    FSMPC_LIB_INFEASIBLE_DEMAND = 4,        /**< the allocator cannot realise the demand */
-    FSMPC_LIB_NULL_ARGUMENT = 5,
-    FSMPC_LIB_NOT_IN_LIBRARY = 16,          /**< more than K failures, unknown thruster bits, or a stuck
-                                                 force that is neither 0 nor f_max (FSMPC_LIB_STUCK_TOL) */
-    FSMPC_LIB_NOT_MICRO_ORBIT = 17,         /**< the entry is nominal or uncontrollable: no controllers */
-    FSMPC_LIB_CORRUPT_TABLE = 18,           /**< inconsistent library data (sizes, indices, det, perm) */
-    FSMPC_LIB_NOT_AVAILABLE = 19            /**< the entry was generated without this part (allocator, eMPC) */
-} fsmpc_lib_status;
+/** Status of the library functions: the runtime's fsmpc_status codes (FSMPC_OK, ...) passed
+ *  through, plus the library's own. */
+typedef fsmpc_status fsmpc_lib_status;
+#define FSMPC_LIB_OK FSMPC_OK
+#define FSMPC_LIB_OUTSIDE_PARTITION FSMPC_OUTSIDE_PARTITION   /**< state outside the entry's eMPC partition */
+#define FSMPC_LIB_NONFINITE_INPUT FSMPC_NONFINITE_INPUT       /**< NaN/inf state or stuck force */
+#define FSMPC_LIB_INFEASIBLE_DEMAND FSMPC_INFEASIBLE_DEMAND   /**< the allocator cannot realise the demand */
+#define FSMPC_LIB_NULL_ARGUMENT FSMPC_NULL_ARGUMENT
+#define FSMPC_LIB_CORRUPT_TABLE FSMPC_CORRUPT_TABLE           /**< inconsistent library data (sizes, indices, det, perm) */
+#define FSMPC_LIB_NOT_IN_LIBRARY ((fsmpc_status)16)  /**< more than K failures, unknown thruster bits, or a stuck
+                                                          force that is neither 0 nor f_max (FSMPC_LIB_STUCK_TOL) */
+#define FSMPC_LIB_NOT_MICRO_ORBIT ((fsmpc_status)17) /**< the entry is nominal or uncontrollable: no controllers */
+#define FSMPC_LIB_NOT_AVAILABLE ((fsmpc_status)19)   /**< the entry was generated without this part (allocator, eMPC) */
 
 /** Kind of a library entry (READINGS L1). */
 enum { FSMPC_LIB_MICRO_ORBIT = 0, FSMPC_LIB_NOMINAL = 1, FSMPC_LIB_UNCONTROLLABLE = 2 };
 
-typedef fsmpc_status (*fsmpc_lib_map_fn)(const fsmpc_real *in, fsmpc_real *out);
-typedef fsmpc_status (*fsmpc_lib_error_fn)(const fsmpc_real *c, const fsmpc_real *ref, fsmpc_real *e);
-typedef fsmpc_status (*fsmpc_lib_kfb_fn)(const fsmpc_real *e, const fsmpc_real *chi_ddot, fsmpc_real *F,
-                                         fsmpc_real *u, fsmpc_real *gamma);
-typedef fsmpc_status (*fsmpc_lib_mu_fn)(const fsmpc_real *e, fsmpc_real *mu, fsmpc_real *cost);
-
-/** One entry: the representative's generated functions (NULL when absent) and constants. */
+/** One entry: the representative's generated scenario data (design/codegen; NULL unless micro_orbit)
+ *  and kappa2's terminal-controller constants. */
 typedef struct {
     int32_t kind;                           /**< FSMPC_LIB_MICRO_ORBIT, _NOMINAL or _UNCONTROLLABLE */
-    fsmpc_lib_map_fn centre_state;          /**< x -> c (eq. 4.9-4.10) */
-    fsmpc_lib_error_fn error_state;         /**< c -> e (eq. 4.21) */
-    fsmpc_lib_kfb_fn kappa_fb;              /**< law (5.2) with truncation */
-    fsmpc_lib_mu_fn empc_mu;                /**< eMPC law mu(e1..e4) (5.42) */
-    fsmpc_lib_map_fn local_to_body;         /**< F_local -> F_body */
-    fsmpc_lib_map_fn allocate;              /**< F_body -> thruster forces (Appendix A) */
-    fsmpc_real mass, inertia, radius, omega0, delta, k_w;
+    const fsmpc_scenario *scenario;         /**< fsmpc_<case>_scenario of the representative */
+    fsmpc_real k_w;                         /**< per-step e5 gain of (5.43) */
+    fsmpc_real delta;                       /**< sampling time, s */
 } fsmpc_lib_entry;
 
 /** One group element: L = blkdiag(Q, det Q), thruster i -> perm[i]. */

@@ -30,7 +30,8 @@ int main(void)
             ++fails;
             continue;
         }
-        if (h.kind == FSMPC_LIB_MICRO_ORBIT && h.entry->allocate != NULL) {
+        if (h.kind == FSMPC_LIB_MICRO_ORBIT && h.entry->scenario != NULL &&
+            (h.entry->scenario->pairs != NULL || h.entry->scenario->qp != NULL)) {
             int k;
             for (k = 0; k < 3; ++k) {
                 /* near the origin, in the robot's own frame */
