@@ -269,6 +269,7 @@ def cmd_library_job(args):
     from design.case import load_case
     from design.artifacts import write_json
     from design.library.jobs import JOB_STAMP, job_key
+    from design.stages import run_stages
     case = load_case(args.case)
     key = job_key(args.case)                  # before the stages: the code that runs them
     target = Path(args.case).resolve().parent.parent / "entries" / case.name
