@@ -213,17 +213,22 @@ def cmd_check(args):
         for folder in sorted(p for p in art.iterdir() if p.is_dir() and not p.name.startswith(".")):
             case_file = ROOT / "design" / "cases" / f"{folder.name}.yaml"
             robot_file = ROOT / "design" / "robots" / f"{folder.name}.yaml"
-            out = tmp / folder.name
+            out, verified = tmp / folder.name, []
             if case_file.exists():
                 case = load_case(case_file)
                 out.mkdir()
                 run_stages(case, out, STAGE_NAMES)
             elif robot_file.exists():
                 write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
+                if (folder / "library.json").exists():
+                    from design.library.jobs import regenerate_library
+                    _, timings = regenerate_library(folder, tmp, robot_file, full=args.library_full,
+                                                    workers=args.jobs, progress=_progress)
+                    verified = [f"library/entries/{n}/" for n, (_, how) in timings.items() if how == "reused"]
             else:
                 drift.append(f"{folder.name}: no case or robot file in design/ produces it")
                 continue
-            d = diff_folders(folder, out, f"artifacts/{folder.name}")
+            d = diff_folders(folder, out, f"artifacts/{folder.name}", verified)
             print(f"check {folder.name}: {'ok' if not d else f'{len(d)} differences'}", file=sys.stderr)
             drift += d
     if drift:
@@ -233,6 +238,76 @@ def cmd_check(args):
         return 1
     print("check: committed artifacts match", file=sys.stderr)
     return 0
+
+
+def cmd_library(args):
+    """Fault library of a robot (issue 13): classes, kinds, one design per micro_orbit class."""
+    import shlex
+    from design.artifacts import dumps
+    from design.library.jobs import build_library, job_command, parse_overrides
+    tuning = args.tuning or str(ROOT / "design" / "cases" / "appendix_b.yaml")
+    data, timings = build_library(args.robot, args.max_failures, tuning, args.out, parse_overrides(args.set),
+                                  workers=args.jobs, progress=_progress, plan_only=args.plan_only)
+    if args.plan_only:
+        for case, _ in timings:
+            print(shlex.join(job_command(case)))
+        print(f"library: {len(timings)} jobs to run (one per line); then rerun without --plan-only to "
+              f"assemble library.json", file=sys.stderr)
+        return 0
+    designed = sum(1 for _, how in timings.values() if how == "designed")
+    print(f"library {data['robot']}: {data['scenarios']} scenarios, {data['classes']} classes, "
+          f"{data['kinds']['micro_orbit']['classes']} micro_orbit entries ({designed} designed, "
+          f"{len(timings) - designed} reused); wrote {Path(args.out) / data['robot']}", file=sys.stderr)
+    if args.json:
+        sys.stdout.write(dumps(data))
+    return 0
+
+
+def cmd_library_job(args):
+    """One class of a fault library: `run` its case file into ../entries/, then stamp it."""
+    from design.artifacts import StagingDir
+    from design.case import load_case
+    from design.artifacts import write_json
+    from design.library.jobs import JOB_STAMP, job_key
+    from design.stages import run_stages
+    case = load_case(args.case)
+    key = job_key(args.case)                  # before the stages: the code that runs them
+    target = Path(args.case).resolve().parent.parent / "entries" / case.name
+    with StagingDir(target) as tmp:
+        run_stages(case, tmp, STAGE_NAMES)
+    write_json(target / JOB_STAMP, key)
+    print(f"{case.name}: wrote {target}", file=sys.stderr)
+    return 0
+
+
+def _library_parsers(sub):
+    """`library` and `library-job` (issue 13)."""
+    lb = sub.add_parser("library", help="fault library of a robot: every scenario, one design per class",
+                        description="Enumerate every scenario with at most K failed thrusters, each stuck at 0 "
+                        "or f_max; group them into congruence classes (as `scenarios`); classify each class "
+                        "micro_orbit / nominal / uncontrollable; design each micro_orbit class's "
+                        "representative once as an ordinary case (OUT/<robot>/library/cases/*.yaml, run like "
+                        "`pipeline.py run`), in parallel and incrementally; write OUT/<robot>/library.json.")
+    lb.add_argument("--robot", required=True, help="robot description YAML")
+    lb.add_argument("--max-failures", type=int, required=True, metavar="K")
+    lb.add_argument("--tuning", metavar="CASE.yaml", help="case file whose tuning is used "
+                    "(default: design/cases/appendix_b.yaml)")
+    lb.add_argument("--set", action="append", metavar="KEY.PATH=VALUE",
+                    help="override one tuning value (YAML), e.g. kappa2.empc.horizon=10; repeatable")
+    lb.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
+    lb.add_argument("--json", action="store_true", help="print library.json")
+    lb.add_argument("-j", "--jobs", type=int, default=1, help="designs run in parallel (processes)")
+    lb.add_argument("--plan-only", action="store_true",
+                    help="write the case files and print the stale jobs' command lines (one per line) for "
+                    "another executor (make -j, a cluster, Dask, Ray); design nothing")
+    lb.set_defaults(func=cmd_library)
+
+    lj = sub.add_parser("library-job", help="design one class of a fault library (a job of `library`)",
+                        description="Run every stage of a library case file (OUT/<robot>/library/cases/X.yaml) "
+                        "into OUT/<robot>/library/entries/X/ and stamp it with the hash of its inputs and "
+                        "of the code, so that `library` reuses it.")
+    lj.add_argument("case")
+    lj.set_defaults(func=cmd_library_job)
 
 
 OUT_HELP = {"help": "artifact directory (default: artifacts/, for the cases under design/cases/ only; your own "
@@ -313,10 +388,15 @@ def build_parser():
     from design.sim import cli as sim_cli
     sim_cli.register(sub)
     report.register(sub)
+    _library_parsers(sub)
     c = sub.add_parser("check", help="regenerate committed artifacts and diff them",
                        description=__import__("design.check", fromlist=["x"]).__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     c.add_argument("--artifacts", default=str(DEFAULT_OUT), help="committed artifact directory")
+    c.add_argument("--library-full", action="store_true",
+                   help="redesign every fault-library entry (default: reuse the committed entries whose job "
+                   "key, the hash of their inputs and of the code, and files are unchanged)")
+    c.add_argument("-j", "--jobs", type=int, default=1, help="library designs run in parallel")
     c.set_defaults(func=cmd_check)
     return p
 
