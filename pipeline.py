@@ -1,13 +1,10 @@
 #!/usr/bin/env python3
 """Command line of the fail-safe micro-orbiting toolchain.
 
-Stages (each reads the previous stages' JSON in the case's artifact folder, so any
-stage can be rerun or cached by make):
+Stages of `run` (design/stages.py; each reads the previous stages' JSON in the case's
+artifact folder, so any stage can be rerun with --stage or cached by make):
 
-  orbit     scenario, fault case, virtual fault, micro-orbit, kappa_fb, allocator
-  kappa1    terminal ingredients of kappa1 and their certificate
-  kappa2    cylinder partition, explicit MPC partition, terminal ingredients of kappa2
-  codegen   C code rendered from the JSON artifacts
+{stages}
 
 Exit status: 0 ok, 1 check found drift, 2 bad input or failed design, 3 a
 simulation start outside the controller's feasible set.
@@ -20,34 +17,37 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 from design.errors import DesignError, InputError  # noqa: E402
+from design.stages import STAGES  # noqa: E402
+STAGE_NAMES = [s.name for s in STAGES]
 DEFAULT_OUT = ROOT / "artifacts"
 
 
-def _stages():
-    """Stage registry: name -> (function(case, upstream) -> {file: json}, upstream names)."""
-    from design.codegen.stage import codegen_stage
-    from design.kappa1.stage import kappa1_stage
-    from design.kappa2.stage import kappa2_stage
-    from design.orbit.stage import orbit_stage
-    from design.report.terminal_sets import plots_stage
-    stages = {
-        "orbit": (lambda case, up: {"virtual_fault.json": orbit_stage(case)}, ()),
-        "kappa1": (kappa1_stage, ("orbit",)),
-        "kappa2": (lambda case, up: kappa2_stage(case, up, progress=_progress), ("orbit",)),
-        "plots": (plots_stage, ("kappa1", "kappa2")),
-        "codegen": (codegen_stage, ("orbit", "kappa1", "kappa2", "empc")),
-    }
-    return stages
+def _committed(path, folder):
+    """Is ``path`` a committed input (design/<folder>/*.yaml), whose outputs belong in artifacts/?"""
+    return Path(path).resolve().parent == (ROOT / "design" / folder).resolve()
+
+
+def _out_dir(args, path, folder):
+    """--out, or artifacts/ for the committed inputs only: artifacts/ holds exactly what design/
+    produces (pipeline.py check), so your own robot or case needs --out DIR."""
+    if args.out is not None:
+        return Path(args.out)
+    if _committed(path, folder):
+        return DEFAULT_OUT
+    raise InputError(path, "--out", f"not under design/{folder}/: give --out DIR (artifacts/ holds only "
+                     f"the committed {folder})")
 
 
 def _progress(message):
-    print(f"  {message}", file=sys.stderr, flush=True)
+    """Stage progress on stderr: one status line, not one line per message (design/progress.py)."""
+    global _STATUS
+    if _STATUS is None:
+        from design.progress import StatusLine
+        _STATUS = StatusLine()
+    _STATUS(message)
 
 
-STAGE_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "kappa2": "kappa2.json",
-               "empc": "empc_partition.json", "plots": "terminal_sets.png", "codegen": "c/codegen.json"}
-JSON_STAGES = ("orbit", "kappa1", "kappa2", "codegen")
-OPTIONAL_UPSTREAM = {"plots": ("kappa2",), "codegen": ("kappa1", "kappa2", "empc")}
+_STATUS = None
 
 
 def cmd_scenarios(args):
@@ -58,8 +58,13 @@ def cmd_scenarios(args):
     table = scenario_table(robot)
     if args.fault:
         table["scenario"] = _classify_given(robot, args.fault, args.robot)
-    if not args.no_write:
-        write_json(Path(args.out) / robot.name / "scenarios.json", table)
+    if args.no_write:
+        pass
+    elif args.out is None and not _committed(args.robot, "robots"):
+        print(f"scenarios: {robot.name}: not written (the robot is not under design/robots/; "
+              "give --out DIR to write DIR/<robot>/scenarios.json)", file=sys.stderr)
+    else:
+        write_json(_out_dir(args, args.robot, "robots") / robot.name / "scenarios.json", table)
     if args.json:
         sys.stdout.write(dumps(table))
     else:
@@ -95,62 +100,19 @@ def _classify_given(robot, items, source):
             "canonical": {robot.thrusters[i].name: f for i, f in sorted(canon.items())}}
 
 
-def _summary(folder):
-    """summary.json: the ``summary`` sections of all stage files, merged in stage order."""
-    from design.artifacts import read_json
-    summary = {}
-    for name in (STAGE_FILES[s] for s in JSON_STAGES):
-        path = folder / name
-        if path.exists():
-            data = read_json(path)
-            summary.update(data.get("summary", {}))
-            prov = data["provenance"]
-    summary["inputs_sha256"] = prov["inputs_sha256"]
-    summary["tool_version"] = prov["tool_version"]
-    return summary
-
-
-def run_stages(case, folder, names):
-    from design.artifacts import read_json, write_atomic, write_json, write_manifest
-    stages = _stages()
-    for name in names:
-        if name == "summary":
-            write_json(folder / "summary.json", _summary(folder))
-            write_manifest(folder, case.inputs_sha256)
-            continue
-        fn, ups = stages[name]
-        optional = OPTIONAL_UPSTREAM.get(name, ())
-        missing = [u for u in ups if u not in optional and not (folder / STAGE_FILES[u]).exists()]
-        ups = [u for u in ups if (folder / STAGE_FILES[u]).exists()]
-        if missing:
-            raise InputError(case.path, "-", f"stage {name} needs {', '.join(STAGE_FILES[u] for u in missing)}"
-                             f" in {folder.name}/: run those stages first")
-        upstream = {u: read_json(folder / STAGE_FILES[u]) for u in ups}
-        for u, data in upstream.items():       # e.g. a JSON copied from another case's folder
-            got = (data.get("provenance") or {}).get("inputs_sha256")
-            if got != case.inputs_sha256:
-                raise InputError(folder / STAGE_FILES[u], "provenance.inputs_sha256",
-                                 f"{got!r} is not the inputs hash of case {case.name} ({case.inputs_sha256}): "
-                                 f"made from other inputs (another case, or stale); rerun stage {u}")
-        for fname, content in fn(case, upstream).items():
-            if isinstance(content, (bytes, str)):
-                write_atomic(folder / fname, content)
-            else:
-                write_json(folder / fname, content)
-
-
 def cmd_run(args):
-    from design.artifacts import StagingDir
+    from design.artifacts import CreatedDirs, StagingDir
     from design.case import load_case
+    from design.stages import run_stages
     case = load_case(args.case)
-    target = Path(args.out) / case.name
+    target = _out_dir(args, args.case, "cases") / case.name
     if args.stage is None:
         with StagingDir(target) as tmp:
-            run_stages(case, tmp, [*_stages(), "summary"])
+            run_stages(case, tmp, STAGE_NAMES, progress=_progress)
     else:
         # one stage: each file is replaced atomically, the others are kept
-        target.mkdir(parents=True, exist_ok=True)
-        run_stages(case, target, [args.stage])
+        with CreatedDirs(target):
+            run_stages(case, target, [args.stage], progress=_progress)
     print(f"{case.name}: wrote {target}" + (f" ({args.stage})" if args.stage else ""), file=sys.stderr)
     return 0
 
@@ -158,10 +120,11 @@ def cmd_run(args):
 def cmd_plot(args):
     """Fig. 6.1 into the case's artifact folder from its committed stage JSON."""
     from design.case import load_case
+    from design.stages import FILES, run_stages
     case = load_case(args.case)
-    folder = Path(args.out) / case.name
+    folder = _out_dir(args, args.case, "cases") / case.name
     run_stages(case, folder, ["plots"])
-    print(f"{case.name}: wrote {folder / STAGE_FILES['plots']}", file=sys.stderr)
+    print(f"{case.name}: wrote {folder / FILES['plots']}", file=sys.stderr)
     return 0
 
 
@@ -174,8 +137,9 @@ def cmd_verify(args):
     from design.mpqp.explorer import CriticalRegion, MPQPProblem, Partition
     from design.mpqp.kkt import condense
     from design.mpqp.verification import verify_partition
+    from design.stages import FILES
     case = load_case(args.case)
-    path = Path(args.out) / case.name / STAGE_FILES["empc"]
+    path = _out_dir(args, args.case, "cases") / case.name / FILES["empc"]
     if not path.exists():
         raise InputError(path, "-", "no eMPC partition: run `pipeline.py run CASE` first")
     data = read_json(path)
@@ -192,13 +156,44 @@ def cmd_verify(args):
 
 
 def cmd_deps(args):
-    """Make dependencies of a case on its robot file (relative paths)."""
+    """Make rules with content-hash freshness (design/makerules.py), on stdout."""
+    from design.makerules import all_targets, case_targets, make_rules
+    if args.case:
+        from design.case import load_case
+        targets = case_targets(load_case(args.case))
+    else:
+        targets = all_targets()
+    sys.stdout.write(make_rules(targets))
+    return 0
+
+
+def cmd_stamp(args):
+    """Record the inputs hash of a make target after its recipe succeeded."""
+    from design.makerules import write_stamp
+    if bool(args.all) == bool(args.output):
+        raise InputError("pipeline.py stamp", "-", "give OUTPUT or --all")
+    written = write_stamp(Path(args.output).as_posix() if args.output else None)
+    if args.all:
+        print(f"stamp: recorded {len(written)} targets", file=sys.stderr)
+    return 0
+
+
+def cmd_horizon(args):
+    """The smallest eMPC horizon N_hat for which kappa2's NMPC is feasible from a start (READINGS K2.10)."""
+    import json
+    from design.artifacts import jsonable
     from design.case import load_case
+    from design.kappa2.horizon_study import smallest_horizon
+    from design.orbit.stage import orbit_stage
     case = load_case(args.case)
-    robot = Path(case.robot_path).resolve().relative_to(ROOT) if Path(case.robot_path).resolve().is_relative_to(ROOT) \
-        else Path(case.robot_path).resolve()
-    for name in STAGE_FILES.values():
-        print(f"artifacts/{case.name}/{name}: {robot.as_posix()}")
+    orbit = jsonable(orbit_stage(case))
+    c = args.start
+    e0 = [c[0], c[1], c[2], c[3], c[4] - float(orbit["virtual_fault"]["omega0"]), c[5]]
+    res = smallest_horizon(orbit, case.tuning, e0, n_lo=1, progress=_progress)
+    for v in res["tried"].values():
+        if v["verified"]:
+            v["verified"].pop("F", None)
+    print(json.dumps(res, indent=1))
     return 0
 
 
@@ -210,6 +205,7 @@ def cmd_check(args):
     from design.scenarios.robot import load_robot
     from design.scenarios.table import scenario_table
     from design.artifacts import write_json
+    from design.stages import run_stages
     art = Path(args.artifacts)
     drift = []
     with tempfile.TemporaryDirectory() as tmpdir:
@@ -221,7 +217,7 @@ def cmd_check(args):
             if case_file.exists():
                 case = load_case(case_file)
                 out.mkdir()
-                run_stages(case, out, [*_stages(), "summary"])
+                run_stages(case, out, STAGE_NAMES)
             elif robot_file.exists():
                 write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
             else:
@@ -239,63 +235,84 @@ def cmd_check(args):
     return 0
 
 
+OUT_HELP = {"help": "artifact directory (default: artifacts/, for the cases under design/cases/ only; your own "
+                    "case needs --out DIR)"}
+CASE = (("case",), {"help": "case YAML (robot, faults, tuning)"})
+
+
+def _commands():
+    """(name, function, help, description, arguments) of every subcommand but simulate and report."""
+    stages = "; ".join(f"{s.name}: {s.help}" for s in STAGES)
+    return [
+        ("scenarios", cmd_scenarios, "fault scenarios of a robot: Table 3.1 and Table 3.2",
+         "Enumerate all failed-thruster subsets of a robot, group them into congruence classes under the layout's "
+         "symmetry group, and classify fault cases C1-C4 for stuck forces at 0 and f_max. Writes "
+         "OUT/<robot>/scenarios.json.",
+         [(("--robot",), {"required": True, "help": "robot description YAML"}),
+          (("--json",), {"action": "store_true", "help": "print the JSON object instead of the table"}),
+          (("--fault",), {"action": "append", "metavar": "NAME=FORCE",
+                          "help": "also classify this scenario (repeat for several failed thrusters)"}),
+          (("--out",), {"help": "artifact directory (default: artifacts/ for robots under design/robots/; other "
+                                "robots are not written without --out)"}),
+          (("--no-write",), {"action": "store_true", "help": "do not write scenarios.json"})]),
+        ("run", cmd_run, "run the design stages of a case file",
+         "Run the design stages of CASE and write OUT/<case name>/ (stage JSON, summary.json, manifest.json). "
+         "Nothing is written on error. The kappa2 stage solves the eMPC (5.42) as an mpQP: with the default "
+         "square input set (tuning.kappa2.empc.polygon_sides: 4) it is two copies of one 2-state problem; other "
+         "side counts give the coupled 4-state mpQP, whose partition grows very fast with the eMPC horizon "
+         "(already thousands of regions at horizon 1-2).",
+         [CASE, (("--out",), OUT_HELP),
+          (("--stage",), {"choices": STAGE_NAMES, "metavar": "STAGE",
+                          "help": "run only this stage (its inputs must exist): " + stages})]),
+        ("plot", cmd_plot, "terminal-set plot (Fig. 6.1) of a case",
+         "Draw the slices e2 = e4 = e5 = 0 of the kappa1 (red) and kappa2 (cyan) terminal sets in the e1-e3 "
+         "plane into OUT/<case>/terminal_sets.png, from the stage JSON.", [CASE, (("--out",), OUT_HELP)]),
+        ("verify", cmd_verify, "verify a case's eMPC partition against direct QP solves",
+         "Sample states of the eMPC state box and check: the explicit law equals a direct QP solve of (5.42) to "
+         "1e-7 and its cost to 1e-7 relative; every feasible state lies in a region (no holes); infeasible states "
+         "lie in none; region interiors do not overlap. Exit 1 on any failure.",
+         [CASE, (("--out",), OUT_HELP), (("--samples",), {"type": int, "default": 10000}),
+          (("--seed",), {"type": int, "default": 0})]),
+        ("horizon", cmd_horizon, "smallest eMPC horizon N_hat making kappa2 feasible from a start",
+         "Find the smallest eMPC horizon N_hat for which the kappa2 NMPC (5.12) with the terminal set "
+         "X_t,1(N_hat) x X_t,2 is feasible from START (READINGS K2.10): the one-axis controllable sets by "
+         "backward recursion, feasibility by the NMPC's phase-1 problem (IPOPT) verified by an Euler rollout, "
+         "bisection over N_hat, and an independent check of N_hat - 1. Prints JSON (N_hat, every horizon tried); "
+         "writes nothing. The case's eMPC must be separable (square input set).",
+         [CASE, (("--start",), {"nargs": 6, "type": float, "default": [5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
+                                "metavar": ("c1", "c2", "c3", "c4", "omega", "alpha"),
+                                "help": "orbit-centre start c (eq. 4.17; 5th entry omega); default Sec. 6.2's "
+                                        "(5, 5, 0.1, 0, 0, 0)"})]),
+        ("deps", cmd_deps, "print the make rules of `make artifacts` (from the stage table)",
+         "Print the make rules of every stage of every case in design/cases/, of the robots' scenario tables, of "
+         "the simulations in design/simulations.yaml and of REPORT.md (the Makefile includes them as "
+         "build/deps.mk). Each target is fresh when the sha256 of its inputs (case and robot files, upstream "
+         "artifacts, the source modules its stage imports, its command) equals the one recorded beside it by "
+         "`pipeline.py stamp`, so make rebuilds only what changed, whatever the file times. With CASE: only "
+         "that case's stages.",
+         [(("case",), {"nargs": "?", "help": "one case file (default: everything `make artifacts` builds)"})]),
+        ("stamp", cmd_stamp, "record a make target's inputs hash (used by the make rules)",
+         "Write the stamp .<name>.inputs of the target whose output is OUTPUT (repository-relative), after its "
+         "recipe succeeded; see `pipeline.py deps --help`.",
+         [(("output",), {"nargs": "?"}),
+          (("--all",), {"action": "store_true", "help": "stamp every target whose outputs exist (as they are)"})]),
+    ]
+
+
 def build_parser():
-    p = argparse.ArgumentParser(prog="pipeline.py", description=__doc__,
+    stages = "\n".join(f"  {s.name:<9} {s.help}" for s in STAGES)
+    p = argparse.ArgumentParser(prog="pipeline.py", description=__doc__.format(stages=stages),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
-
-    s = sub.add_parser("scenarios", help="fault scenarios of a robot: Table 3.1 and Table 3.2",
-                       description="Enumerate all failed-thruster subsets of a robot, group them into "
-                       "congruence classes under the layout's symmetry group, and classify fault cases "
-                       "C1-C4 for stuck forces at 0 and f_max. Writes OUT/<robot>/scenarios.json.")
-    s.add_argument("--robot", required=True, help="robot description YAML")
-    s.add_argument("--json", action="store_true", help="print the JSON object instead of the table")
-    s.add_argument("--fault", action="append", metavar="NAME=FORCE",
-                   help="also classify this scenario (repeat for several failed thrusters)")
-    s.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
-    s.add_argument("--no-write", action="store_true", help="do not write scenarios.json")
-    s.set_defaults(func=cmd_scenarios)
-
-    r = sub.add_parser("run", help="run the design stages of a case file",
-                       description="Run the design stages of CASE and write OUT/<case name>/ "
-                       "(stage JSON, summary.json, manifest.json). Nothing is written on error. "
-                       "The kappa2 stage solves the eMPC (5.42) as an mpQP: with the default square input "
-                       "set (tuning.kappa2.empc.polygon_sides: 4) it is two copies of one 2-state problem; "
-                       "other side counts give the coupled 4-state mpQP, whose partition grows very fast "
-                       "with the eMPC horizon (already thousands of regions at horizon 1-2).")
-    r.add_argument("case", help="case YAML (robot, faults, tuning)")
-    r.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
-    r.add_argument("--stage", choices=[s for s in STAGE_FILES if s != "empc"] + ["summary"],
-                   help="run only this stage (its inputs must exist); 'summary' writes summary.json and manifest.json")
-    r.set_defaults(func=cmd_run)
-
-    pl = sub.add_parser("plot", help="terminal-set plot (Fig. 6.1) of a case",
-                        description="Draw the slices e2 = e4 = e5 = 0 of the kappa1 (red) and kappa2 (cyan) "
-                        "terminal sets in the e1-e3 plane into OUT/<case>/terminal_sets.png, from the stage JSON.")
-    pl.add_argument("case")
-    pl.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
-    pl.set_defaults(func=cmd_plot)
-
-    v = sub.add_parser("verify", help="verify a case's eMPC partition against direct QP solves",
-                       description="Sample states of the eMPC state box and check: the explicit law equals a "
-                       "direct QP solve of (5.42) to 1e-7 and its cost to 1e-7 relative; every feasible state "
-                       "lies in a region (no holes); infeasible states lie in none; region interiors do not "
-                       "overlap. Exit 1 on any failure.")
-    v.add_argument("case")
-    v.add_argument("--out", default=str(DEFAULT_OUT), help="artifact directory (default: artifacts/)")
-    v.add_argument("--samples", type=int, default=10000)
-    v.add_argument("--seed", type=int, default=0)
-    v.set_defaults(func=cmd_verify)
-
+    for name, func, short, description, arguments in _commands():
+        c = sub.add_parser(name, help=short, description=description)
+        for flags, kwargs in arguments:
+            c.add_argument(*flags, **kwargs)
+        c.set_defaults(func=func)
     from design.report import reproduction as report
     from design.sim import cli as sim_cli
     sim_cli.register(sub)
     report.register(sub)
-
-    d = sub.add_parser("deps", help="print make dependencies of a case file")
-    d.add_argument("case")
-    d.set_defaults(func=cmd_deps)
-
     c = sub.add_parser("check", help="regenerate committed artifacts and diff them",
                        description=__import__("design.check", fromlist=["x"]).__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)

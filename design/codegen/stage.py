@@ -208,21 +208,8 @@ def render(name, precision, upstream):
     return out, ctx
 
 
-def check_upstream_inputs(case, upstream):
-    """Every upstream artifact must have been made from this case's inputs (InputError naming the
-    file otherwise: e.g. a kappa2.json copied from another case's folder)."""
-    for key, data in upstream.items():
-        fname = UPSTREAM_FILES.get(key, key)
-        got = (data.get("provenance") or {}).get("inputs_sha256") if isinstance(data, dict) else None
-        if got != case.inputs_sha256:
-            raise InputError(fname, "provenance.inputs_sha256",
-                             f"{got!r} is not the inputs hash of case {case.name} ({case.inputs_sha256}): "
-                             "the file was made from other inputs (another case, or stale); rerun its stage")
-
-
-def codegen_stage(case, upstream):
+def codegen_stage(case, upstream, progress=None):
     """The stage function: {relative path: text | JSON object}."""
-    check_upstream_inputs(case, upstream)
     name = case.name
     precision = case.tuning.precision
     files, ctx = render(name, precision, upstream)

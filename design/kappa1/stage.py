@@ -42,7 +42,7 @@ from design.terminal import certificate as cert
 from design.terminal import ingredients as terminal
 from design.artifacts import provenance
 from design.errors import DesignError
-from design.orbit.orbit_model import euler_step, f_e5, rot3
+from design.orbit.orbit_model import A_FL, B_FL, euler_step, f_e5, rot3
 from design.orbit.stage import orbit_inputs
 
 RES_TOL = 1e-9          # relative residual of Riccati / Lyapunov equations, decoupling
@@ -55,10 +55,6 @@ ALPHA_GRID = 3600       # grid for c3 (0.1 degree)
 CERT_ALPHA_GRID = 64    # orientations crossed with special / extra boundary directions
 CERT_GRID_DIRECTIONS = 400
 
-A_C = np.zeros((5, 5))
-A_C[0, 2] = A_C[1, 3] = 1.0
-B_C = np.zeros((5, 3))
-B_C[2, 0] = B_C[3, 1] = B_C[4, 2] = 1.0
 E55 = np.diag([0.0, 0.0, 0.0, 0.0, 1.0])
 
 
@@ -74,7 +70,7 @@ def _sym(X):
 def linearised_system(delta):
     """A = I + delta A_c, B = delta B_c: Euler discretisation of the feedback-
     linearised 5-state system (5.1) (READINGS K1.1; the thesis' (5.15) lacks I, delta)."""
-    return np.eye(5) + delta * A_C, delta * B_C
+    return np.eye(5) + delta * A_FL, delta * B_FL
 
 
 def dlqr(A, B, Q, R):
@@ -135,11 +131,6 @@ def terminal_cost_form(P_Q, P_K, qn, omega0, radius, K_w, e5_cubic="corrected"):
     cubic = {"corrected": 4.0 * omega0 * radius**2, "thesis_printed": 4.0 * omega0 * radius}[e5_cubic]
     poly = [(2.0 * omega0 * radius) ** 2 / (1.0 - q**2), cubic / (1.0 - q**3), radius**2 / (1.0 - q**4)]
     return {"W": _sym(P_Q + 2.0 * qn * P_K), "e5_abs": 0.0, "e5_poly": [2.0 * qn * a for a in poly]}
-
-
-def terminal_cost(tc, e):
-    """Evaluate l_N (numpy or casadi): delegates to design/terminal.py."""
-    return terminal.terminal_cost(tc, e)
 
 
 # --------------------------------------------------------------------- 3. c1, c2, c3
@@ -385,11 +376,13 @@ def upstream_inputs(orbit):
     return orbit_inputs(orbit, "kappa1")
 
 
-def kappa1_stage(case, upstream, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
+def kappa1_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
     """Stage "kappa1": {"kappa1.json": {...}} from upstream {"orbit": virtual_fault.json}."""
     t = case.tuning
     d = design_kappa1(**upstream_inputs(upstream["orbit"]), Q_e=t.k1_Q_e, Q_u=t.k1_Q_u,
                       Q_lin=t.k1_Q_lin, R_lin=t.k1_R_lin, n_samples=n_samples, seed=seed)
+    terminal.warn_if_tiny("kappa1", d["e1_max"], t.empc_state_box[0],
+                          "tuning.kappa1.Q_lin / R_lin (the linear controller's K and P) or tuning.radius")
     summary = {k: d[k] for k in ("K", "P", "beta", "c1", "c2", "c3", "e5_max", "e1_max")}
     summary["certificate"] = {k: d["certificate"][k] for k in (
         "samples", "worst_input_margin", "worst_invariance_margin", "worst_decrease_margin", "seed")}

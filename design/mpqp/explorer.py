@@ -23,7 +23,7 @@ et al. 2006 for the facet-to-facet issue).
    needs no QP and is accepted when its region contains the facet point and lies across the
    facet (for a piece left uncovered by a neighbour j, j's neighbours across the cutting facet are
    guessed too). Otherwise, when the facet's hyperplane supports the feasible set (one LP per
-   direction, design.mpqp_kkt.SupportLP, cached), the facet is on the boundary; otherwise the QP at a point stepped a small distance across decides (step <= 1% of the
+   direction, design.mpqp.kkt.SupportLP, cached), the facet is on the boundary; otherwise the QP at a point stepped a small distance across decides (step <= 1% of the
    facet size; infeasible there means the facet is on the boundary of the feasible set, which for
    a convex set holds for the whole facet). If the region found there does not reach back to the
    facet point (a sliver thinner than the step lies in between, as at near-degenerate vertices of
@@ -131,7 +131,7 @@ class CriticalRegion:
     """{x : A x <= b} (unit-norm, non-redundant rows) with u_0 = F x + g and V = x'Hx + f'x + c.
 
     `active_set` lists the active constraints in the uncompressed row order of
-    design.mpqp_kkt.raw_constraints.
+    design.mpqp.kkt.raw_constraints.
     """
 
     A: np.ndarray
