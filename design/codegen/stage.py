@@ -37,7 +37,7 @@ import numpy as np
 
 from design.codegen.inputs import (TOLERANCES, clear_cache, empc_context, kappa1_context,  # noqa: F401 (clear_cache)
                                    kappa2_context, orbit_context)
-from design.errors import DesignError, InputError
+from design.errors import DesignError
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 RUNTIME = TEMPLATES / "runtime"
@@ -47,8 +47,6 @@ RUNTIME_EXAMPLE = "example_main.c"        # fixed example program (not linked in
 TYPES_VERSION = 2         # FSMPC_TYPES_VERSION of templates/runtime/fsmpc_types.h
 RUNTIME_VERSION = 1       # FSMPC_RUNTIME_VERSION of templates/runtime/fsmpc_runtime.h
 TEST_API_MACRO = "FSMPC_ENABLE_TEST_API"   # test-only functions (the linear-scan locator)
-UPSTREAM_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "kappa2": "kappa2.json",
-                  "empc": "empc_partition.json"}
 
 
 # --- filters (all number formatting lives here) ------------------------------------------------
