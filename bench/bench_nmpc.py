@@ -38,7 +38,7 @@ from design.codegen.stage import environment  # noqa: E402
 from design.sim.controllers import build_controller  # noqa: E402
 from design.sim.nmpc_c import CNMPC, STRICT, types_header  # noqa: E402
 from design.sim.references import CircleReference  # noqa: E402
-from design.sim.simulate import _check_artifacts  # noqa: E402
+from design.orbit.artifact import read_orbit  # noqa: E402
 
 RUNS = ("appendix_b/k1_point_inside", "appendix_b/k1_circle", "appendix_b_long/k2_point",
         "appendix_b_long/k2_circle_inside")
@@ -162,9 +162,9 @@ def bench_run(spec, tmp, repeats):
     case = load_case(ROOT / "design" / "cases" / f"{case_name}.yaml")
     kind = run.split("_")[0]
     folder = ROOT / "artifacts" / case.name
-    vf = _check_artifacts(case, folder)
+    orbit = read_orbit(folder, case)
     E, A = replay_states(case, run)
-    py = build_controller(kind, case, vf, folder)[0].nmpc
+    py = build_controller(kind, case, orbit, folder)[0].nmpc
     c = CNMPC(py.d)
     tp, ip = time_controller(py, E, A, repeats)
     tc, ic = time_controller(c, E, A, repeats)

@@ -15,7 +15,7 @@ from design.codegen.nmpc_table import nmpc_table, work_len
 from design.sim.nmpc_c import CNMPC, CRuntime
 from design.orbit.orbit_model import euler_step, rot3
 from design.sim.controllers import build_controller
-from design.sim.simulate import _check_artifacts
+from design.orbit.artifact import read_orbit
 
 # FSMPC_NMPC_BAD_DATA: the runtime's FSMPC_CORRUPT_TABLE (6) where fsmpc_types.h defines it, else 16
 _TYPES = ROOT / "templates" / "runtime" / "fsmpc_types.h"
@@ -26,7 +26,7 @@ N_STATES = 100          # per case for kappa2 (2 cases: 200 states), twice that 
 def _nmpc(case_name, kind):
     case = load_case(ROOT / "design" / "cases" / f"{case_name}.yaml")
     folder = ROOT / "artifacts" / case.name
-    ctrl, _ = build_controller(kind, case, _check_artifacts(case, folder), folder)
+    ctrl, _ = build_controller(kind, case, read_orbit(folder, case), folder)
     return ctrl.nmpc
 
 

@@ -17,6 +17,7 @@ and "kappa2" (their terminal_cost / terminal_set, design/terminal.py form).
 import numpy as np
 
 from design.codegen.nmpc_table import ELLIPSOID, RUNTIME, VERSION, nmpc_table, work_len
+from design.orbit.artifact import orbit_from_json
 from design.sim.nmpc import nmpc_data
 
 CONTROLLERS = (("kappa1", "k1", "kappa1 (Sec. 5.2)"), ("kappa2", "k2", "kappa2 (Sec. 5.3)"))
@@ -47,12 +48,13 @@ def example_start(table, omega0):
 
 def controllers(case, upstream, precision):
     name = case.name
+    orbit = orbit_from_json(upstream["orbit"])
     out = []
     for key, kind, title in CONTROLLERS:
         if key not in upstream:
             continue
         k = upstream[key]
-        nd = nmpc_data(kind, case, upstream["orbit"], k["terminal_cost"], k["terminal_set"])
+        nd = nmpc_data(kind, case, orbit, k["terminal_cost"], k["terminal_set"])
         t = nmpc_table(nd, precision)
         n = work_len(t)
         out.append({"key": key, "title": title, "t": t, "p": f"fsmpc_{name}_{key}",

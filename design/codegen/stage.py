@@ -37,7 +37,7 @@ import numpy as np
 
 from design.codegen.inputs import (TOLERANCES, clear_cache, empc_context, kappa1_context,  # noqa: F401 (clear_cache)
                                    kappa2_context, orbit_context)
-from design.errors import DesignError, InputError
+from design.errors import DesignError
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 RUNTIME = TEMPLATES / "runtime"
@@ -47,8 +47,6 @@ RUNTIME_EXAMPLE = "example_main.c"        # fixed example program (not linked in
 TYPES_VERSION = 2         # FSMPC_TYPES_VERSION of templates/runtime/fsmpc_types.h
 RUNTIME_VERSION = 1       # FSMPC_RUNTIME_VERSION of templates/runtime/fsmpc_runtime.h
 TEST_API_MACRO = "FSMPC_ENABLE_TEST_API"   # test-only functions (the linear-scan locator)
-UPSTREAM_FILES = {"orbit": "virtual_fault.json", "kappa1": "kappa1.json", "kappa2": "kappa2.json",
-                  "empc": "empc_partition.json"}
 
 
 # --- filters (all number formatting lives here) ------------------------------------------------
@@ -208,21 +206,8 @@ def render(name, precision, upstream):
     return out, ctx
 
 
-def check_upstream_inputs(case, upstream):
-    """Every upstream artifact must have been made from this case's inputs (InputError naming the
-    file otherwise: e.g. a kappa2.json copied from another case's folder)."""
-    for key, data in upstream.items():
-        fname = UPSTREAM_FILES.get(key, key)
-        got = (data.get("provenance") or {}).get("inputs_sha256") if isinstance(data, dict) else None
-        if got != case.inputs_sha256:
-            raise InputError(fname, "provenance.inputs_sha256",
-                             f"{got!r} is not the inputs hash of case {case.name} ({case.inputs_sha256}): "
-                             "the file was made from other inputs (another case, or stale); rerun its stage")
-
-
-def codegen_stage(case, upstream):
+def codegen_stage(case, upstream, progress=None):
     """The stage function: {relative path: text | JSON object}."""
-    check_upstream_inputs(case, upstream)
     name = case.name
     precision = case.tuning.precision
     files, ctx = render(name, precision, upstream)

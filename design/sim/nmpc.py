@@ -54,6 +54,7 @@ import casadi as ca
 import numpy as np
 
 from design.errors import DesignError
+from design.geometry.halfspaces import HPolytope
 from design.orbit.kappa_fb import FeedbackGains, kappa_fb
 from design.orbit.orbit_model import euler_step, rot3
 from design.terminal.ingredients import terminal_cost, terminal_set_constraints
@@ -105,27 +106,19 @@ class NMPCData:
     state_box: np.ndarray = None  # (5,) bounds |e_i| <= box_i on e1..e5, or None
 
 
-def nmpc_data(kind, case, vf, terminal_cost, terminal_set, state_box=None):
-    """NMPCData of kappa1 (kind "k1") or kappa2 ("k2") from the case, virtual_fault.json and the
-    terminal ingredients of kappa{1,2}.json (design/terminal.py form)."""
+def nmpc_data(kind, case, orbit, terminal_cost, terminal_set, state_box=None):
+    """NMPCData of kappa1 (kind "k1") or kappa2 ("k2") from the case, the orbit stage
+    (design/orbit/artifact.py Orbit) and the terminal ingredients (design/terminal/ingredients.py form)."""
     t = case.tuning
-    g = vf["kappa_fb"]
     if kind == "k1":
         horizon, Q_e, Q_u = t.k1_horizon, t.k1_Q_e, t.k1_Q_u
     else:
         horizon, Q_e, Q_u = t.k2_horizon, t.k2_Q_e, t.k2_Q_u
-    return NMPCData(horizon=horizon, Q_e=Q_e, Q_u=Q_u, delta=t.delta, mass=case.robot.mass,
-                    omega0=float(vf["virtual_fault"]["omega0"]), radius=float(vf["virtual_fault"]["radius"]),
-                    M=np.asarray(vf["M"], float), U_A=np.asarray(vf["sets"]["U"]["A"], float),
-                    U_b=np.asarray(vf["sets"]["U"]["b"], float), terminal_cost=terminal_cost,
-                    terminal_set=terminal_set,
-                    gains=FeedbackGains(float(g["k1"]), float(g["k2"]), float(g["k3"])),
+    return NMPCData(horizon=horizon, Q_e=Q_e, Q_u=Q_u, delta=t.delta, mass=case.robot.mass, omega0=orbit.omega0,
+                    radius=orbit.radius, M=np.asarray(orbit.M, float), U_A=np.asarray(orbit.U_A, float),
+                    U_b=np.asarray(orbit.U_b, float), terminal_cost=terminal_cost, terminal_set=terminal_set,
+                    gains=FeedbackGains(*orbit.gains),
                     state_box=None if state_box is None else np.asarray(state_box, float))
-
-
-class _Poly:
-    def __init__(self, A, b):
-        self.A, self.b = A, b
 
 
 class NMPC:
@@ -134,7 +127,7 @@ class NMPC:
     def __init__(self, data, ipopt_options=None):
         self.d = data
         self.opts = dict(IPOPT_OPTIONS, **(ipopt_options or {}))
-        self.U = _Poly(np.asarray(data.U_A, float), np.asarray(data.U_b, float))
+        self.U = HPolytope.of(data.U_A, data.U_b)
         self._build()
         self.prev = None          # last Solution used (for the shift)
         self.prev_raw = None      # (x, lam_x, lam_g) of the last successful solve
