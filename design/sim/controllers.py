@@ -2,7 +2,6 @@
 kappa1's or kappa2's terminal ingredients read from the case's stage JSON."""
 import time
 
-
 from design.geometry.halfspaces import HPolytope
 from design.orbit.kappa_fb import FeedbackGains, kappa_fb
 from design.sim.nmpc import NMPC, nmpc_data
