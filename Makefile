@@ -70,7 +70,8 @@ SIM_SRC := $(COMMON) design/simulate.py design/nmpc.py design/plant.py design/si
 SIMS := appendix_b/kfb_point appendix_b/k1_point appendix_b/k1_point_inside appendix_b/k1_point_5m \
         appendix_b/k1_circle appendix_b/k2_point appendix_b/k2_point_inside \
         appendix_b_long/k2_point appendix_b_long/k2_circle appendix_b_long/k2_circle_inside \
-        appendix_b_literal/k2_point appendix_b_literal/k2_circle
+        appendix_b_literal/k2_point appendix_b_literal/k2_circle \
+        appendix_b_5m/k2_point appendix_b_5m/k2_circle
 SIM_OPTS_appendix_b/kfb_point := --controller kfb --task point --seconds 80
 SIM_OPTS_appendix_b/k1_point := --controller k1 --task point
 SIM_OPTS_appendix_b/k1_point_inside := --controller k1 --task point --start 0.4,0.16,0.08,-0.08,0.5,0
@@ -83,6 +84,8 @@ SIM_OPTS_appendix_b_long/k2_circle := --controller k2 --task circle
 SIM_OPTS_appendix_b_long/k2_circle_inside := --controller k2 --task circle --start 3.5,3.5,0.2,0.3,0.5,0
 SIM_OPTS_appendix_b_literal/k2_point := --controller k2 --task point
 SIM_OPTS_appendix_b_literal/k2_circle := --controller k2 --task circle
+SIM_OPTS_appendix_b_5m/k2_point := --controller k2 --task point --start 5,5,0.1,0,0,0
+SIM_OPTS_appendix_b_5m/k2_circle := --controller k2 --task circle --start 5,5,0.2,0.3,0.5,0
 
 define SIM_RULE
 artifacts/$(1)/sim/$(2)/metrics.json: artifacts/$(1)/manifest.json $(SIM_SRC)

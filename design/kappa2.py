@@ -204,11 +204,11 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
         why = (f"best relative decrease of any quadratic (trace 1) at the region vertices is {theta:.3g} "
                f"<= 0")
     if pb is None:
-        # READINGS K2.7: no quadratic decreases along the eMPC closed loop on X_t,1; the generic
-        # (quadratic) terminal cost can then only be the certified bound of l_eMPC; (5.58) is not
-        # provable with it, and the exact scaled eMPC value below is recorded as the alternative.
+        # READINGS K2.7, K2.11: no quadratic decreases along the eMPC closed loop on X_t,1; the
+        # terminal cost is then the scaled eMPC value (certified exactly in design/kappa2_value.py);
+        # the bound-only P_bar is still published (the quadratic upper bound of l_eMPC, not used).
         warnings.warn(f"kappa2: no quadratic terminal cost can satisfy the decrease (5.58) on X_t,1 "
-                      f"(N_hat = {empc_horizon}; {why}): publishing the bound-only P_bar", stacklevel=2)
+                      f"(N_hat = {empc_horizon}; {why}): using the scaled eMPC value cost", stacklevel=2)
         pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=P_eps, conditions=("bound",), progress=rep,
                           geometry=geo)
         decrease_certified = False
@@ -221,22 +221,9 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
         P4 = P_ax
     e5t = e5_terms(Qt, float(Q_e[4, 4]), omega0, radius, delta, k_w, mu_max=r_e)
     a1, a2, a3, a4 = e5t["coefficients"]
-    W = np.zeros((5, 5))
-    W[:4, :4] = P4
-    W[4, 4] = a2
-    tc = {"W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4]}
-    # exact alternative (READINGS K2.7): l_N = c V_eMPC(e^) + T(e5); V(x) - V(x+) >= x'Q^x + mu'R^mu
-    # along the eMPC law (DARE terminal cost, LQR-invariant terminal set), so c >= the largest
-    # generalised eigenvalue of (Q_s, Q^) and >= lambda_q / lambda_min(R^) gives (5.58) on all of X_term.
-    Qh = np.asarray(prob.Q, float)
-    Li = np.linalg.inv(np.linalg.cholesky(Qh))
-    c_q = float(np.linalg.eigvalsh(Li @ Qs @ Li.T).max())
-    c_scale = max(c_q, lam / float(np.linalg.eigvalsh(np.asarray(prob.R, float)).min()))
-    tc_alt = {"kind": "scaled_empc_value", "scale": c_scale, "e5_abs": a1, "e5_poly": [a2, a3, a4],
-              "partition": "empc_partition.json", "axes": axes,
-              "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
-                     + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else ""),
-              "scale_from": {"state": c_q, "input": lam / float(np.linalg.eigvalsh(np.asarray(prob.R, float)).min())}}
+    locator = Locator(rs, geometry=geo)
+    tc, tc_alt, value_cert = _terminal_cost(decrease_certified, P4, (a1, a2, a3, a4), part, prob, lq,
+                                            rs, (Af, bf), Qs, lam, locator, geo, axes, P_eps)
     ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": e5m}
     binding = pb["binding"]
     out = {
@@ -264,6 +251,7 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
                                                             f">= {P_eps / 2:g} (x'Q_s x + lambda_q |mu|^2)"}[k]
                                                for k in pb["certificate"])),
                   "conditions_binding": binding, "decrease_certified": decrease_certified,
+                  "used_online": value_cert is None,
                   "decrease_not_certifiable": why,
                   "quadratic_lyapunov_margin_bound": theta,
                   "quadratic_lyapunov_margin_bound_meaning": (
@@ -276,24 +264,58 @@ def design_kappa2(M, omega0, radius, delta, A_U, b_U, interpretation, k_w, Q_e, 
                            "required to decrease by the MPC's own stage cost (READINGS K2.4)"},
         "e5_terms": e5t,
         "terminal_cost": tc,
-        "terminal_cost_alternative": tc_alt,
+        **({"terminal_cost_alternative": tc_alt} if tc_alt is not None else {}),
+        **({"terminal_cost_certificate": value_cert} if value_cert is not None else {}),
         "terminal_set": ts,
     }
     if certify:
         orbit = dict(M=M, omega0=omega0, radius=radius, delta=delta, A_U=A_U, b_U=b_U)
-        locator = Locator(rs, geometry=geo)
         _progress(progress, f"kappa2: certificate on {n_samples} samples")
         # what the design claims must hold (READINGS K2.8): everything under the adopted reading,
         # except the quadratic's decrease when it was shown impossible (then recorded, not raised)
-        must = ("input", "invariance", "bound", "located", "decrease_alternative")
-        if decrease_certified:
-            must = must + ("decrease",)
+        must = ("input", "invariance", "located", "decrease")
+        must += ("bound", "decrease_alternative") if value_cert is None else ()
         c = kappa2_certificate(orbit, k_w, tc, ts, axes, locator, (Af, bf), Q_e, Q_u, n_samples, seed,
                                raise_on=must if interpretation == "adopted" else (), tc_alt=tc_alt)
         c["passed"] = not any(c["violations"].values())
         c["must_hold"] = list(must)
         out["certificate"] = c
     return out, part
+
+
+
+def _terminal_cost(quadratic_ok, P4, coef, part, prob, lq, rs, axis_poly, Qs, lam, locator, geo, axes, eps):
+    """The published terminal cost (design/terminal.py form) and, when no quadratic certifies the
+    decrease, the exactly certified scaled eMPC value cost instead (READINGS K2.7, K2.11).
+    Returns (terminal_cost, alternative or None, value-cost certificate or None)."""
+    from .kappa2_value import certify_value_cost, value_scale
+    a1, a2, a3, a4 = coef
+    blocks = [AX1, AX2] if axes == "separable" else [[0, 1, 2, 3]]
+    formula = ("l_N(e) = e'We + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4) + empc_value_scale * "
+               "sum over blocks b of V_eMPC(e_b), V_eMPC(x) = x'H_i x + f_i'x + c_i on the region i of "
+               "empc_partition.json containing x")
+    if quadratic_ok:
+        W = np.zeros((5, 5))
+        W[:4, :4], W[4, 4] = P4, a2
+        tc = {"kind": "quadratic", "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4], "decrease_certified": True,
+              "certified": "P_bar: bound and decrease on every region, exactly (READINGS K2.4-K2.6)"}
+        scale, scale_from = value_scale(prob.Q, prob.R, Qs, lam)
+        alt = {"kind": "scaled_empc_value", "scale": scale, "e5_abs": a1, "e5_poly": [a2, a3, a4],
+               "partition": "empc_partition.json", "axes": axes, "scale_from": scale_from,
+               "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
+                      + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else "")}
+        return tc, alt, None
+    vc = certify_value_cost(part, prob, lq["lqr_K"], rs, *axis_poly, Qs, lam, locator, eps=eps, geometry=geo)
+    W = np.zeros((5, 5))
+    W[4, 4] = a2
+    tc = {"kind": "scaled_empc_value", "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4],
+          "empc_value_scale": vc["scale"], "empc_value_blocks": blocks, "partition": "empc_partition.json",
+          "formula": formula, "decrease_certified": True,
+          "needs_online": "the eMPC value function: point location in empc_partition.json and the region's "
+                          "(H, f, c) per block (gradient 2 H x + f, Hessian 2 H)",
+          "certified": "decrease (5.58) at e5 = 0 and invariance of X_t,1 on every region, exactly "
+                       "(design/kappa2_value.py, READINGS K2.11); e5 terms as K2.5"}
+    return tc, None, vc
 
 
 def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
@@ -319,8 +341,9 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
         "P_bar": d["P_bar"]["matrix"],
         "certificate": {k: c[k] for k in ("samples", "seed", "worst_input_margin", "worst_invariance_margin",
                                           "worst_decrease_margin", "worst_bound_margin",
-                                          "worst_decrease_alternative_margin", "passed")},
-        "decrease_certified": d["P_bar"]["decrease_certified"],
+                                          "worst_decrease_alternative_margin", "passed") if k in c},
+        "decrease_certified": d["terminal_cost"]["decrease_certified"],
+        "terminal_cost_kind": d["terminal_cost"]["kind"],
         "interpretation": t.interpretation,
     }
     prov = provenance(case.inputs_sha256)
@@ -329,7 +352,7 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
                           "empc": {"horizon": t.empc_horizon, "Q": t.empc_Q, "R": t.empc_R,
                                    "state_box": t.empc_state_box, "polygon_sides": t.polygon_sides}},
               **d,
-              "readings": "READINGS K2.1-K2.9",
+              "readings": "READINGS K2.1-K2.11",
               "summary": {"kappa2": summary},
               "provenance": prov}
     partition = {"axes": d["empc"]["axes"], "problem": part.problem.to_json(),

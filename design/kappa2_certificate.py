@@ -9,7 +9,8 @@ Euler model (5.10) and must give
   input        F in U                               min_i (b_i - a_i F) / b_i
   invariance   e+ in X_term                         min of the relative slacks of X_t,1 and |e5| <= e5_max
   decrease     (5.58) with kappa2's Q_e, Q_u        (l_N(e) - l_N(e+) - e'Q_e e - F'Q_u F) / stage
-  bound        x'P_bar x >= l_eMPC(x) = V(x)        (x'P_bar x - V(x)) / V(x)
+               (l_N the published terminal cost: quadratic, or scaled eMPC value, READINGS K2.11)
+  bound        x'P_bar x >= l_eMPC(x) = V(x)        (x'P_bar x - V(x)) / V(x)   (quadratic cost only)
   located      the partition covers the sample      0 (found) or -1
 Margins below -CERT_TOL are violations. The terminal cost and set are taken in the generic form of
 design/terminal.py (so a tampered W, e5 term or e5_max is what gets checked); the vectorised model,
@@ -302,13 +303,18 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
     inp = np.min((b_U - F @ A_U.T) / b_U, axis=1)
     inv = np.minimum(np.min((b_t - E1[:, :4] @ A_t.T) / b_t, axis=1), (e5m - np.abs(E1[:, 4])) / e5m)
     l0, l1 = terminal_cost_batch(tc, S), terminal_cost_batch(tc, E1)
+    value_cost = tc.get("kind") == "scaled_empc_value"
+    if value_cost:       # l_N = generic part + scale V_eMPC (design/kappa2_value.py)
+        _, V1, found1 = emc_law(E1, axes, locator)
+        l0 = l0 + float(tc["empc_value_scale"]) * V
+        l1 = np.where(found1, l1 + float(tc["empc_value_scale"]) * np.where(found1, V1, 0.0), np.inf)
     stage = np.einsum("pi,ij,pj->p", S[:, :5], Q_e, S[:, :5]) + np.einsum("pi,ij,pj->p", F, Q_u, F)
     dec = (l0 - l1 - stage) / np.maximum(stage, 1e-300)
-    W4 = np.asarray(tc["W"], float)[:4, :4]
-    xPx = np.einsum("pi,ij,pj->p", S[:, :4], W4, S[:, :4])
-    bnd = (xPx - V) / np.maximum(V, 1e-300)
-    values = {"input": inp, "invariance": inv, "decrease": dec, "bound": bnd,
-              "located": np.where(found, 0.0, -1.0)}
+    values = {"input": inp, "invariance": inv, "decrease": dec, "located": np.where(found, 0.0, -1.0)}
+    if not value_cost:   # the quadratic's bound of l_eMPC (5.48)
+        W4 = np.asarray(tc["W"], float)[:4, :4]
+        xPx = np.einsum("pi,ij,pj->p", S[:, :4], W4, S[:, :4])
+        values["bound"] = (xPx - V) / np.maximum(V, 1e-300)
     if tc_alt is not None:
         _, V1, found1 = emc_law(E1, axes, locator)
         c_ = float(tc_alt["scale"])
@@ -321,7 +327,7 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
     for k in values:
         if k != "located":
             values[k] = np.where(found, values[k], -np.inf)
-    _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u)
+    _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, axes, locator)
     report = cert.margin_report([cert.Margin(k, v, MARGIN_SCALES[k]) for k, v in values.items()],
                                 S, CERT_TOL)
     # The input margin is 0 in exact arithmetic on whole faces (the cylinder touches U), so the argmin
@@ -345,7 +351,7 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
                         f"orientations"}
 
 
-def _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, n=64):
+def _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, axes, locator, n=64):
     """The vectorised model and cost must agree with orbit_model.euler_step and terminal.py."""
     for i in np.linspace(0, len(S) - 1, n).astype(int):
         if not np.isfinite(values["decrease"][i]):
@@ -354,6 +360,9 @@ def _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, n=64):
         if np.max(np.abs(e1 - E1[i])) > 1e-12 * max(1.0, np.abs(e1).max()):
             raise DesignError(f"kappa2 certificate: vectorised Euler step disagrees at {list(S[i])}")
         l0, l1 = terminal.terminal_cost(tc, S[i]), terminal.terminal_cost(tc, e1)
+        if tc.get("kind") == "scaled_empc_value":
+            (_, v0, _), (_, v1, _) = (emc_law(x[None], axes, locator) for x in (S[i], e1))
+            l0, l1 = l0 + float(tc["empc_value_scale"]) * v0[0], l1 + float(tc["empc_value_scale"]) * v1[0]
         stage = S[i, :5] @ Q_e @ S[i, :5] + F[i] @ Q_u @ F[i]
         ref = (l0 - l1 - stage) / max(stage, 1e-300)
         if abs(ref - values["decrease"][i]) > 1e-8 * max(1.0, abs(ref)):

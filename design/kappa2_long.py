@@ -241,8 +241,63 @@ def smallest_horizon(orbit_json, tuning, e0, n_lo=1, n_hi=None, progress=None):
             "tried": {int(k): v for k, v in sorted(tried.items())}, "independent_check": check}
 
 
+def smallest_horizon_for_reach(orbit_json, tuning, reach, n_max=4000, progress=None):
+    """Smallest eMPC horizon N_hat with e1_reach(X_t,1(N_hat)) >= reach (issue 11: the "5 m" set
+    of Sec. 6.1 under the M.U reading). X_t,1(N_hat) is nested in N_hat (the terminal set is
+    control invariant), so e1_reach is monotone: doubling, then bisection, on the exact sets of
+    controllable_sets_2d. Returns {"N_hat", "reach", "tried": {N_hat: e1_reach}}."""
+    from . import cylinder as cyl
+    from .kappa2 import empc_problem, separable, upstream_inputs
+    from .kappa2_certificate import polygon_vertices
+    up = upstream_inputs(orbit_json)
+    t = tuning
+    if not separable(t.empc_Q, t.empc_R, t.empc_state_box, t.k2_Q_e[:4, :4], t.polygon_sides):
+        raise DesignError("smallest_horizon_for_reach: only the separable (square) eMPC is supported")
+    Abar, bbar = cyl.input_set_ucheck(up["A_U"], up["b_U"], up["M"], up["interpretation"])
+    cy = cyl.max_volume_cylinder(cyl.InputGeometry(Abar, bbar, up["omega0"], up["radius"], up["delta"], t.k_w))
+    prob, _ = empc_problem(up["delta"], t.empc_Q, t.empc_R, t.empc_state_box, t.polygon_sides,
+                           cy["r_empc"], 1, "separable")
+    hu = prob.input_constraints[1]
+    tried, sets = {}, []
+
+    def reach_of(n):
+        nonlocal sets
+        if n not in tried:
+            if len(sets) <= n:
+                sets = controllable_sets_2d(prob.A, prob.B, (-hu[1], hu[0]), *prob.state_constraints,
+                                            polygon_vertices(*prob.terminal_set), max(n, 2 * len(sets)))
+            tried[n] = axis_reach(sets[n])
+            if progress is not None:
+                progress(f"N_hat = {n}: e1_reach {tried[n]:.6f} m")
+        return tried[n]
+
+    lo, hi = 0, 1
+    while reach_of(hi) < reach:
+        lo, hi = hi, 2 * hi
+        if hi > n_max:
+            raise DesignError(f"smallest_horizon_for_reach: e1_reach < {reach} up to N_hat = {n_max}")
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if reach_of(mid) >= reach else (mid, hi)
+    return {"N_hat": hi, "reach": float(reach), "e1_reach": tried[hi],
+            "tried": {int(k): float(v) for k, v in sorted(tried.items())}}
+
+
+def axis_reach(V):
+    """Largest position p with (p, 0) in the convex polygon with vertices V (velocity 0)."""
+    best = -np.inf
+    n = len(V)
+    for i in range(n):
+        P, Q = V[i], V[(i + 1) % n]
+        if P[1] == 0.0:
+            best = max(best, float(P[0]))
+        if (P[1] < 0.0) != (Q[1] < 0.0) and P[1] != Q[1]:
+            best = max(best, float(P[0] + (Q[0] - P[0]) * (-P[1]) / (Q[1] - P[1])))
+    return best
+
+
 def main(argv=None):
-    """python -m design.kappa2_long CASE.yaml [--start c1 c2 c3 c4 omega alpha]: print N_hat."""
+    """python -m design.kappa2_long CASE.yaml [--start c1 c2 c3 c4 omega alpha | --reach R]: print N_hat."""
     import argparse
     import json
     import sys
@@ -254,10 +309,17 @@ def main(argv=None):
     p.add_argument("case")
     p.add_argument("--start", nargs=6, type=float, default=[5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
                    help="centre state c = (c1, c2, c3, c4, omega, alpha) (default Sec. 6.2's start)")
+    p.add_argument("--reach", type=float, default=None,
+                   help="instead: the smallest N_hat with e1_reach >= REACH m (e.g. 4.9, issue 11)")
     a = p.parse_args(argv)
     case = load_case(a.case)
     from .artifacts import jsonable
     orbit = jsonable(orbit_stage(case))
+    if a.reach is not None:
+        res = smallest_horizon_for_reach(orbit, case.tuning, a.reach,
+                                         progress=lambda m: print(m, file=sys.stderr, flush=True))
+        print(json.dumps(res, indent=1))
+        return 0
     c = a.start
     om = float(orbit["virtual_fault"]["omega0"])
     e0 = [c[0], c[1], c[2], c[3], c[4] - om, c[5]]

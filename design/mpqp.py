@@ -287,7 +287,7 @@ class _Explorer:
         if rows is not None:
             keep = self.prefilter(rows[0], rows[1])
             poly = minimal_polytope(rows[0][keep], rows[1][keep], radius_tol=self.tol,
-                                    box=self.box)
+                                    box=self.box, exact_ball=False)
             if poly is not None:
                 idx = self.add(law, poly, self.facet_labels(rows, keep, poly))
         self.by_basis[S] = idx

@@ -67,6 +67,7 @@ class CondensedQP:
     Hinv: np.ndarray
     M: np.ndarray
     T: np.ndarray
+    T_norm: np.ndarray = None    # row norms of T (the magnitudes of region_rows' tolerance tests)
 
     @property
     def n_params(self):
@@ -130,8 +131,9 @@ def condense(problem):
     G, w, E, idx = G[keep], w[keep], E[keep], idx[keep]
     Hinv = cho_solve(cho_factor(H), np.eye(H.shape[0]))
     GHi = G @ Hinv
+    T = E + GHi @ C
     return CondensedQP(H=H, C=C, Y=Y, G=G, w=w, E=E, rows=idx, par_A=par_A, par_b=par_b,
-                       n_inputs=m, Hinv=Hinv, M=GHi @ G.T, T=E + GHi @ C)
+                       n_inputs=m, Hinv=Hinv, M=GHi @ G.T, T=T, T_norm=np.linalg.norm(T, axis=1))
 
 
 def _tightest_of_duplicates(G, E, w, tol=1e-12):
@@ -214,8 +216,9 @@ def region_rows(qp, law):
     b_sl = qp.w[out] + M_os @ law.lmu
     data = np.linalg.norm(qp.T[s]) + np.linalg.norm(qp.w[s]) if s.size else 0.0
     mag_mu = np.full(s.size, law.inv_norm * data)
-    mag_sl = (np.linalg.norm(qp.T[out], axis=1) + np.abs(qp.w[out])
-              + np.linalg.norm(M_os, axis=1) * (np.linalg.norm(law.Lmu) + np.linalg.norm(law.lmu)))
+    T_norm = qp.T_norm if qp.T_norm is not None else np.linalg.norm(qp.T, axis=1)
+    mag_sl = (T_norm[out] + np.abs(qp.w[out])
+              + np.sqrt(np.einsum("ij,ij->i", M_os, M_os)) * (np.linalg.norm(law.Lmu) + np.linalg.norm(law.lmu)))
     keep_mu = _resolve_constant_rows(A_mu, b_mu, mag_mu, law.eps_coef)
     keep_sl = _resolve_constant_rows(
         A_sl, b_sl, mag_sl, lambda i: _slack_lex_coef(M_os[i], law, s, out[i]))

@@ -103,6 +103,7 @@ class NMPCData:
     terminal_set: dict
     gains: FeedbackGains          # kappa_fb, for the initial guess and the last fallback
     state_box: np.ndarray = None  # (5,) bounds |e_i| <= box_i on e1..e5, or None
+    terminal_value: object = None  # kappa2_value.EmpcValue when l_N has the scaled eMPC value term
 
 
 class _Poly:
@@ -122,6 +123,7 @@ class NMPC:
         self.prev_raw = None      # (x, lam_x, lam_g) of the last successful solve
         self.plan_age = 0
         self.fallback_steps = 0
+        self.region_resolves = 0  # extra solves for the eMPC value's region (READINGS K2.11)
         self.phase1_result = None
 
     # ------------------------------------------------------------------ building
@@ -157,6 +159,8 @@ class NMPC:
         eN = e[N]
         tc_smooth = dict(tc, e5_abs=0.0)
         cost += terminal_cost(tc_smooth, eN)
+        vq = ca.SX.sym("vq", self._value_params())
+        cost += self._value_term(eN, vq)
         if self.has_abs:
             cost += float(tc["e5_abs"]) * s
             g += [s - eN[4], s + eN[4]]
@@ -165,7 +169,7 @@ class NMPC:
         gT = self._terminal_g(eN)
         self.n_g_main = sum(int(x.numel()) for x in g)
         w = ca.vertcat(*e, *ub, s)
-        p = ca.vertcat(e0, acc)
+        p = ca.vertcat(e0, acc, vq)
         self.nw_e, self.nw_u = 6 * (N + 1), 3 * N
         self.lbx, self.ubx = self._bounds(s.numel())
         self.g_main = (ca.vertcat(*g), lbg, ubg)
@@ -210,18 +214,65 @@ class NMPC:
         return self.solver_p1
 
     # ------------------------------------------------------------------ solving
-    def _params(self, e0, accs):
-        return np.concatenate([np.asarray(e0, float), np.asarray(accs, float).reshape(-1)])
+    def _value_params(self):
+        v = self.d.terminal_value
+        if self.d.terminal_cost.get("kind") != "scaled_empc_value":
+            return 0
+        if v is None:
+            raise DesignError("NMPC: the terminal cost needs the eMPC value function (terminal_value)")
+        return sum(len(b) ** 2 + len(b) + 1 for b in v.blocks)
+
+    def _value_term(self, eN, vq):
+        """scale * sum_b (x_b'H_b x_b + f_b'x_b + c_b), (H_b, f_b, c_b) = parameters vq: the
+        quadratic of the eMPC region the terminal state lies in (READINGS K2.11)."""
+        if not vq.numel():
+            return 0
+        out, k = 0, 0
+        for blk in self.d.terminal_value.blocks:
+            n = len(blk)
+            x = ca.vertcat(*[eN[i] for i in blk])
+            H = ca.reshape(vq[k:k + n * n], n, n).T
+            f = vq[k + n * n:k + n * n + n]
+            out += ca.mtimes([x.T, H, x]) + ca.mtimes(f.T, x) + vq[k + n * n + n]
+            k += n * n + n + 1
+        return float(self.d.terminal_cost["empc_value_scale"]) * out
+
+    def _params(self, e0, accs, regions=None):
+        v = self.d.terminal_value if self._value_params() else None
+        vq = [] if v is None else v.quadratics(regions or v.regions(np.zeros(4)))
+        return np.concatenate([np.asarray(e0, float), np.asarray(accs, float).reshape(-1), vq])
 
     def _solve(self, solver, x0, p, lam=None):
-        args = dict(x0=x0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
-        if lam is not None:
-            args.update(lam_x0=lam[0], lam_g0=lam[1])
-        t0 = time.perf_counter()
-        res = solver(**args)
-        dt = time.perf_counter() - t0
-        st = solver.stats()
-        return res, st["return_status"], int(st.get("iter_count", 0)), dt
+        """IPOPT on (5.12); with the scaled eMPC value cost, repeated (warm) until the terminal
+        state lies in the region whose quadratic was used (a region met twice ends the loop: the
+        state is then on a common facet, where the quadratics agree). Returns (res, status,
+        iterations, seconds, p)."""
+        v = self.d.terminal_value if self._value_params() else None
+        n0 = 6 + 2 * self.d.horizon
+        regions = None if v is None else v.regions(np.asarray(x0)[6 * self.d.horizon:][:4])
+        seen, total_it, total_dt = set(), 0, 0.0
+        while True:
+            if v is not None:
+                p = np.concatenate([p[:n0], v.quadratics(regions)])
+            args = dict(x0=x0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            if lam is not None:
+                args.update(lam_x0=lam[0], lam_g0=lam[1])
+            t0 = time.perf_counter()
+            res = solver(**args)
+            total_dt += time.perf_counter() - t0
+            st = solver.stats()
+            status = st["return_status"]
+            total_it += int(st.get("iter_count", 0))
+            if v is None or status not in SUCCESS:
+                return res, status, total_it, total_dt, p
+            seen.add(regions)
+            x0 = np.asarray(res["x"]).reshape(-1)
+            new = v.regions(x0[6 * self.d.horizon:][:4])
+            self.region_resolves += new != regions
+            if new == regions or new in seen:
+                return res, status, total_it, total_dt, p
+            regions, lam = new, (np.asarray(res["lam_x"]).reshape(-1), np.asarray(res["lam_g"]).reshape(-1))
+            solver = self.solver_warm
 
     def _solution(self, res, p, status, iters, dt):
         E, Ub, FN, cost = self._unpack(res["x"], p)
@@ -303,7 +354,7 @@ class NMPC:
         """First solve. Raises InfeasibleStart if (5.12) has no solution at e0."""
         p = self._params(e0, accs)
         x0 = self._guess_fb(e0, accs)
-        res, status, it, dt = self._solve(self.solver, x0, p)
+        res, status, it, dt, p = self._solve(self.solver, x0, p)
         total_it, total_t = it, dt
         if status not in SUCCESS:
             sigma, st1, w1 = self.phase1(e0, accs)
@@ -319,7 +370,7 @@ class NMPC:
                     f"N = {self.d.horizon}: the terminal set cannot be reached in N steps (smallest "
                     f"terminal-constraint excess sigma = {sigma:.6g} in the scaled form "
                     f"{self._scaled_form()}, by IPOPT, a local method); IPOPT on (5.12): {status}")
-            res, status, it, dt = self._solve(self.solver, w1, p)
+            res, status, it, dt, p = self._solve(self.solver, w1, p)
             total_it, total_t = total_it + it, total_t + dt
             if status not in SUCCESS:
                 raise DesignError(f"NMPC: IPOPT fails at the start ({status}) although the phase-1 "
@@ -350,9 +401,9 @@ class NMPC:
         x0, lx, lg = self._shifted()
         x0 = x0.copy()
         x0[:6] = e0
-        res, status, it, dt = self._solve(self.solver_warm, x0, p, (lx, lg))
+        res, status, it, dt, p = self._solve(self.solver_warm, x0, p, (lx, lg))
         if status not in SUCCESS:                 # retry cold from the shifted guess
-            res, status, it2, dt2 = self._solve(self.solver, x0, p)
+            res, status, it2, dt2, p = self._solve(self.solver, x0, p)
             it, dt = it + it2, dt + dt2
         if status in SUCCESS:
             sol = self._solution(res, p, status, it, dt)

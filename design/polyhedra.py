@@ -95,10 +95,11 @@ def remove_redundant_lp(A, b, tol=1e-9):
     return np.array(keep, dtype=int)
 
 
-def minimal_polytope(A, b, radius_tol=1e-9, box=None):
+def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True):
     """Non-redundant representation, vertices and Chebyshev ball of a bounded H-polytope.
 
     Returns None when the polytope is empty or lower-dimensional (Chebyshev radius <= radius_tol).
+    `exact_ball=False` (2-D): centre and radius may be any inscribed ball of radius > radius_tol.
     In 2-D the polygon is clipped exactly from `box` (lo, hi), a box known to contain it with a
     margin (found by LP and padded when not given). In n >= 3 redundancy is decided by Qhull on the dual (polar) point set
     about the Chebyshev centre: a halfspace is non-redundant exactly when its dual point is a
@@ -113,7 +114,7 @@ def minimal_polytope(A, b, radius_tol=1e-9, box=None):
             lo, hi = bounding_box(A, b)
             pad = 1e-3 * (hi - lo) + 1e-9
             box = (lo - pad, hi + pad)
-        return _polygon(A, b, box, radius_tol, source)
+        return _polygon(A, b, box, radius_tol, source, exact_ball)
     center, radius = chebyshev_ball(A, b)
     if center is None or radius <= max(radius_tol, 0.0):
         return None
@@ -150,7 +151,7 @@ def _facet_rows(verts, tight, n):
     return np.array(sorted(facets), dtype=int)
 
 
-def _polygon(A, b, box, radius_tol, source):
+def _polygon(A, b, box, radius_tol, source, exact_ball=True):
     """2-D case of minimal_polytope: clip the box by the rows that cut the current polygon, the
     most violated row first (the clipping itself is plain float arithmetic: a polygon has a few
     vertices, for which numpy's per-call overhead dominates)."""
@@ -172,7 +173,7 @@ def _polygon(A, b, box, radius_tol, source):
         live = live[live != i]
     if min(edge) < 0:
         raise ValueError("polygon touches the bounding box: box too small or set unbounded")
-    return _polygon_result(A, b, np.array(V), np.array(edge, dtype=int), radius_tol, source)
+    return _polygon_result(A, b, np.array(V), np.array(edge, dtype=int), radius_tol, source, exact_ball)
 
 
 def _clip(V, edge, a0, a1, b, row, tol):
@@ -204,12 +205,19 @@ def _drop_short_edges(V, e, tol):
     return [v for v, k in zip(V, keep) if k], [r for r, k in zip(e, keep) if k]
 
 
-def _polygon_result(A, b, V, edge, radius_tol, source):
-    """Polytope record of a clipped polygon, with its Chebyshev ball from the tight rows."""
+def _polygon_result(A, b, V, edge, radius_tol, source, exact_ball=True):
+    """Polytope record of a clipped polygon, with its Chebyshev ball from the tight rows. With
+    exact_ball=False the ball about the vertex centroid is returned when its radius exceeds
+    radius_tol (the Chebyshev radius is then larger still, so the same polygons are kept)."""
     rows = np.array(sorted(set(edge.tolist())))
     remap = {int(r): k for k, r in enumerate(rows)}
     k = len(V)
     vrows = tuple(tuple(sorted({remap[int(edge[i - 1])], remap[int(edge[i])]})) for i in range(k))
+    if not exact_ball and radius_tol >= 0:
+        center = V.mean(axis=0)
+        radius = float(np.min(b[rows] - A[rows] @ center))
+        if radius > radius_tol:
+            return Polytope(A[rows], b[rows], V, vrows, center, radius, source[rows])
     center, radius = _polygon_chebyshev(A[rows], b[rows])
     if radius <= radius_tol:
         return None

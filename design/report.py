@@ -304,6 +304,7 @@ def _sec_ch5(cases, lines):
            "certificate fails by construction (READINGS K2.9): that column reproduces numbers, not guarantees"],
     ]
     lines += _table(head, rows) + [""]
+    _five_metres(cases, reads, lines)
     other = sorted(n for n, c in cases.items() if n not in {v[0] for v in reads.values()} and _get(c["summary"], "kappa2"))
     for n in other:
         s = cases[n]["summary"]
@@ -315,6 +316,28 @@ def _sec_ch5(cases, lines):
         pngs = sorted(p for p in c["folder"].glob("*.png"))
         for p in pngs:
             lines += [f"![{name}: {p.stem}]({name}/{p.name})", ""]
+
+
+def _five_metres(cases, reads, lines, key="appendix_b_5m"):
+    """Sec. 6.1's "5 m" κ2 set: the adopted reading with the horizon found for it (issue 11) beside
+    the thesis and the thesis_literal reading."""
+    if key not in cases:
+        return
+    cols = [(key, cases[key])] + ([reads["thesis_literal"]] if "thesis_literal" in reads else [])
+    get = lambda c, *p: _get(c["summary"], "kappa2", *p)  # noqa: E731
+    rows = [["e1_reach (m)", f"\"over {THESIS_SEC_6_1['k2_e1']:g} m\""] + [_fmt(get(c, "empc", "e1_reach")) for _, c in cols],
+            ["eMPC horizon N̂, regions", "N̂ = 50"] + [_fmt([get(c, "empc", "horizon"), get(c, "empc", "regions")])
+                                                     for _, c in cols],
+            ["e5_max (rad)", f"±{THESIS_SEC_6_1['k2_e5']}"] + [_fmt(get(c, "e5_max")) for _, c in cols],
+            ["terminal cost, decrease (5.58) certified", "quadratic, assumed"]
+            + [f"{get(c, 'terminal_cost_kind') or 'quadratic'}, {_fmt(get(c, 'decrease_certified'))}" for _, c in cols],
+            ["κ2 certificate (sampled)", "none"] + [_cert(get(c, "certificate")) for _, c in cols]]
+    lines += [f"Sec. 6.1's \"κ2 terminal set stretches over 5 m\" under the adopted M·U reading: `{key}` uses the "
+              "smallest N̂ with e1_reach ≥ 4.9 m, found by bisection on the exact sets X_t,1(N̂) "
+              "(`python -m design.kappa2_long design/cases/appendix_b_5m.yaml --reach 4.9`, READINGS K2.12); "
+              "thesis_literal gets its 5 m from M⁻¹·U at N̂ = 50 (READINGS K2.9).", ""]
+    lines += _table(["quantity", "thesis (Sec. 6.1)"] + [f"ours (`{n}`, {c['interpretation']})" for n, c in cols],
+                    rows) + [""]
 
 
 def _sims(cases):

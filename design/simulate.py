@@ -301,13 +301,20 @@ def build_controller(kind, case, vf, folder, state_box=None):
                          f"`pipeline.py run {case.source}` first")
     data, tc, ts = load_terminal(path)
     data = dict(data, _file={"file": fname, "sha256": sha256_file(path)})
+    value = None
+    if tc.get("kind") == "scaled_empc_value":      # l_N needs the eMPC value (READINGS K2.11)
+        from .kappa2_value import EmpcValue
+        ppath = path.parent / str(tc.get("partition", "empc_partition.json"))
+        if not ppath.exists():
+            raise InputError(path, "terminal_cost.partition", f"{ppath.name} (the eMPC value function) is missing")
+        value = EmpcValue(read_json(ppath), where=str(ppath))
     if kind == "k1":
         horizon, Q_e, Q_u = t.k1_horizon, t.k1_Q_e, t.k1_Q_u
     else:
         horizon, Q_e, Q_u = t.k2_horizon, t.k2_Q_e, t.k2_Q_u
     nd = NMPCData(horizon=horizon, Q_e=Q_e, Q_u=Q_u, delta=t.delta, mass=case.robot.mass, omega0=omega0,
                   radius=radius, M=M, U_A=U.A, U_b=U.b, terminal_cost=tc, terminal_set=ts, gains=gains,
-                  state_box=None if state_box is None else np.asarray(state_box, float))
+                  state_box=None if state_box is None else np.asarray(state_box, float), terminal_value=value)
     return NMPCController(kind, NMPC(nd)), data
 
 
@@ -510,6 +517,9 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
         "max_input_excess": float(plant.max_excess),
         "input_tolerance": U_TOL,
         "fallback_steps": int(ctrl.fallback_steps),
+        **({"terminal_region_resolves": int(ctrl.nmpc.region_resolves)}
+           if getattr(getattr(ctrl, "nmpc", None), "d", None) is not None
+           and ctrl.nmpc.d.terminal_value is not None else {}),
         "controller_steps": K,
         "iterations": None if controller == "kfb" else
         {"median": float(np.median(its)), "max": int(np.max(its))},

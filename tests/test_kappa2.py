@@ -303,22 +303,114 @@ def test_thesis_literal_reproduces_5m_and_fails_inputs(orbit, tuning):
 
 
 # ------------------------------------------------------------------------------ no quadratic exists
-def test_fallback_when_no_quadratic_decreases(orbit, tuning):
-    """A coarse sampling time (delta = 1 s, N_hat = 10) has no quadratic Lyapunov function along the
-    eMPC loop: the stage publishes the bound-only P_bar, records the quadratic's decrease violations
-    and certifies the exact scaled eMPC value cost instead (READINGS K2.7)."""
+@pytest.fixture(scope="module")
+def coarse(orbit, tuning):
+    """A coarse sampling time (delta = 1 s, N_hat = 10): no quadratic Lyapunov function exists along
+    the eMPC loop (READINGS K2.7), so the scaled eMPC value cost is the terminal cost (K2.11)."""
     up = upstream_inputs(orbit)
     up["delta"] = 1.0
     t = tuning
     with pytest.warns(UserWarning, match="no quadratic terminal cost"):
-        d, _ = design_kappa2(**up, k_w=t.k_w, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, empc_Q=t.empc_Q, empc_R=t.empc_R,
-                             empc_box=t.empc_state_box, empc_horizon=10, polygon_sides=4, n_samples=20000)
-    pb, c = d["P_bar"], d["certificate"]
+        d, part = design_kappa2(**up, k_w=t.k_w, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, empc_Q=t.empc_Q,
+                                empc_R=t.empc_R, empc_box=t.empc_state_box, empc_horizon=10,
+                                polygon_sides=4, n_samples=20000)
+    return d, part, up
+
+
+def test_value_cost_used_and_certified_when_no_quadratic_decreases(coarse):
+    d, _, _ = coarse
+    pb, c, tc = d["P_bar"], d["certificate"], d["terminal_cost"]
     assert not pb["decrease_certified"] and pb["quadratic_lyapunov_margin_bound"] <= 0
-    assert c["violations"]["decrease"] > 0
-    for k in ("input", "invariance", "bound", "located", "decrease_alternative"):
-        assert c["violations"][k] == 0
-    assert d["terminal_cost_alternative"]["scale"] == pytest.approx(14.5 ** 2 * 0.1 / 10)
+    assert not pb["used_online"] and "terminal_cost_alternative" not in d
+    assert tc["kind"] == "scaled_empc_value" and tc["decrease_certified"]
+    assert np.allclose(np.asarray(tc["W"])[:4], 0.0)
+    assert tc["empc_value_scale"] == pytest.approx(14.5 ** 2 * 0.1 / 10 * (1 + 1e-6), rel=1e-12)
+    vc = d["terminal_cost_certificate"]
+    assert vc["decrease"]["min_with_margin"] >= -1e-9 and vc["invariance"]["min_relative_slack"] >= 0
+    assert min(vc["terminal_set_margins"].values()) >= -1e-12
+    assert c["passed"] and set(c["must_hold"]) == {"input", "invariance", "located", "decrease"}
+    assert all(c["violations"][k] == 0 for k in c["must_hold"])
+
+
+def test_value_cost_exact_certificate_rejects_a_smaller_scale(coarse):
+    """The per-region quadratic of K2.11 goes negative when the scale is halved (the check can fail)."""
+    from design.kappa2 import empc_problem
+    from design.kappa2_cost import min_over_regions
+    from design.kappa2_value import decrease_quadratics, terminal_maps
+    d, part, up = coarse
+    rs = RegionSet.from_regions(part.regions)
+    prob = part.problem
+    K = np.asarray(d["empc"]["lqr_K"])
+    AK = prob.A - prob.B @ K
+    Res = prob.P - prob.Q - K.T @ prob.R @ K - AK.T @ prob.P @ AK
+    Phi, phi = terminal_maps(part, prob)
+    lam, Qs = d["P_bar"]["lambda_q"], np.asarray(d["P_bar"]["Q_s"])
+    scale = d["terminal_cost"]["empc_value_scale"]
+    ok = min_over_regions(rs, *decrease_quadratics(rs, Phi, phi, prob, Res, Qs, lam, scale, 1e-6))[0]
+    bad = min_over_regions(rs, *decrease_quadratics(rs, Phi, phi, prob, Res, Qs, lam, 0.5 * scale, 1e-6))[0]
+    assert ok.min() >= -1e-9 and bad.min() < -1e-3
+
+
+def test_value_cost_decrease_by_direct_qp_solves(coarse):
+    """Independent of the partition: V and V(x+) by the sparse reference QP at states of X_t,1,
+    x+ under the partition's law; c (V(x) - V(x+)) >= x'Q_s x + lam u^2."""
+    from design.mpqp import locate
+    from design.mpqp_verify import ReferenceQP
+    d, part, _ = coarse
+    prob = part.problem
+    ref = ReferenceQP(prob)
+    A, b = np.asarray(d["X_t1"]["axis"]["A"]), np.asarray(d["X_t1"]["axis"]["b"])
+    rng = np.random.default_rng(3)
+    X = rng.uniform([-5, -1.5], [5, 1.5], size=(3000, 2))
+    X = X[np.all(X @ A.T <= b, axis=1)][:150]
+    c, lam, Qs = d["terminal_cost"]["empc_value_scale"], d["P_bar"]["lambda_q"], np.asarray(d["P_bar"]["Q_s"])
+    worst = np.inf
+    for x in X:
+        u, V = ref.solve(x, polish=True)
+        i = locate(part, x)
+        assert i >= 0 and abs(part.regions[i].u0(x)[0] - u[0]) <= 1e-6
+        y = prob.A @ x + prob.B @ u
+        _, V1 = ref.solve(y, polish=True)
+        stage = x @ Qs @ x + lam * float(u @ u)
+        worst = min(worst, (c * (V - V1) - stage) / max(stage, 1e-12))
+    assert len(X) >= 100 and worst >= -1e-6
+
+
+def test_nmpc_uses_value_cost_region_consistently(coarse, orbit, tuning):
+    """The NMPC with the scaled eMPC value cost: the terminal state ends in the region whose
+    quadratic was used, and the reported cost is the stage cost plus the true l_N."""
+    from design.kappa2_value import EmpcValue
+    from design.kappa_fb import FeedbackGains
+    from design.nmpc import NMPC, NMPCData
+    from design.terminal import terminal_cost
+    d, part, up = coarse
+    g = orbit["kappa_fb"]
+    value = EmpcValue({"axes": "separable", "regions": [r.to_json() for r in part.regions]})
+    t = tuning
+    nd = NMPCData(horizon=4, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, delta=1.0, mass=float(orbit["robot"]["mass"]),
+                  omega0=up["omega0"], radius=up["radius"], M=np.asarray(up["M"]), U_A=np.asarray(up["A_U"]),
+                  U_b=np.asarray(up["b_U"]), terminal_cost=d["terminal_cost"], terminal_set=d["terminal_set"],
+                  gains=FeedbackGains(float(g["k1"]), float(g["k2"]), float(g["k3"])), terminal_value=value)
+    nmpc = NMPC(nd)
+    e0 = np.array([1.0, -0.8, 0.05, 0.02, 0.01, 0.3])
+    sol = nmpc.start(e0, np.zeros((4, 2)))
+    eN = sol.e[-1]
+    Qe, Qu = np.asarray(t.k2_Q_e), np.asarray(t.k2_Q_u)
+    stage = sum(x[:5] @ Qe @ x[:5] + u @ Qu @ u for x, u in zip(sol.e[:-1], sol.u_bar))
+    lN = terminal_cost(d["terminal_cost"], eN) + d["terminal_cost"]["empc_value_scale"] * value.value(eN)
+    assert sol.cost == pytest.approx(stage + lN, rel=1e-9, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------ appendix_b_5m
+def test_appendix_b_5m_horizon_is_the_bisection_result(orbit):
+    """The case's N_hat is what the horizon study finds (not hand-picked): smallest N_hat with
+    e1_reach >= 4.9 m; e1_reach at N_hat - 1 is below 4.9."""
+    from design.case import load_case
+    from design.kappa2_long import smallest_horizon_for_reach
+    t = load_case(ROOT / "design" / "cases" / "appendix_b_5m.yaml").tuning
+    res = smallest_horizon_for_reach(orbit, t, 4.9)
+    assert res["N_hat"] == t.empc_horizon
+    assert res["tried"][t.empc_horizon] >= 4.9 > res["tried"][t.empc_horizon - 1]
 
 
 # ------------------------------------------------------------------------------ appendix_b_long
