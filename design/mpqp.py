@@ -393,15 +393,18 @@ class _Explorer:
         """Region across facet k of ri at facet point c (stepping `steps` along the outer normal
         a), or -1 (boundary of the feasible set, or unresolved)."""
         b_k = self.regions[ri].poly.b[k]
-        bases = self.guesses(ri, k, c)
-        if hint is not None and not self.regions[hint[0]].on_boundary(hint[1]):
-            bases += [g for g in self.guesses(*hint, c) if g not in bases]
-        guessed = [self.region_of(g) for g in bases]
-        for j in guessed:
-            if j >= 0 and self.holds(j, c, 2 * self.tol) \
-                    and a @ self.regions[j].poly.center > b_k:
-                self.stats["guess_hits"] += 1
-                return j
+        guessed, tried = [-1], set()
+        for stage in self.candidate_stages(ri, k, c, hint):
+            for g in stage():
+                if g in tried:
+                    continue
+                tried.add(g)
+                j = self.region_of(g)
+                guessed.append(j)
+                if j >= 0 and self.holds(j, c, 2 * self.tol) \
+                        and a @ self.regions[j].poly.center > b_k:
+                    self.stats["guess_hits"] += 1
+                    return j
         if self.support.max(a) <= b_k + 10 * self.tol:
             self.stats["boundary_facets"] += 1     # the hyperplane supports the feasible set
             return -1
@@ -445,6 +448,19 @@ class _Explorer:
             j = nxt[0]
             self.stats["walk_steps"] += 1
         return -1
+
+    def candidate_stages(self, ri, k, c, hint):
+        """Neighbour bases in stages, tried lazily: the combinatorial guess (`guesses`); for a
+        single added row whose basis is independent, the swaps of the dual ratio test (a row
+        whose multiplier reaches 0 together with the slack leaves); across the cutting facet of
+        the neighbour that left this piece uncovered."""
+        yield lambda: self.guesses(ri, k, c)
+        reg = self.regions[ri]
+        add = [i for kind, i in reg.labels[k] if kind == 2]
+        if len(add) == 1 and len(reg.labels[k]) == 1:
+            yield lambda: self.pivots(reg.law, add[0], c)
+        if hint is not None and not self.regions[hint[0]].on_boundary(hint[1]):
+            yield lambda: self.guesses(*hint, c)
 
     def guesses(self, ri, k, c):
         """Combinatorial neighbour bases across facet k, most likely first.
