@@ -285,29 +285,28 @@ class _Explorer:
         law = self.law(S)
         rows = None if law is None else region_rows(self.qp, law)
         if rows is not None:
-            keep = self.prefilter(rows[0], rows[1])
-            poly = minimal_polytope(rows[0][keep], rows[1][keep], radius_tol=self.tol,
-                                    box=self.box, exact_ball=False)
+            A, b, nz, empty = normalize_rows(rows[0], rows[1])
+            kind, index = rows[2][nz], rows[3][nz]
+            keep = self.prefilter(A, b, kind)
+            poly = None if empty else minimal_polytope(A[keep], b[keep], radius_tol=self.tol,
+                                                       box=self.box, exact_ball=False, normalized=True)
             if poly is not None:
-                idx = self.add(law, poly, self.facet_labels(rows, keep, poly))
+                idx = self.add(law, poly, self.facet_labels(A[keep], b[keep], kind[keep], index[keep], poly))
         self.by_basis[S] = idx
         return idx
 
-    def prefilter(self, A, b):
-        """Rows that can bind inside the parameter bounding box (all parameter rows included)."""
-        nrm = np.linalg.norm(A, axis=1)
+    def prefilter(self, A, b, kind):
+        """Rows (unit norm) that can bind inside the parameter bounding box (all parameter rows
+        included)."""
         centre, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
         reach = A @ centre + np.abs(A) @ half
-        keep = reach >= b - 1e-12 * np.maximum(nrm, 1.0)
-        keep[:len(self.qp.par_b)] = True
-        return np.flatnonzero(keep)
+        return np.flatnonzero((reach >= b - 1e-12) | (kind == 0))
 
     @staticmethod
-    def facet_labels(rows, keep, poly):
-        """Per facet, the labels (kind, index) of all region rows on the facet's hyperplane (a
-        multiplier and a slack can vanish on the same hyperplane; the neighbour toggles both)."""
-        A, b, _, _ = normalize_rows(rows[0][keep], rows[1][keep])
-        kind, index = rows[2][keep], rows[3][keep]
+    def facet_labels(A, b, kind, index, poly):
+        """Per facet, the labels (kind, index) of all region rows (unit norm) on the facet's
+        hyperplane (a multiplier and a slack can vanish on the same hyperplane; the neighbour
+        toggles both)."""
         labels = []
         for a_k, b_k in zip(poly.A, poly.b):
             on = (np.abs(A - a_k).max(axis=1) < 1e-9) & (np.abs(b - b_k) < 1e-9 * max(1, abs(b_k)))

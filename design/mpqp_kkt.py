@@ -210,18 +210,18 @@ def region_rows(qp, law):
     out = np.ones(qp.G.shape[0], bool)
     out[s] = False
     out = np.flatnonzero(out)
-    M_os = qp.M[np.ix_(out, s)]
+    M_s = qp.M[:, s]                       # all rows at once; the rows of S are dropped after
     A_mu, b_mu = -law.Lmu, law.lmu
-    A_sl = -(qp.T[out] + M_os @ law.Lmu)
-    b_sl = qp.w[out] + M_os @ law.lmu
+    A_sl = -(qp.T + M_s @ law.Lmu)[out]
+    b_sl = (qp.w + M_s @ law.lmu)[out]
     data = np.linalg.norm(qp.T[s]) + np.linalg.norm(qp.w[s]) if s.size else 0.0
     mag_mu = np.full(s.size, law.inv_norm * data)
     T_norm = qp.T_norm if qp.T_norm is not None else np.linalg.norm(qp.T, axis=1)
-    mag_sl = (T_norm[out] + np.abs(qp.w[out])
-              + np.sqrt(np.einsum("ij,ij->i", M_os, M_os)) * (np.linalg.norm(law.Lmu) + np.linalg.norm(law.lmu)))
+    mag_sl = (T_norm + np.abs(qp.w) + np.sqrt(np.einsum("ij,ij->i", M_s, M_s))
+              * (np.linalg.norm(law.Lmu) + np.linalg.norm(law.lmu)))[out]
     keep_mu = _resolve_constant_rows(A_mu, b_mu, mag_mu, law.eps_coef)
     keep_sl = _resolve_constant_rows(
-        A_sl, b_sl, mag_sl, lambda i: _slack_lex_coef(M_os[i], law, s, out[i]))
+        A_sl, b_sl, mag_sl, lambda i: _slack_lex_coef(M_s[out[i]], law, s, out[i]))
     if keep_mu is None or keep_sl is None:
         return None
     A = np.vstack([qp.par_A, A_mu[keep_mu], A_sl[keep_sl]])
@@ -244,7 +244,7 @@ def _resolve_constant_rows(A, b, mag, lex_coef):
 
     `lex_coef(i)` gives the eps-coefficients of row i in the >= 0 orientation, in row order.
     """
-    anorm = np.linalg.norm(A, axis=1)
+    anorm = np.sqrt(np.einsum("ij,ij->i", A, A))
     const = anorm <= AFFINE_ZERO * np.maximum(mag, 1e-300)
     for i in np.flatnonzero(const):
         if b[i] < -AFFINE_ZERO * max(mag[i], 1.0):

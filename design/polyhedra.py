@@ -95,7 +95,7 @@ def remove_redundant_lp(A, b, tol=1e-9):
     return np.array(keep, dtype=int)
 
 
-def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True):
+def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True, normalized=False):
     """Non-redundant representation, vertices and Chebyshev ball of a bounded H-polytope.
 
     Returns None when the polytope is empty or lower-dimensional (Chebyshev radius <= radius_tol).
@@ -105,8 +105,12 @@ def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True):
     about the Chebyshev centre: a halfspace is non-redundant exactly when its dual point is a
     vertex of the dual hull.
     """
-    A, b, keep, empty = normalize_rows(A, b)
-    source = np.flatnonzero(keep)
+    if normalized:      # rows already unit-norm (normalize_rows), none of them zero
+        A, b = np.asarray(A, float), np.asarray(b, float)
+        source, empty = np.arange(len(b)), False
+    else:
+        A, b, keep, empty = normalize_rows(A, b)
+        source = np.flatnonzero(keep)
     if empty or A.shape[0] == 0:
         return None
     if A.shape[1] == 2:
