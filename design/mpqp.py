@@ -39,8 +39,10 @@ et al. 2006 for the facet-to-facet issue).
 Why this method: it visits only the regions that exist (a combinatorial enumeration of active sets
 is hopeless at N = 150, with hundreds of constraints), most neighbours cost only linear algebra
 plus one exact polygon clip (n = 2) or one small LP and a Qhull call (n >= 3), and every accepted
-region is certified by its own KKT conditions. QPs are solved only where the combinatorial guess
-fails (about 2-5 % of the regions, mostly on the boundary of the feasible set); Clarabel's direct
+region is certified by its own KKT conditions. QPs are solved only where the combinatorial guesses
+(with the ratio-test swaps) fail and the facet is not on the boundary (by the support LP): on
+Appendix B's one-axis problem once per partition, at the start (it was 2-7 % of the regions before
+issue 11, mostly boundary facets and pieces of non facet-to-facet neighbours); Clarabel's direct
 API is used because an interior-point solution is unbiased among near-active rows (a warm-started
 active-set QP would return the active set it started from, which is exactly what has to be found)
 and its data can be updated in place.
