@@ -10,13 +10,15 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from design import cylinder as cyl  # noqa: E402
-from design.kappa2 import design_kappa2, upstream_inputs  # noqa: E402
-from design.kappa2_certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
-from design.kappa2_cost import (RegionSet, bound_quadratics, decrease_quadratics,  # noqa: E402
-                                min_over_regions_2d, min_quadratic_on_polytope, q_tilde)
-from design.kappa2_long import controllable_sets_2d, polygon_hrep  # noqa: E402
-from design.orbit_model import f_e5  # noqa: E402
+from design.kappa2 import cylinder as cyl  # noqa: E402
+from design.kappa2.stage import design_kappa2, upstream_inputs  # noqa: E402
+from design.kappa2.certificate import Locator, kappa2_certificate, polygon_vertices  # noqa: E402
+from design.kappa2.cost import bound_quadratics, decrease_quadratics, q_tilde  # noqa: E402
+from design.kappa2.regions import RegionSet  # noqa: E402
+from design.geometry.quadratic_min import min_over_regions_2d, min_quadratic_on_polytope  # noqa: E402
+from design.geometry.polygons import polygon_hrep  # noqa: E402
+from design.kappa2.controllable_sets import controllable_sets_2d  # noqa: E402
+from design.orbit.orbit_model import f_e5  # noqa: E402
 
 VF = ROOT / "artifacts" / "appendix_b" / "virtual_fault.json"
 N_SMALL = 5
@@ -138,7 +140,7 @@ def test_exact_min_of_quadratic_on_polygons():
 
 def test_face_table_matches_single_polytope_minimiser():
     """The vectorised n-D face table (coupled eMPC) agrees with the per-polytope face enumeration."""
-    from design.kappa2_cost import min_over_regions, region_geometry
+    from design.geometry.quadratic_min import min_over_regions, region_geometry
     rng = np.random.default_rng(8)
     regs = []
     for _ in range(12):
@@ -334,9 +336,8 @@ def test_value_cost_used_and_certified_when_no_quadratic_decreases(coarse):
 
 def test_value_cost_exact_certificate_rejects_a_smaller_scale(coarse):
     """The per-region quadratic of K2.11 goes negative when the scale is halved (the check can fail)."""
-    from design.kappa2 import empc_problem
-    from design.kappa2_cost import min_over_regions
-    from design.kappa2_value import decrease_quadratics, terminal_maps
+    from design.geometry.quadratic_min import min_over_regions
+    from design.kappa2.value_cost import decrease_quadratics, terminal_maps
     d, part, up = coarse
     rs = RegionSet.from_regions(part.regions)
     prob = part.problem
@@ -354,8 +355,8 @@ def test_value_cost_exact_certificate_rejects_a_smaller_scale(coarse):
 def test_value_cost_decrease_by_direct_qp_solves(coarse):
     """Independent of the partition: V and V(x+) by the sparse reference QP at states of X_t,1,
     x+ under the partition's law; c (V(x) - V(x+)) >= x'Q_s x + lam u^2."""
-    from design.mpqp import locate
-    from design.mpqp_verify import ReferenceQP
+    from design.mpqp.explorer import locate
+    from design.mpqp.verification import ReferenceQP
     d, part, _ = coarse
     prob = part.problem
     ref = ReferenceQP(prob)
@@ -379,10 +380,10 @@ def test_value_cost_decrease_by_direct_qp_solves(coarse):
 def test_nmpc_uses_value_cost_region_consistently(coarse, orbit, tuning):
     """The NMPC with the scaled eMPC value cost: the terminal state ends in the region whose
     quadratic was used, and the reported cost is the stage cost plus the true l_N."""
-    from design.kappa2_value import EmpcValue
-    from design.kappa_fb import FeedbackGains
-    from design.nmpc import NMPC, NMPCData
-    from design.terminal import terminal_cost
+    from design.kappa2.value_cost import EmpcValue
+    from design.orbit.kappa_fb import FeedbackGains
+    from design.sim.nmpc import NMPC, NMPCData
+    from design.terminal.ingredients import terminal_cost
     d, part, up = coarse
     g = orbit["kappa_fb"]
     value = EmpcValue({"axes": "separable", "regions": [r.to_json() for r in part.regions]})
@@ -406,7 +407,7 @@ def test_appendix_b_5m_horizon_is_the_bisection_result(orbit):
     """The case's N_hat is what the horizon study finds (not hand-picked): smallest N_hat with
     e1_reach >= 4.9 m; e1_reach at N_hat - 1 is below 4.9."""
     from design.case import load_case
-    from design.kappa2_long import smallest_horizon_for_reach
+    from design.kappa2.horizon_study import smallest_horizon_for_reach
     t = load_case(ROOT / "design" / "cases" / "appendix_b_5m.yaml").tuning
     res = smallest_horizon_for_reach(orbit, t, 4.9)
     assert res["N_hat"] == t.empc_horizon
@@ -418,8 +419,8 @@ def test_appendix_b_long_horizon_threshold(orbit, tuning):
     """N_hat = 89 (design/cases/appendix_b_long.yaml) is feasible for the NMPC from c = (5, 5, 0.1, 0,
     0, 0), verified by an Euler rollout; N_hat = 88 is not (IPOPT phase 1)."""
     from design.case import load_case
-    from design.kappa2 import empc_problem, product_polytope
-    from design.kappa2_long import nmpc_feasibility
+    from design.kappa2.stage import empc_problem, product_polytope
+    from design.kappa2.horizon_study import nmpc_feasibility
     long = load_case(ROOT / "design" / "cases" / "appendix_b_long.yaml").tuning
     assert long.empc_horizon == 89
     g = _geom(orbit, "adopted")

@@ -1,6 +1,6 @@
 # Thesis Appendix B / Chapter 6 with the eMPC horizon for Sec. 6.1's "kappa2 terminal set stretches over
 # 5 m" under the adopted M.U reading (issue 11): the smallest N_hat with e1_reach >= 4.9 m, found by
-# `python -m design.kappa2_long design/cases/appendix_b_5m.yaml --reach 4.9` (doubling, then bisection on
+# `python -m design.kappa2.horizon_study design/cases/appendix_b_5m.yaml --reach 4.9` (doubling, then bisection on
 # the exact backward-recursion sets X_t,1(N_hat); e1_reach is monotone in N_hat): N_hat = 138 gives
 # 4.8654 m, 139 gives 4.9172 m (READINGS K2.12). The thesis_literal reading gets 5 m from M^-1.U
 # instead (appendix_b_literal).
