@@ -7,7 +7,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DESIGN = ROOT / "design"
 MAX_LINES = 450
 # Over the limit for now, with the reason; the entry goes when the module is split.
-OVERSIZE = {"design/mpqp/explorer.py": "issue 11 is rewriting the mpQP explorer's internals"}
+OVERSIZE = {}
 TOP_LEVEL = {"__init__", "artifacts", "case", "check", "errors", "progress", "stages", "validate"}
 
 

@@ -56,153 +56,21 @@ from __future__ import annotations
 
 import time
 from collections import Counter, OrderedDict, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from design.mpqp.kkt import (BasisLaw, CondensedQP, PointQP, SupportLP, basis_law, condense,
-                             region_rows, value_function)
-from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, hull_hrep, minimal_polytope,
-                              normalize_rows)
+from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, minimal_polytope,
+                                       normalize_rows)
+from design.mpqp.kkt import BasisLaw, PointQP, SupportLP, basis_law, condense, region_rows, value_function
+# the problem and partition types live in design/mpqp/partition.py; re-exported for the callers
+from design.mpqp.partition import (CriticalRegion, MPQPProblem, Partition, feasible_set,  # noqa: F401
+                                   locate)
 
 INFEASIBLE = -2
 MAX_COVER_DEPTH = 30
 MAX_BASIS_TRIES = 400
 LAW_CACHE = 256
-
-
-def _array(v):
-    return np.atleast_2d(np.asarray(v, dtype=float))
-
-
-def _pair(v):
-    H, h = v
-    return _array(H), np.asarray(h, dtype=float).ravel()
-
-
-@dataclass(frozen=True, eq=False)
-class MPQPProblem:
-    """The eMPC problem (2.18)/(5.42) in the project convention (see module docstring)."""
-
-    A: np.ndarray
-    B: np.ndarray
-    Q: np.ndarray
-    R: np.ndarray
-    P: np.ndarray
-    N: int
-    state_constraints: tuple
-    input_constraints: tuple
-    terminal_set: tuple
-
-    def __post_init__(self):
-        for name in ("A", "B", "Q", "R", "P"):
-            object.__setattr__(self, name, _array(getattr(self, name)))
-        for name in ("state_constraints", "input_constraints", "terminal_set"):
-            object.__setattr__(self, name, _pair(getattr(self, name)))
-        object.__setattr__(self, "N", int(self.N))
-
-    @property
-    def n(self):
-        return self.A.shape[0]
-
-    @property
-    def m(self):
-        return self.B.shape[1]
-
-    def to_json(self):
-        """JSON-ready dict in the project's artifact format (lists of Python floats)."""
-        def poly(p):
-            return {"A": p[0].tolist(), "b": p[1].tolist()}
-        return {"A": self.A.tolist(), "B": self.B.tolist(), "Q": self.Q.tolist(),
-                "R": self.R.tolist(), "P": self.P.tolist(), "horizon": self.N,
-                "state_constraints": poly(self.state_constraints),
-                "input_constraints": poly(self.input_constraints),
-                "terminal_set": poly(self.terminal_set)}
-
-    @classmethod
-    def from_json(cls, d):
-        def poly(p):
-            return (p["A"], p["b"])
-        return cls(d["A"], d["B"], d["Q"], d["R"], d["P"], d["horizon"],
-                   poly(d["state_constraints"]), poly(d["input_constraints"]),
-                   poly(d["terminal_set"]))
-
-
-@dataclass(frozen=True, eq=False)
-class CriticalRegion:
-    """{x : A x <= b} (unit-norm, non-redundant rows) with u_0 = F x + g and V = x'Hx + f'x + c.
-
-    `active_set` lists the active constraints in the uncompressed row order of
-    design.mpqp_kkt.raw_constraints.
-    """
-
-    A: np.ndarray
-    b: np.ndarray
-    F: np.ndarray
-    g: np.ndarray
-    H: np.ndarray
-    f: np.ndarray
-    c: float
-    active_set: tuple
-
-    def u0(self, x):
-        return self.F @ x + self.g
-
-    def value(self, x):
-        return float(x @ self.H @ x + self.f @ x + self.c)
-
-    def to_json(self):
-        return {"A": self.A.tolist(), "b": self.b.tolist(), "F": self.F.tolist(),
-                "g": self.g.tolist(), "H": self.H.tolist(), "f": self.f.tolist(),
-                "c": float(self.c), "active": [int(i) for i in self.active_set]}
-
-
-@dataclass(frozen=True, eq=False)
-class Partition:
-    """Critical regions (sorted by active set), the condensed QP and solver statistics."""
-
-    problem: MPQPProblem
-    qp: CondensedQP
-    regions: tuple
-    stats: dict
-    _stack: tuple = field(init=False, repr=False)
-
-    def __post_init__(self):
-        A = np.vstack([r.A for r in self.regions])
-        b = np.concatenate([r.b for r in self.regions])
-        starts = np.cumsum([0] + [len(r.b) for r in self.regions[:-1]])
-        object.__setattr__(self, "_stack", (A, b, starts))
-
-    def margins(self, x):
-        """max_i (A_r x - b_r)_i for every region r (<= 0 means x is in r)."""
-        A, b, starts = self._stack
-        return np.maximum.reduceat(A @ x - b, starts)
-
-    def to_json(self):
-        return {"problem": self.problem.to_json(),
-                "regions": [r.to_json() for r in self.regions],
-                "stats": {k: (float(v) if isinstance(v, float) else v)
-                          for k, v in self.stats.items()}}
-
-
-def locate(partition, x, tol=1e-9):
-    """Index of the region containing x (the deepest one, within tol), or -1."""
-    margins = partition.margins(np.asarray(x, float))
-    best = int(np.argmin(margins))
-    return best if margins[best] <= tol else -1
-
-
-def feasible_set(partition):
-    """Feasible set of the mpQP (the union of the regions, which is convex) as one non-redundant
-    H-polytope (A, b): the convex hull of all region vertices (X_t,1 of eq. (5.56))."""
-    qp = partition.qp
-    lo, hi = bounding_box(*normalize_rows(qp.par_A, qp.par_b)[:2])
-    outer = (lo - 1e-3 * (hi - lo) - 1e-9, hi + 1e-3 * (hi - lo) + 1e-9)
-    polys = (minimal_polytope(r.A, r.b, radius_tol=0.0, box=outer) for r in partition.regions)
-    pts = np.vstack([p.vertices for p in polys if p is not None])
-    if pts.shape[1] == 1:
-        return np.array([[-1.0], [1.0]]), np.array([-pts.min(), pts.max()])
-    return hull_hrep(pts)
 
 
 @dataclass(eq=False)
