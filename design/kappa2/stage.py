@@ -16,11 +16,14 @@ Pipeline (every step checks itself; DesignError otherwise):
   3. X_t,1 = feasible set of the eMPC as one H-polytope in (e1..e4) (separable: the product of the
      axis polygon in (e1, e3) and (e2, e4)), X_term = X_t,1 x X_t,2 (5.57), published as
      terminal_set {"kind": "polytope_interval"}.
-  4. Terminal cost (5.48) re-derived (READINGS K2.4-K2.6; design/kappa2_cost.py): x'P_bar x with
+  4. Terminal cost (5.48) re-derived (READINGS K2.4-K2.6; design/kappa2/cost.py): x'P_bar x with
      P_bar certified per region, exactly, to bound the eMPC cost AND to decrease along the eMPC
-     closed loop by at least the MPC's own stage cost; the e5 terms summed in closed form.
-  5. Certificate (READINGS K2.8; design/kappa2_certificate.py): >= 100 000 samples of X_term, all
-     alpha, terminal controller (5.43) on the Euler model (5.10).
+     closed loop by at least the MPC's own stage cost; the e5 terms summed in closed form. Where
+     no quadratic can decrease (READINGS K2.7) the terminal cost is c V_eMPC + T(e5) instead
+     ("kind": "scaled_empc_value"), its decrease and the invariance certified exactly per region
+     (READINGS K2.11; design/kappa2/value_cost.py); the NMPC then needs the partition online.
+  5. Certificate (READINGS K2.8; design/kappa2/certificate.py): >= 100 000 samples of X_term, all
+     alpha, terminal controller (5.43) on the Euler model (5.10), decrease of the published cost.
 
 Under `interpretation: thesis_literal` the whole stage runs with M^-1.U; the certificate is then
 expected to fail (the physical input F leaves U), which is recorded, not raised: that reading only
