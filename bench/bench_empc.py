@@ -42,21 +42,21 @@ def ppopt_worker(npz_path, out_path, algorithm):
     from ppopt.solver import Solver
 
     d = np.load(npz_path)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     # PPOPT: min 1/2 U'QU + theta'H'U  s.t.  A U <= b + F theta,  A_t theta <= b_t.
     # Ours:  min U'HU + 2 x'C'U (+ x'Yx)  s.t.  G U <= w + E x.
     prog = MPQP_Program(d["G"], d["w"][:, None], np.zeros((d["G"].shape[1], 1)), 2.0 * d["C"],
                         2.0 * d["H"], d["par_A"], d["par_b"][:, None], d["E"],
                         solver=Solver({"lp": "glpk", "qp": "daqp"}))
     sol = solve_mpqp(prog, getattr(mpqp_algorithm, algorithm))
-    elapsed = time.perf_counter() - t0
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
     m = int(d["m"])
     u0 = np.full((len(d["samples"]), m), np.nan)
     for k, x in enumerate(d["samples"]):
         u = sol.evaluate(x[:, None])
         if u is not None:
             u0[k] = np.asarray(u).ravel()[:m]
-    np.savez(out_path, elapsed=elapsed, regions=len(sol.critical_regions), u0=u0)
+    np.savez(out_path, elapsed=elapsed, cpu=cpu, regions=len(sol.critical_regions), u0=u0)
 
 
 def run_ppopt(python, qp, samples, m, cap, algorithm):
@@ -75,7 +75,7 @@ def run_ppopt(python, qp, samples, m, cap, algorithm):
         if proc.returncode != 0 or not out.exists():
             return {"status": "error", "detail": proc.stderr[-2000:]}
         r = np.load(out)
-        return {"status": "ok", "elapsed": float(r["elapsed"]), "regions": int(r["regions"]),
+        return {"status": "ok", "elapsed": float(r["elapsed"]), "cpu": float(r["cpu"]), "regions": int(r["regions"]),
                 "u0": r["u0"]}
 
 
@@ -113,10 +113,12 @@ def bench_horizon(N, args):
     ref_qp = ReferenceQP(problem)
     reference = [None if (s := ref_qp.solve(x)) is None else s[0] for x in samples]
 
+    c0 = time.process_time()
     part = solve_mpqp(problem)
+    cpu = time.process_time() - c0
     ours_u0 = np.array([part.regions[i].u0(x) if (i := locate(part, x, 1e-9)) >= 0
                         else np.full(problem.m, np.nan) for x in samples])
-    ours = {"status": "ok", "elapsed": part.stats["elapsed_s"], "regions": len(part.regions)}
+    ours = {"status": "ok", "elapsed": part.stats["elapsed_s"], "cpu": cpu, "regions": len(part.regions)}
     ours["law_err"], ours["holes"] = score(ours_u0, reference)
 
     theirs = {"status": "skipped"}
@@ -143,7 +145,8 @@ def print_table(rows, args):
     print(f"{'':>4} | {head} | {head} |")
     for r in rows:
         o, p = r["ours"], r["ppopt"]
-        speed = f"{p['elapsed'] / o['elapsed']:7.1f}x" if p["status"] == "ok" else "      -"
+        speed = (f"{p['elapsed'] / o['elapsed']:7.1f}x wall, {p['cpu'] / o['cpu']:7.1f}x CPU"
+                 if p["status"] == "ok" else "      -"
         print(f"{r['N']:>4} | {fmt(o)} | {fmt(p)} | {speed}")
         if p["status"] == "error":
             print(f"     PPOPT error: {p['detail'].strip().splitlines()[-1:]}")
