@@ -146,7 +146,7 @@ def print_table(rows, args):
     for r in rows:
         o, p = r["ours"], r["ppopt"]
         speed = (f"{p['elapsed'] / o['elapsed']:7.1f}x wall, {p['cpu'] / o['cpu']:7.1f}x CPU"
-                 if p["status"] == "ok" else "      -"
+                 if p["status"] == "ok" else "      -")
         print(f"{r['N']:>4} | {fmt(o)} | {fmt(p)} | {speed}")
         if p["status"] == "error":
             print(f"     PPOPT error: {p['detail'].strip().splitlines()[-1:]}")
