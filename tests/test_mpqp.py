@@ -18,7 +18,7 @@ from design.geometry.polyhedra import chebyshev_ball, minimal_polytope, remove_r
 
 
 def condensed_cost(problem):
-    """H, C of J = U'HU + 2x'C'U + x'Yx, computed independently of design.mpqp_kkt.condense."""
+    """H, C of J = U'HU + 2x'C'U + x'Yx, computed independently of design.mpqp.kkt.condense."""
     n, N = problem.n, problem.N
     Sx, Su = prediction_matrices(problem.A, problem.B, N)
     W = np.kron(np.eye(N + 1), problem.Q)

@@ -78,7 +78,7 @@ class CriticalRegion:
     """{x : A x <= b} (unit-norm, non-redundant rows) with u_0 = F x + g and V = x'Hx + f'x + c.
 
     `active_set` lists the active constraints in the uncompressed row order of
-    design.mpqp_kkt.raw_constraints.
+    design.mpqp.kkt.raw_constraints.
     """
 
     A: np.ndarray

@@ -218,7 +218,7 @@ def _five_metres(cases, reads, lines, key="appendix_b_5m"):
             ["κ2 certificate (sampled)", "none"] + [certificate_text(get(c, "certificate")) for _, c in cols]]
     lines += [f"Sec. 6.1's \"κ2 terminal set stretches over 5 m\" under the adopted M·U reading: `{key}` uses the "
               "smallest N̂ with e1_reach ≥ 4.9 m, found by bisection on the exact sets X_t,1(N̂) "
-              "(`python -m design.kappa2.horizon_study design/cases/appendix_b_5m.yaml --reach 4.9`, READINGS K2.12); "
+              "(`pipeline.py horizon design/cases/appendix_b_5m.yaml --reach 4.9`, READINGS K2.12); "
               "thesis_literal gets its 5 m from M⁻¹·U at N̂ = 50 (READINGS K2.9).", ""]
     lines += table(["quantity", "thesis (Sec. 6.1)"] + [f"ours (`{n}`, {c['interpretation']})" for n, c in cols],
                     rows) + [""]
@@ -363,6 +363,8 @@ def build_report(art):
              "labelled *thesis* quote the thesis (`../shared/seed`), with its section; everything else is ours. "
              "Readings (ids like M1, G3, S.1) are in `design/READINGS.md`.", ""]
     _sec_ch3(art, lines)
+    from design.report.library import library_section
+    library_section(art, lines)
     _sec_ch4(cases, lines)
     _sec_ch5(cases, lines)
     _sec_solve(cases, lines)
