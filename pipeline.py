@@ -183,10 +183,13 @@ def cmd_horizon(args):
     import json
     from design.artifacts import jsonable
     from design.case import load_case
-    from design.kappa2.horizon_study import smallest_horizon
+    from design.kappa2.horizon_study import smallest_horizon, smallest_horizon_for_reach
     from design.orbit.stage import orbit_stage
     case = load_case(args.case)
     orbit = jsonable(orbit_stage(case))
+    if args.reach is not None:       # issue 11: the smallest N_hat with e1_reach >= REACH (READINGS K2.12)
+        print(json.dumps(smallest_horizon_for_reach(orbit, case.tuning, args.reach, progress=_progress), indent=1))
+        return 0
     c = args.start
     e0 = [c[0], c[1], c[2], c[3], c[4] - float(orbit["virtual_fault"]["omega0"]), c[5]]
     res = smallest_horizon(orbit, case.tuning, e0, n_lo=1, progress=_progress)
@@ -357,7 +360,10 @@ def _commands():
          [CASE, (("--start",), {"nargs": 6, "type": float, "default": [5.0, 5.0, 0.1, 0.0, 0.0, 0.0],
                                 "metavar": ("c1", "c2", "c3", "c4", "omega", "alpha"),
                                 "help": "orbit-centre start c (eq. 4.17; 5th entry omega); default Sec. 6.2's "
-                                        "(5, 5, 0.1, 0, 0, 0)"})]),
+                                        "(5, 5, 0.1, 0, 0, 0)"}),
+          (("--reach",), {"type": float, "default": None,
+                          "help": "instead: the smallest N_hat with e1_reach >= REACH m by bisection on the "
+                                  "exact sets X_t,1(N_hat) (READINGS K2.12; 4.9 gives appendix_b_5m)"})]),
         ("deps", cmd_deps, "print the make rules of `make artifacts` (from the stage table)",
          "Print the make rules of every stage of every case in design/cases/, of the robots' scenario tables, of "
          "the simulations in design/simulations.yaml and of REPORT.md (the Makefile includes them as "

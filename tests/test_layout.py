@@ -9,7 +9,7 @@ from design.sources import DESIGN, find_cycle, import_graph, source_closure  # n
 
 MAX_LINES = 450
 # Over the limit for now, with the reason; the entry goes when the module is split.
-OVERSIZE = {"design/mpqp/explorer.py": "issue 11 is rewriting the mpQP explorer's internals"}
+OVERSIZE = {}
 TOP_LEVEL = {"__init__", "artifacts", "case", "check", "errors", "makerules", "progress", "sources", "stages",
              "validate"}
 

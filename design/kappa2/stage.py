@@ -16,11 +16,14 @@ Pipeline (every step checks itself; DesignError otherwise):
   3. X_t,1 = feasible set of the eMPC as one H-polytope in (e1..e4) (separable: the product of the
      axis polygon in (e1, e3) and (e2, e4)), X_term = X_t,1 x X_t,2 (5.57), published as
      terminal_set {"kind": "polytope_interval"}.
-  4. Terminal cost (5.48) re-derived (READINGS K2.4-K2.6; design/kappa2_cost.py): x'P_bar x with
+  4. Terminal cost (5.48) re-derived (READINGS K2.4-K2.6; design/kappa2/cost.py): x'P_bar x with
      P_bar certified per region, exactly, to bound the eMPC cost AND to decrease along the eMPC
-     closed loop by at least the MPC's own stage cost; the e5 terms summed in closed form.
-  5. Certificate (READINGS K2.8; design/kappa2_certificate.py): >= 100 000 samples of X_term, all
-     alpha, terminal controller (5.43) on the Euler model (5.10).
+     closed loop by at least the MPC's own stage cost; the e5 terms summed in closed form. Where
+     no quadratic can decrease (READINGS K2.7) the terminal cost is c V_eMPC + T(e5) instead
+     ("kind": "scaled_empc_value"), its decrease and the invariance certified exactly per region
+     (READINGS K2.11; design/kappa2/value_cost.py); the NMPC then needs the partition online.
+  5. Certificate (READINGS K2.8; design/kappa2/certificate.py): >= 100 000 samples of X_term, all
+     alpha, terminal controller (5.43) on the Euler model (5.10), decrease of the published cost.
 
 Under `interpretation: thesis_literal` the whole stage runs with M^-1.U; the certificate is then
 expected to fail (the physical input F leaves U), which is recorded, not raised: that reading only
@@ -232,19 +235,19 @@ def _P_bar(rs, prob, Qs, lam, geo, tu, eps, progress):
         why = (f"best relative decrease of any quadratic (trace 1) at the region vertices is {theta:.3g} "
                f"<= 0")
     if pb is None:
-        # READINGS K2.7: no quadratic decreases along the eMPC closed loop on X_t,1; the generic
-        # (quadratic) terminal cost can then only be the certified bound of l_eMPC; (5.58) is not
-        # provable with it, and the exact scaled eMPC value below is recorded as the alternative.
+        # READINGS K2.7, K2.11: no quadratic decreases along the eMPC closed loop on X_t,1; the
+        # terminal cost is then the scaled eMPC value (certified exactly in design/kappa2/value_cost.py);
+        # the bound-only P_bar is still published (the quadratic upper bound of l_eMPC, not used).
         warnings.warn(f"kappa2: no quadratic terminal cost can satisfy the decrease (5.58) on X_t,1 "
-                      f"(N_hat = {tu.empc_horizon}; {why}): publishing the bound-only P_bar", stacklevel=3)
+                      f"(N_hat = {tu.empc_horizon}; {why}): using the scaled eMPC value cost", stacklevel=3)
         pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=eps, conditions=("bound",), progress=rep,
                           geometry=geo)
         decrease_certified = False
     return pb, decrease_certified, why, theta
 
 
-def _terminal_costs(P_ax, axes, Qt, Q_e, orbit, tu, r_e, prob, Qs, lam):
-    """Step 4b: the generic terminal cost (5.48) and the exact alternative (READINGS K2.5, K2.7)."""
+def _terminal_costs(P_ax, axes, Qt, Q_e, orbit, tu, r_e):
+    """Step 4b: P_bar on e1..e4 and the e5 terms of the terminal cost (5.48) (READINGS K2.5)."""
     if axes == "separable":
         P4 = np.zeros((4, 4))
         P4[np.ix_(AX1, AX1)] = P_ax
@@ -253,23 +256,7 @@ def _terminal_costs(P_ax, axes, Qt, Q_e, orbit, tu, r_e, prob, Qs, lam):
         P4 = P_ax
     e5t = e5_terms(Qt, float(Q_e[4, 4]), orbit["omega0"], orbit["radius"], orbit["delta"], tu.k_w, mu_max=r_e)
     a1, a2, a3, a4 = e5t["coefficients"]
-    W = np.zeros((5, 5))
-    W[:4, :4] = P4
-    W[4, 4] = a2
-    tc = {"W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4]}
-    # exact alternative (READINGS K2.7): l_N = c V_eMPC(e^) + T(e5); V(x) - V(x+) >= x'Q^x + mu'R^mu
-    # along the eMPC law (DARE terminal cost, LQR-invariant terminal set), so c >= the largest
-    # generalised eigenvalue of (Q_s, Q^) and >= lambda_q / lambda_min(R^) gives (5.58) on all of X_term.
-    Qh = np.asarray(prob.Q, float)
-    Li = np.linalg.inv(np.linalg.cholesky(Qh))
-    c_q = float(np.linalg.eigvalsh(Li @ Qs @ Li.T).max())
-    c_scale = max(c_q, lam / float(np.linalg.eigvalsh(np.asarray(prob.R, float)).min()))
-    tc_alt = {"kind": "scaled_empc_value", "scale": c_scale, "e5_abs": a1, "e5_poly": [a2, a3, a4],
-              "partition": "empc_partition.json", "axes": axes,
-              "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
-                     + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else ""),
-              "scale_from": {"state": c_q, "input": lam / float(np.linalg.eigvalsh(np.asarray(prob.R, float)).min())}}
-    return P4, e5t, tc, tc_alt
+    return P4, e5t, (a1, a2, a3, a4)
 
 
 def _P_bar_record(pb, P4, P_ax, axes, lam, Qs, eps, decrease_certified, why, theta):
@@ -307,7 +294,10 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
     Qs = Q_e[np.ix_(AX1, AX1)] if axes == "separable" else Q_e[:4, :4]
     geo = region_geometry(rs)
     pb, decrease_certified, why, theta = _P_bar(rs, prob, Qs, lam, geo, tu, P_eps, progress)
-    P4, e5t, tc, tc_alt = _terminal_costs(pb["P_bar"], axes, Qt, Q_e, orbit, tu, cy["r_empc"], prob, Qs, lam)
+    P4, e5t, coef = _terminal_costs(pb["P_bar"], axes, Qt, Q_e, orbit, tu, cy["r_empc"])
+    locator = Locator(rs, geometry=geo)
+    tc, tc_alt, value_cert = _terminal_cost(decrease_certified, P4, coef, part, prob, lq, rs, (Af, bf), Qs, lam,
+                                            locator, geo, axes, P_eps)
     ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": cy["e5_max"]}
     out = {
         "input_set": {"space": "u_check = M F (local frame; m/s^2, m/s^2, rad/s^2)",
@@ -326,7 +316,8 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
         "X_t1": {"A": A4, "b": b4, "e1_reach": e1_reach(A4, b4), "cross_check": xcheck,
                  **({"axis": {"A": Af, "b": bf, "coordinates": "(position, velocity) of one axis"}}
                     if axes == "separable" else {})},
-        "P_bar": _P_bar_record(pb, P4, pb["P_bar"], axes, lam, Qs, P_eps, decrease_certified, why, theta),
+        "P_bar": dict(_P_bar_record(pb, P4, pb["P_bar"], axes, lam, Qs, P_eps, decrease_certified, why, theta),
+                      used_online=value_cert is None),
         "assumption_thesis_Q_u": {
             "condition": "Q_hat_u - R^-T Q~_u R^-1 >= 0 for all alpha (Sec. 5.3.2), Q~_u = M^-T Q_u M^-1",
             "lambda_max_Q_tilde_u12": lam, "lambda_min_Q_hat_u": qhat, "holds": bool(qhat >= lam),
@@ -334,30 +325,64 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
                            "required to decrease by the MPC's own stage cost (READINGS K2.4)"},
         "e5_terms": e5t,
         "terminal_cost": tc,
-        "terminal_cost_alternative": tc_alt,
+        **({"terminal_cost_alternative": tc_alt} if tc_alt is not None else {}),
+        **({"terminal_cost_certificate": value_cert} if value_cert is not None else {}),
         "terminal_set": ts,
     }
     if certify:
-        out["certificate"] = _certify(orbit, tu, out, axes, Locator(rs, geometry=geo), (Af, bf), decrease_certified,
+        out["certificate"] = _certify(orbit, tu, out, axes, locator, (Af, bf), value_cert is None,
                                       n_samples, seed, progress)
     return out, part
 
 
-def _certify(orbit, tu, out, axes, locator, axis_poly, decrease_certified, n_samples, seed, progress):
+def _certify(orbit, tu, out, axes, locator, axis_poly, quadratic, n_samples, seed, progress):
     """Step 5: the sampled certificate (READINGS K2.8) of the terminal ingredients in ``out``."""
-    tc, ts, tc_alt = out["terminal_cost"], out["terminal_set"], out["terminal_cost_alternative"]
+    tc, ts, tc_alt = out["terminal_cost"], out["terminal_set"], out.get("terminal_cost_alternative")
     _progress(progress, f"kappa2: certificate on {n_samples} samples")
-    # what the design claims must hold (READINGS K2.8): everything under the adopted reading,
-    # except the quadratic's decrease when it was shown impossible (then recorded, not raised)
-    must = ("input", "invariance", "bound", "located", "decrease_alternative")
-    if decrease_certified:
-        must = must + ("decrease",)
+    # what the design claims must hold (READINGS K2.8, K2.11) under the adopted reading: the decrease
+    # of the published terminal cost; for a quadratic also its bound and the recorded alternative
+    must = ("input", "invariance", "located", "decrease")
+    must += ("bound", "decrease_alternative") if quadratic else ()
     c = kappa2_certificate(orbit, tu.k_w, tc, ts, axes, locator, axis_poly, np.asarray(tu.Q_e, float),
                            np.asarray(tu.Q_u, float), n_samples, seed,
                            raise_on=must if tu.interpretation == "adopted" else (), tc_alt=tc_alt)
     c["passed"] = not any(c["violations"].values())
     c["must_hold"] = list(must)
     return c
+
+
+def _terminal_cost(quadratic_ok, P4, coef, part, prob, lq, rs, axis_poly, Qs, lam, locator, geo, axes, eps):
+    """The published terminal cost (design/terminal.py form) and, when no quadratic certifies the
+    decrease, the exactly certified scaled eMPC value cost instead (READINGS K2.7, K2.11).
+    Returns (terminal_cost, alternative or None, value-cost certificate or None)."""
+    from design.kappa2.value_cost import certify_value_cost, value_scale
+    a1, a2, a3, a4 = coef
+    blocks = [AX1, AX2] if axes == "separable" else [[0, 1, 2, 3]]
+    formula = ("l_N(e) = e'We + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4) + empc_value_scale * "
+               "sum over blocks b of V_eMPC(e_b), V_eMPC(x) = x'H_i x + f_i'x + c_i on the region i of "
+               "empc_partition.json containing x")
+    if quadratic_ok:
+        W = np.zeros((5, 5))
+        W[:4, :4], W[4, 4] = P4, a2
+        tc = {"kind": "quadratic", "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4], "decrease_certified": True,
+              "certified": "P_bar: bound and decrease on every region, exactly (READINGS K2.4-K2.6)"}
+        scale, scale_from = value_scale(prob.Q, prob.R, Qs, lam)
+        alt = {"kind": "scaled_empc_value", "scale": scale, "e5_abs": a1, "e5_poly": [a2, a3, a4],
+               "partition": "empc_partition.json", "axes": axes, "scale_from": scale_from,
+               "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
+                      + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else "")}
+        return tc, alt, None
+    vc = certify_value_cost(part, prob, lq["lqr_K"], rs, *axis_poly, Qs, lam, locator, eps=eps, geometry=geo)
+    W = np.zeros((5, 5))
+    W[4, 4] = a2
+    tc = {"kind": "scaled_empc_value", "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4],
+          "empc_value_scale": vc["scale"], "empc_value_blocks": blocks, "partition": "empc_partition.json",
+          "formula": formula, "decrease_certified": True,
+          "needs_online": "the eMPC value function: point location in empc_partition.json and the region's "
+                          "(H, f, c) per block (gradient 2 H x + f, Hessian 2 H)",
+          "certified": "decrease (5.58) at e5 = 0 and invariance of X_t,1 on every region, exactly "
+                       "(design/kappa2/value_cost.py, READINGS K2.11); e5 terms as K2.5"}
+    return tc, None, vc
 
 
 def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
@@ -383,8 +408,9 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
         "P_bar": d["P_bar"]["matrix"],
         "certificate": {k: c[k] for k in ("samples", "seed", "worst_input_margin", "worst_invariance_margin",
                                           "worst_decrease_margin", "worst_bound_margin",
-                                          "worst_decrease_alternative_margin", "passed")},
-        "decrease_certified": d["P_bar"]["decrease_certified"],
+                                          "worst_decrease_alternative_margin", "passed") if k in c},
+        "decrease_certified": d["terminal_cost"]["decrease_certified"],
+        "terminal_cost_kind": d["terminal_cost"]["kind"],
         "interpretation": t.interpretation,
     }
     prov = provenance(case.inputs_sha256)
@@ -393,7 +419,7 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
                           "empc": {"horizon": t.empc_horizon, "Q": t.empc_Q, "R": t.empc_R,
                                    "state_box": t.empc_state_box, "polygon_sides": t.polygon_sides}},
               **d,
-              "readings": "READINGS K2.1-K2.9",
+              "readings": "READINGS K2.1-K2.11",
               "summary": {"kappa2": summary},
               "provenance": prov}
     partition = {"axes": d["empc"]["axes"], "problem": part.problem.to_json(),

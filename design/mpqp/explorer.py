@@ -39,8 +39,10 @@ et al. 2006 for the facet-to-facet issue).
 Why this method: it visits only the regions that exist (a combinatorial enumeration of active sets
 is hopeless at N = 150, with hundreds of constraints), most neighbours cost only linear algebra
 plus one exact polygon clip (n = 2) or one small LP and a Qhull call (n >= 3), and every accepted
-region is certified by its own KKT conditions. QPs are solved only where the combinatorial guess
-fails (about 2-5 % of the regions, mostly on the boundary of the feasible set); Clarabel's direct
+region is certified by its own KKT conditions. QPs are solved only where the combinatorial guesses
+(with the ratio-test swaps) fail and the facet is not on the boundary (by the support LP): on
+Appendix B's one-axis problem once per partition, at the start (it was 2-7 % of the regions before
+issue 11, mostly boundary facets and pieces of non facet-to-facet neighbours); Clarabel's direct
 API is used because an interior-point solution is unbiased among near-active rows (a warm-started
 active-set QP would return the active set it started from, which is exactly what has to be found)
 and its data can be updated in place.
@@ -54,153 +56,21 @@ from __future__ import annotations
 
 import time
 from collections import Counter, OrderedDict, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from design.mpqp.kkt import (BasisLaw, CondensedQP, PointQP, SupportLP, basis_law, condense,
-                             region_rows, value_function)
-from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, hull_hrep, minimal_polytope,
-                              normalize_rows)
+from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, minimal_polytope,
+                                       normalize_rows)
+from design.mpqp.kkt import BasisLaw, PointQP, SupportLP, basis_law, condense, region_rows, value_function
+# the problem and partition types live in design/mpqp/partition.py; re-exported for the callers
+from design.mpqp.partition import (CriticalRegion, MPQPProblem, Partition, feasible_set,  # noqa: F401
+                                   locate)
 
 INFEASIBLE = -2
 MAX_COVER_DEPTH = 30
 MAX_BASIS_TRIES = 400
 LAW_CACHE = 256
-
-
-def _array(v):
-    return np.atleast_2d(np.asarray(v, dtype=float))
-
-
-def _pair(v):
-    H, h = v
-    return _array(H), np.asarray(h, dtype=float).ravel()
-
-
-@dataclass(frozen=True, eq=False)
-class MPQPProblem:
-    """The eMPC problem (2.18)/(5.42) in the project convention (see module docstring)."""
-
-    A: np.ndarray
-    B: np.ndarray
-    Q: np.ndarray
-    R: np.ndarray
-    P: np.ndarray
-    N: int
-    state_constraints: tuple
-    input_constraints: tuple
-    terminal_set: tuple
-
-    def __post_init__(self):
-        for name in ("A", "B", "Q", "R", "P"):
-            object.__setattr__(self, name, _array(getattr(self, name)))
-        for name in ("state_constraints", "input_constraints", "terminal_set"):
-            object.__setattr__(self, name, _pair(getattr(self, name)))
-        object.__setattr__(self, "N", int(self.N))
-
-    @property
-    def n(self):
-        return self.A.shape[0]
-
-    @property
-    def m(self):
-        return self.B.shape[1]
-
-    def to_json(self):
-        """JSON-ready dict in the project's artifact format (lists of Python floats)."""
-        def poly(p):
-            return {"A": p[0].tolist(), "b": p[1].tolist()}
-        return {"A": self.A.tolist(), "B": self.B.tolist(), "Q": self.Q.tolist(),
-                "R": self.R.tolist(), "P": self.P.tolist(), "horizon": self.N,
-                "state_constraints": poly(self.state_constraints),
-                "input_constraints": poly(self.input_constraints),
-                "terminal_set": poly(self.terminal_set)}
-
-    @classmethod
-    def from_json(cls, d):
-        def poly(p):
-            return (p["A"], p["b"])
-        return cls(d["A"], d["B"], d["Q"], d["R"], d["P"], d["horizon"],
-                   poly(d["state_constraints"]), poly(d["input_constraints"]),
-                   poly(d["terminal_set"]))
-
-
-@dataclass(frozen=True, eq=False)
-class CriticalRegion:
-    """{x : A x <= b} (unit-norm, non-redundant rows) with u_0 = F x + g and V = x'Hx + f'x + c.
-
-    `active_set` lists the active constraints in the uncompressed row order of
-    design.mpqp.kkt.raw_constraints.
-    """
-
-    A: np.ndarray
-    b: np.ndarray
-    F: np.ndarray
-    g: np.ndarray
-    H: np.ndarray
-    f: np.ndarray
-    c: float
-    active_set: tuple
-
-    def u0(self, x):
-        return self.F @ x + self.g
-
-    def value(self, x):
-        return float(x @ self.H @ x + self.f @ x + self.c)
-
-    def to_json(self):
-        return {"A": self.A.tolist(), "b": self.b.tolist(), "F": self.F.tolist(),
-                "g": self.g.tolist(), "H": self.H.tolist(), "f": self.f.tolist(),
-                "c": float(self.c), "active": [int(i) for i in self.active_set]}
-
-
-@dataclass(frozen=True, eq=False)
-class Partition:
-    """Critical regions (sorted by active set), the condensed QP and solver statistics."""
-
-    problem: MPQPProblem
-    qp: CondensedQP
-    regions: tuple
-    stats: dict
-    _stack: tuple = field(init=False, repr=False)
-
-    def __post_init__(self):
-        A = np.vstack([r.A for r in self.regions])
-        b = np.concatenate([r.b for r in self.regions])
-        starts = np.cumsum([0] + [len(r.b) for r in self.regions[:-1]])
-        object.__setattr__(self, "_stack", (A, b, starts))
-
-    def margins(self, x):
-        """max_i (A_r x - b_r)_i for every region r (<= 0 means x is in r)."""
-        A, b, starts = self._stack
-        return np.maximum.reduceat(A @ x - b, starts)
-
-    def to_json(self):
-        return {"problem": self.problem.to_json(),
-                "regions": [r.to_json() for r in self.regions],
-                "stats": {k: (float(v) if isinstance(v, float) else v)
-                          for k, v in self.stats.items()}}
-
-
-def locate(partition, x, tol=1e-9):
-    """Index of the region containing x (the deepest one, within tol), or -1."""
-    margins = partition.margins(np.asarray(x, float))
-    best = int(np.argmin(margins))
-    return best if margins[best] <= tol else -1
-
-
-def feasible_set(partition):
-    """Feasible set of the mpQP (the union of the regions, which is convex) as one non-redundant
-    H-polytope (A, b): the convex hull of all region vertices (X_t,1 of eq. (5.56))."""
-    qp = partition.qp
-    lo, hi = bounding_box(*normalize_rows(qp.par_A, qp.par_b)[:2])
-    outer = (lo - 1e-3 * (hi - lo) - 1e-9, hi + 1e-3 * (hi - lo) + 1e-9)
-    polys = (minimal_polytope(r.A, r.b, radius_tol=0.0, box=outer) for r in partition.regions)
-    pts = np.vstack([p.vertices for p in polys if p is not None])
-    if pts.shape[1] == 1:
-        return np.array([[-1.0], [1.0]]), np.array([-pts.min(), pts.max()])
-    return hull_hrep(pts)
 
 
 @dataclass(eq=False)
@@ -285,29 +155,28 @@ class _Explorer:
         law = self.law(S)
         rows = None if law is None else region_rows(self.qp, law)
         if rows is not None:
-            keep = self.prefilter(rows[0], rows[1])
-            poly = minimal_polytope(rows[0][keep], rows[1][keep], radius_tol=self.tol,
-                                    box=self.box)
+            A, b, nz, empty = normalize_rows(rows[0], rows[1])
+            kind, index = rows[2][nz], rows[3][nz]
+            keep = self.prefilter(A, b, kind)
+            poly = None if empty else minimal_polytope(A[keep], b[keep], radius_tol=self.tol,
+                                                       box=self.box, exact_ball=False, normalized=True)
             if poly is not None:
-                idx = self.add(law, poly, self.facet_labels(rows, keep, poly))
+                idx = self.add(law, poly, self.facet_labels(A[keep], b[keep], kind[keep], index[keep], poly))
         self.by_basis[S] = idx
         return idx
 
-    def prefilter(self, A, b):
-        """Rows that can bind inside the parameter bounding box (all parameter rows included)."""
-        nrm = np.linalg.norm(A, axis=1)
+    def prefilter(self, A, b, kind):
+        """Rows (unit norm) that can bind inside the parameter bounding box (all parameter rows
+        included)."""
         centre, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
         reach = A @ centre + np.abs(A) @ half
-        keep = reach >= b - 1e-12 * np.maximum(nrm, 1.0)
-        keep[:len(self.qp.par_b)] = True
-        return np.flatnonzero(keep)
+        return np.flatnonzero((reach >= b - 1e-12) | (kind == 0))
 
     @staticmethod
-    def facet_labels(rows, keep, poly):
-        """Per facet, the labels (kind, index) of all region rows on the facet's hyperplane (a
-        multiplier and a slack can vanish on the same hyperplane; the neighbour toggles both)."""
-        A, b, _, _ = normalize_rows(rows[0][keep], rows[1][keep])
-        kind, index = rows[2][keep], rows[3][keep]
+    def facet_labels(A, b, kind, index, poly):
+        """Per facet, the labels (kind, index) of all region rows (unit norm) on the facet's
+        hyperplane (a multiplier and a slack can vanish on the same hyperplane; the neighbour
+        toggles both)."""
         labels = []
         for a_k, b_k in zip(poly.A, poly.b):
             on = (np.abs(A - a_k).max(axis=1) < 1e-9) & (np.abs(b - b_k) < 1e-9 * max(1, abs(b_k)))
@@ -393,15 +262,18 @@ class _Explorer:
         """Region across facet k of ri at facet point c (stepping `steps` along the outer normal
         a), or -1 (boundary of the feasible set, or unresolved)."""
         b_k = self.regions[ri].poly.b[k]
-        bases = self.guesses(ri, k, c)
-        if hint is not None and not self.regions[hint[0]].on_boundary(hint[1]):
-            bases += [g for g in self.guesses(*hint, c) if g not in bases]
-        guessed = [self.region_of(g) for g in bases]
-        for j in guessed:
-            if j >= 0 and self.holds(j, c, 2 * self.tol) \
-                    and a @ self.regions[j].poly.center > b_k:
-                self.stats["guess_hits"] += 1
-                return j
+        guessed, tried = [-1], set()
+        for stage in self.candidate_stages(ri, k, c, hint):
+            for g in stage():
+                if g in tried:
+                    continue
+                tried.add(g)
+                j = self.region_of(g)
+                guessed.append(j)
+                if j >= 0 and self.holds(j, c, 2 * self.tol) \
+                        and a @ self.regions[j].poly.center > b_k:
+                    self.stats["guess_hits"] += 1
+                    return j
         if self.support.max(a) <= b_k + 10 * self.tol:
             self.stats["boundary_facets"] += 1     # the hyperplane supports the feasible set
             return -1
@@ -445,6 +317,19 @@ class _Explorer:
             j = nxt[0]
             self.stats["walk_steps"] += 1
         return -1
+
+    def candidate_stages(self, ri, k, c, hint):
+        """Neighbour bases in stages, tried lazily: the combinatorial guess (`guesses`); for a
+        single added row whose basis is independent, the swaps of the dual ratio test (a row
+        whose multiplier reaches 0 together with the slack leaves); across the cutting facet of
+        the neighbour that left this piece uncovered."""
+        yield lambda: self.guesses(ri, k, c)
+        reg = self.regions[ri]
+        add = [i for kind, i in reg.labels[k] if kind == 2]
+        if len(add) == 1 and len(reg.labels[k]) == 1:
+            yield lambda: self.pivots(reg.law, add[0], c)
+        if hint is not None and not self.regions[hint[0]].on_boundary(hint[1]):
+            yield lambda: self.guesses(*hint, c)
 
     def guesses(self, ri, k, c):
         """Combinatorial neighbour bases across facet k, most likely first.

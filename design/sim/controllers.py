@@ -1,7 +1,10 @@
 """The controllers of a closed-loop run: kappa_fb (5.2) with truncation, and the NMPC (5.12) with
 kappa1's or kappa2's terminal ingredients read from the case's stage JSON."""
 import time
+from pathlib import Path
 
+from design.artifacts import read_json
+from design.errors import InputError
 from design.geometry.halfspaces import HPolytope
 from design.orbit.kappa_fb import FeedbackGains, kappa_fb
 from design.sim.nmpc import NMPC, nmpc_data
@@ -50,7 +53,15 @@ def build_controller(kind, case, orbit, folder, state_box=None, runtime="python"
     if kind == "kfb":
         return FeedbackController(gains, orbit.omega0, orbit.radius, orbit.M, U, case.robot.mass), None
     terminal = read_terminal(folder, case, {"k1": "kappa1", "k2": "kappa2"}[kind])
-    nd = nmpc_data(kind, case, orbit, terminal.terminal_cost, terminal.terminal_set, state_box)
+    value = None
+    if terminal.terminal_cost.get("kind") == "scaled_empc_value":   # l_N needs V_eMPC (READINGS K2.11)
+        from design.kappa2.value_cost import EmpcValue
+        ppath = Path(folder) / str(terminal.terminal_cost.get("partition", "empc_partition.json"))
+        if not ppath.exists():
+            raise InputError(Path(folder) / terminal.file, "terminal_cost.partition",
+                             f"{ppath.name} (the eMPC value function) is missing")
+        value = EmpcValue(read_json(ppath), where=str(ppath))
+    nd = nmpc_data(kind, case, orbit, terminal.terminal_cost, terminal.terminal_set, state_box, value)
     if runtime == "c":                       # the compiled C runtime (issue 12, READINGS N1)
         from design.sim.nmpc_c import CNMPC
         return NMPCController(kind, CNMPC(nd)), terminal

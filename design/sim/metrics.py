@@ -68,6 +68,9 @@ def closed_loop_metrics(meta, rows, plant, ctrl, log, is_law):
         "max_input_excess": float(plant.max_excess),
         "input_tolerance": U_TOL,
         "fallback_steps": int(ctrl.fallback_steps),
+        **({"terminal_region_resolves": int(ctrl.nmpc.region_resolves)}
+           if getattr(getattr(ctrl, "nmpc", None), "d", None) is not None
+           and ctrl.nmpc.d.terminal_value is not None else {}),
         "controller_steps": len(rows) - 1,
         "iterations": None if is_law else {"median": float(np.median(its)), "max": int(np.max(its))},
         "solve_time": dict(_stats(log["solve_time"]), machine_dependent=True, unit="s",
