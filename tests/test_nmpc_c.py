@@ -69,7 +69,7 @@ def _sample(rng, kind, omega0):
 
 def _ipopt(py, e, accs):
     p = py._params(e, accs)
-    res, status, it, dt = py._solve(py.solver, py._guess_fb(e, accs), p)
+    res, status, it, dt, p = py._solve(py.solver, py._guess_fb(e, accs), p)
     return (py._solution(res, p, status, it, dt) if status in SUCCESS else None)
 
 
@@ -86,7 +86,7 @@ def _ipopt_at_c_point(py, c, e, accs):
         lam += [-lam_T[-2:]]
         lam_T = lam_T[:-2]
     lam += [lam_T]
-    res, status, it, _ = py._solve(py.solver_warm, x0, py._params(e, accs),
+    res, status, it, _, _ = py._solve(py.solver_warm, x0, py._params(e, accs),
                                    (np.zeros(len(x0)), np.concatenate(lam)))
     return float(res["f"]), status, it
 

@@ -178,7 +178,9 @@ def _section(d, key, where):
     return d[key]
 
 
-def empc_context(d, precision):
+def empc_context(d, precision, search_tree=True):
+    """Tables of the fsmpc_empc of empc_partition.json ``d``; ``search_tree`` False: no tree, one
+    leaf holding every region (linear point location; the ctypes NMPC harness of tests, READINGS N9)."""
     w = "empc_partition.json"
     axes = d.get("axes")
     if axes not in ("separable", "coupled"):
@@ -210,11 +212,14 @@ def empc_context(d, precision):
     scale = max(1.0, max(float(np.abs(b).max()) for b in rows_b))
     tol = TOLERANCES[precision]["empc"] * scale
     key = hashlib.sha256(json.dumps([[r["A"], r["b"]] for r in regions]).encode()).hexdigest()
-    if key not in _TREES:                     # the tree depends only on the regions' rows
-        if len(_TREES) >= 8:
-            _TREES.clear()
-        _TREES[key] = build_tree(list(zip(rows_A, rows_b)), tol)
-    tree = _TREES[key]
+    if not search_tree:
+        tree = {"root": -1, "nodes": [], "leaves": [list(range(len(regions)))], "depth": 0}
+    else:
+        if key not in _TREES:                 # the tree depends only on the regions' rows
+            if len(_TREES) >= 8:
+                _TREES.clear()
+            _TREES[key] = build_tree(list(zip(rows_A, rows_b)), tol)
+        tree = _TREES[key]
     leaf_start = np.cumsum([0] + [len(leaf) for leaf in tree["leaves"]])
     return {"axes": axes, "nx": nx, "nu": nu, "n_regions": len(regions), "horizon": int(prob["horizon"]),
             "A": np.vstack(rows_A), "b": np.concatenate(rows_b), "row_start": starts,

@@ -14,6 +14,7 @@ from design.errors import DesignError
 RUNTIME = Path(__file__).resolve().parents[2] / "templates" / "runtime"
 ELLIPSOID, POLYTOPE_INTERVAL = 0, 1
 VERSION = 1
+MAX_REGION_SOLVES = 6     # READINGS N9: solves of one region-consistent solve (<= FSMPC_NMPC_REGION_SOLVE_LIMIT)
 # READINGS N5: KKT tolerance 1e-9 (tighter than IPOPT's 1e-8, so that agreement measures
 # IPOPT's error); a warm-started solve gets 60 iterations, a cold one 300.
 SOLVER = {"double": {"tol": 1e-9, "max_iter": 60, "max_iter_cold": 300, "mu_warm": 1e-4},
@@ -26,7 +27,8 @@ def nmpc_table(d, precision="double"):
         raise DesignError("the C NMPC runtime has no state constraint X (--state-box): "
                           "use --runtime python")
     ts, tc = d.terminal_set, d.terminal_cost
-    if not all(k in tc for k in ("W", "e5_abs", "e5_poly")) or tc.get("kind", "quadratic") != "quadratic":
+    kind = tc.get("kind", "quadratic")
+    if not all(k in tc for k in ("W", "e5_abs", "e5_poly")) or kind not in ("quadratic", "scaled_empc_value"):
         raise DesignError(f"the C NMPC runtime evaluates the terminal cost e'We + a1|e5| + a2 e5^2 + a3 e5^3 + "
                           f"a4 e5^4 (fsmpc_nmpc_terminal_cost); this design's terminal cost "
                           f"({tc.get('kind', sorted(tc))}) needs that one function extended")
@@ -43,7 +45,13 @@ def nmpc_table(d, precision="double"):
          "U_A": np.asarray(d.U_A, float).ravel().tolist(), "U_b": np.asarray(d.U_b, float).tolist(),
          "W": sym(tc["W"]), "e5_abs": float(tc["e5_abs"]), "e5_poly": [float(v) for v in tc["e5_poly"]],
          "P": [0.0] * 25, "beta": 0.0, "T_A": [], "T_b": [], "e5_max": 0.0,
-         "tol": opts["tol"], "mu_warm": opts["mu_warm"]}
+         "tol": opts["tol"], "mu_warm": opts["mu_warm"], "value": 0, "value_scale": 0.0, "max_region_solves": 1}
+    if kind == "scaled_empc_value":                      # READINGS K2.11, N9
+        v = d.terminal_value
+        if v is None or [list(b) for b in v.blocks] != [[0, 2], [1, 3]]:
+            raise DesignError("the C NMPC runtime evaluates the eMPC value term on the separable one-axis "
+                              "partition ((e1, e3), (e2, e4)); this design's value term has other blocks")
+        t.update(value=1, value_scale=float(tc["empc_value_scale"]), max_region_solves=MAX_REGION_SOLVES)
     if ts["kind"] == "ellipsoid":
         t.update(terminal_kind=ELLIPSOID, terminal_rows=0, P=sym(ts["P"]), beta=float(ts["beta"]))
     elif ts["kind"] == "polytope_interval":
@@ -64,4 +72,4 @@ def work_len(t):
     direction = 6 * (N + 1) + 3 * N + 1 + 6 * N + 2 * m * N + 2 * mt
     lin = 36 * N + 18 * N + 81 * N + 9 * N + 49 + 7 + 2 * m * N + mt + 7 * mt + 9 * N + 7 + 6 * N
     ric = 36 * (N + 1) + 6 * (N + 1) + 18 * N + 3 * N
-    return plan + 3 * N + plan + trial + direction + lin + ric
+    return plan + 3 * N + plan + trial + direction + lin + ric + (2 if t["value"] else 0)

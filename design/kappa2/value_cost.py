@@ -168,6 +168,7 @@ class EmpcValue:
         if self.rs.n != len(self.blocks[0]):
             raise DesignError(f"{where}: region dimension {self.rs.n} does not match axes {axes!r}")
         self.locator = Locator(self.rs)
+        self.partition = partition      # the C NMPC's value term reads its tables (READINGS N9)
 
     def regions(self, e):
         """Region index per block at e (the deepest region when e is outside the partition)."""

@@ -39,8 +39,48 @@ def _struct(real):
               ("U_A", ctypes.POINTER(R)), ("U_b", ctypes.POINTER(R)),
               ("W", R * 25), ("e5_abs", R), ("e5_poly", R * 3), ("P", R * 25), ("beta", R),
               ("T_A", ctypes.POINTER(R)), ("T_b", ctypes.POINTER(R)), ("e5_max", R),
-              ("tol", R), ("mu_warm", R)]
+              ("tol", R), ("mu_warm", R), ("value_empc", ctypes.c_void_p), ("value_scale", R),
+              ("max_region_solves", ctypes.c_int)]
     return type("fsmpc_nmpc_data", (ctypes.Structure,), {"_fields_": fields})
+
+
+EMPC_FIELDS = (("nx", "i"), ("nu", "i"), ("separable", "i"), ("n_regions", "i"), ("n_rows", "i"),
+               ("A", "r*"), ("b", "r*"), ("row_start", "i*"), ("F", "r*"), ("g", "r*"), ("H", "r*"),
+               ("f", "r*"), ("c", "r*"), ("tol", "r"), ("u_rows", "i"), ("u_A", "r*"), ("u_b", "r*"),
+               ("n_nodes", "i"), ("n_leaves", "i"), ("n_leaf_regions", "i"), ("max_depth", "i"),
+               ("root", "i"), ("node_h", "r*"), ("node_d", "r*"), ("node_left", "i*"), ("node_right", "i*"),
+               ("leaf_start", "i*"), ("leaf_regions", "i*"))
+
+
+def empc_struct(partition, precision, keep, search_tree=True):
+    """fsmpc_empc (templates/runtime/fsmpc_runtime.h) of an empc_partition.json, from the codegen's
+    own tables (design/codegen/inputs.py empc_context: the same numbers and search tree as the
+    generated fsmpc_<case>.c); arrays are appended to ``keep`` (they must outlive the struct)."""
+    from design.codegen.inputs import empc_context
+    R = ctypes.c_float if precision == "float" else ctypes.c_double
+    npr = np.float32 if precision == "float" else np.float64
+    e = empc_context(partition, precision, search_tree)
+    tree = e["tree"]
+    vals = {"nx": e["nx"], "nu": e["nu"], "separable": int(e["axes"] == "separable"),
+            "n_regions": e["n_regions"], "n_rows": e["n_rows"], "A": e["A"], "b": e["b"],
+            "row_start": e["row_start"], "F": e["F_flat"], "g": e["g"], "H": e["H_flat"], "f": e["f"],
+            "c": e["c"], "tol": e["tol"], "u_rows": e["u_rows"], "u_A": e["u_A"], "u_b": e["u_b"],
+            "n_nodes": len(e["node_d"]), "n_leaves": len(tree["leaves"]),
+            "n_leaf_regions": len(e["leaf_regions"]), "max_depth": int(tree["depth"]),
+            "root": int(tree["root"]), "node_h": e["node_h"], "node_d": e["node_d"],
+            "node_left": e["node_left"], "node_right": e["node_right"], "leaf_start": e["leaf_start"],
+            "leaf_regions": e["leaf_regions"]}
+    typ = {"i": ctypes.c_int32, "r": R, "r*": ctypes.POINTER(R), "i*": ctypes.POINTER(ctypes.c_int32)}
+    S = type("fsmpc_empc", (ctypes.Structure,), {"_fields_": [(n, typ[k]) for n, k in EMPC_FIELDS]})
+    args = {}
+    for name, k in EMPC_FIELDS:
+        if k.endswith("*"):
+            a = np.ascontiguousarray(np.asarray(vals[name]).reshape(-1), dtype=npr if k == "r*" else np.int32)
+            keep.append(a)
+            args[name] = a.ctypes.data_as(typ[k]) if a.size else None
+        else:
+            args[name] = vals[name]
+    return S(**args)
 
 
 class Memory(ctypes.Structure):
@@ -51,12 +91,13 @@ def _info(real):
     fields = [("solver", ctypes.c_int), ("source", ctypes.c_int), ("iterations", ctypes.c_int),
               ("cold", ctypes.c_int), ("regularised", ctypes.c_int), ("cost", real),
               ("kkt_stationarity", real), ("kkt_equality", real), ("kkt_inequality", real),
-              ("kkt_complementarity", real)]
+              ("kkt_complementarity", real), ("region_solves", ctypes.c_int), ("region", ctypes.c_int * 2)]
     return type("fsmpc_nmpc_info", (ctypes.Structure,), {"_fields_": fields})
 
 
 def runtime_sources():
-    return sorted(RUNTIME.glob("fsmpc_nmpc*.[ch]")) + [types_header()]
+    value = [RUNTIME / n for n in ("fsmpc_empc.c", "fsmpc_runtime.h", "fsmpc_rt_util.h")]
+    return sorted(RUNTIME.glob("fsmpc_nmpc*.[ch]")) + value + [types_header()]
 
 
 def types_header():
@@ -100,7 +141,7 @@ def runtime_library(precision="double", extra_flags=tuple(os.environ.get("FSMPC_
 class CRuntime:
     """One NMPC's data, memory and work array in the compiled runtime."""
 
-    def __init__(self, table, precision="double"):
+    def __init__(self, table, precision="double", partition=None, search_tree=True):
         self.precision = precision
         self.real = ctypes.c_float if precision == "float" else ctypes.c_double
         self.np_real = np.float32 if precision == "float" else np.float64
@@ -112,9 +153,12 @@ class CRuntime:
         self._keep = {k: np.ascontiguousarray(table[k], dtype=self.np_real) for k in ("U_A", "U_b", "T_A", "T_b")}
         S = _struct(self.real)
         ptr = lambda k: self._keep[k].ctypes.data_as(ctypes.POINTER(self.real)) if len(self._keep[k]) else None
-        vals = {}
+        vals, self._arrays = {}, []
+        self._empc = None if not table["value"] else empc_struct(partition, precision, self._arrays, search_tree)
         for name, typ in S._fields_:
-            if name in self._keep:
+            if name == "value_empc":
+                vals[name] = None if self._empc is None else ctypes.addressof(self._empc)
+            elif name in self._keep:
                 vals[name] = ptr(name)
             elif isinstance(table[name], list):
                 vals[name] = typ(*table[name])
@@ -180,9 +224,12 @@ class CRuntime:
 class CNMPC:
     """``nmpc.NMPC``'s interface on the C runtime (the fallback chain runs in C)."""
 
-    def __init__(self, data, precision="double"):
+    def __init__(self, data, precision="double", search_tree=True):
         self.d = data
-        self.rt = CRuntime(nmpc_table(data, precision), precision)
+        tv = data.terminal_value
+        self.rt = CRuntime(nmpc_table(data, precision), precision, None if tv is None else tv.partition,
+                           search_tree)
+        self.region_resolves = 0  # extra solves for the eMPC value's region (READINGS K2.11, N9)
         self.fallback_steps = 0
         self.phase1_result = None
         self._py = None
@@ -217,6 +264,7 @@ class CNMPC:
 
     def step(self, e0, accs):
         st, F, info, dt = self.rt.call("fsmpc_nmpc_step", e0, accs)
+        self.region_resolves += int(info.region_solves)
         if st:
             raise DesignError(f"fsmpc_nmpc_step: status {st}")
         kind = SOURCES[info.source]

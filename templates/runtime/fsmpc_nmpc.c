@@ -18,6 +18,21 @@ static int finite_all(const fsmpc_real *v, size_t n)
     return 1;
 }
 
+/* the value term (READINGS N9): a separable one-axis partition with its value data, a finite
+ * positive scale, a bound on the region solves; without it scale 0 and one solve */
+static int value_ok(const fsmpc_nmpc_data *d)
+{
+    const fsmpc_empc *m = d->value_empc;
+    if (m == NULL) {
+        return d->value_scale == 0 && d->max_region_solves == 1;
+    }
+    return m->separable == 1 && m->nx == 2 && m->nu == 1 && m->n_regions > 0 && m->H != NULL &&
+           m->f != NULL && m->c != NULL && finite_all(m->H, 4 * (size_t)m->n_regions) &&
+           finite_all(m->f, 2 * (size_t)m->n_regions) && finite_all(m->c, (size_t)m->n_regions) &&
+           isfinite(d->value_scale) && d->value_scale > 0 && d->max_region_solves >= 1 &&
+           d->max_region_solves <= FSMPC_NMPC_REGION_SOLVE_LIMIT;
+}
+
 static int data_ok(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l)
 {
     const fsmpc_real sc[] = {d->delta, d->mass, d->omega0, d->radius, d->e5_abs, d->beta, d->e5_max,
@@ -32,6 +47,9 @@ static int data_ok(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l)
         !finite_all(d->Q_u, 9) || !finite_all(d->kfb, 3) || !finite_all(d->W, 25) ||
         !finite_all(d->e5_poly, 3) || !finite_all(d->U_A, 3 * (size_t)d->u_rows) ||
         !finite_all(d->U_b, (size_t)d->u_rows)) {
+        return 0;
+    }
+    if (!value_ok(d)) {
         return 0;
     }
     if (d->terminal_kind == FSMPC_NMPC_ELLIPSOID) {
@@ -119,6 +137,9 @@ static void info_clear(fsmpc_nmpc_info *info)
     info->kkt_equality = 0;
     info->kkt_inequality = 0;
     info->kkt_complementarity = 0;
+    info->region_solves = 0;
+    info->region[0] = -1;
+    info->region[1] = -1;
 }
 
 static void store_plan_inputs(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
@@ -128,6 +149,66 @@ static void store_plan_inputs(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout 
     for (k = 0; k < (size_t)l->N; ++k) {
         fsmpc_nmpc_model_input(d, w[l->X + 6 * k + 5], w + l->U + 3 * k, acc + 2 * k, w + l->FP + 3 * k);
     }
+}
+
+/* one solve from ``guess``; with a value term its regions are first located at the guess'
+ * terminal state (region 0 where an axis is outside the partition and no solve has set one) */
+static int first_solve(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w, const fsmpc_real *e,
+                       const fsmpc_real *acc, int guess, fsmpc_nmpc_info *info)
+{
+    if (d->value_empc != NULL) {
+        const int warm = guess == FSMPC_NMPC_GUESS_WARM;
+        const size_t off = warm ? l->X + 6 * (size_t)l->N : l->X;   /* warm: the unshifted e_N */
+        fsmpc_real *rg = w + l->RG;
+        if (!(rg[0] >= 0 && rg[0] < (fsmpc_real)d->value_empc->n_regions && rg[1] >= 0 &&
+              rg[1] < (fsmpc_real)d->value_empc->n_regions)) {
+            rg[0] = 0;
+            rg[1] = 0;
+        }
+        if (warm && fsmpc_nmpc_value_regions(d, w + off, rg) != 0) {
+            return FSMPC_NMPC_NUMERICAL;
+        }
+    }
+    return fsmpc_nmpc_ip_solve(d, l, w, e, acc, guess, info);
+}
+
+/* READINGS N9: re-solve from the solution with the regions of its terminal state until they
+ * are the regions used, a region pair repeats, or max_region_solves solves were made */
+static int region_consistent(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
+                             const fsmpc_real *e, const fsmpc_real *acc, fsmpc_nmpc_info *info)
+{
+    fsmpc_real seen[2 * FSMPC_NMPC_REGION_SOLVE_LIMIT], *rg = w + l->RG;
+    int n = 0, k, st = FSMPC_NMPC_SOLVED, again = 1;
+    while (again && st == FSMPC_NMPC_SOLVED) {
+        fsmpc_real nr[2];
+        seen[2 * n] = rg[0];
+        seen[2 * n + 1] = rg[1];
+        ++n;
+        nr[0] = rg[0];
+        nr[1] = rg[1];
+        if (fsmpc_nmpc_value_regions(d, w + l->X + 6 * (size_t)l->N, nr) != 0) {
+            return FSMPC_NMPC_NUMERICAL;
+        }
+        again = 0;
+        if (nr[0] != rg[0] || nr[1] != rg[1]) {
+            again = 1;
+            for (k = 0; k < n; ++k) {
+                again = again && !(seen[2 * k] == nr[0] && seen[2 * k + 1] == nr[1]);
+            }
+        }
+        if (again && n >= d->max_region_solves) {
+            return FSMPC_NMPC_MAX_ITER;                 /* regions still changing: not region-consistent */
+        }
+        if (again) {
+            rg[0] = nr[0];
+            rg[1] = nr[1];
+            info->region_solves += 1;
+            st = fsmpc_nmpc_ip_solve(d, l, w, e, acc, FSMPC_NMPC_GUESS_RESUME, info);
+        }
+    }
+    info->region[0] = (int)rg[0];
+    info->region[1] = (int)rg[1];
+    return st;
 }
 
 fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC_NMPC_NX],
@@ -152,11 +233,14 @@ fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC
     }
     st = FSMPC_NMPC_MAX_ITER;
     if (!cold && mem->has_plan) {
-        st = fsmpc_nmpc_ip_solve(d, &l, work, e, chi_ddot, FSMPC_NMPC_GUESS_WARM, info);
+        st = first_solve(d, &l, work, e, chi_ddot, FSMPC_NMPC_GUESS_WARM, info);
     }
     for (guess = FSMPC_NMPC_GUESS_KAPPA_FB; guess <= FSMPC_NMPC_GUESS_NOMINAL && st != FSMPC_NMPC_SOLVED; ++guess) {
         info->cold = 1;                                  /* cold: the kappa_fb rollout, then ub = 0 */
-        st = fsmpc_nmpc_ip_solve(d, &l, work, e, chi_ddot, guess, info);
+        st = first_solve(d, &l, work, e, chi_ddot, guess, info);
+    }
+    if (st == FSMPC_NMPC_SOLVED && d->value_empc != NULL) {
+        st = region_consistent(d, &l, work, e, chi_ddot, info);
     }
     info->solver = st;
     if (st == FSMPC_NMPC_SOLVED) {

@@ -65,7 +65,7 @@ static void eval_point(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsm
         }
         fsmpc_nmpc_stage_constraints(d, z, acc + 2 * k, w + l->GS + m * k, full ? w + l->GA + m * k : NULL);
     }
-    f += fsmpc_nmpc_terminal_cost(d, w + X + 6 * N, full ? w + l->GF + 9 * N : NULL, NULL);
+    f += fsmpc_nmpc_terminal_cost(d, w + l->RG, w + X + 6 * N, full ? w + l->GF + 9 * N : NULL, NULL);
     f += d->e5_abs * w[S];
     if (full) {
         w[l->GF + 9 * N + 6] = d->e5_abs;
@@ -223,7 +223,7 @@ static void build_newton(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, f
             }
         }
     }
-    fsmpc_nmpc_terminal_cost(d, w + l->X + 6 * N, NULL, h36);
+    fsmpc_nmpc_terminal_cost(d, w + l->RG, w + l->X + 6 * N, NULL, h36);
     for (a = 0; a < 49; ++a) {
         w[l->HT + (size_t)a] = (a / 7 < 6 && a % 7 < 6) ? h36[6 * (a / 7) + a % 7] : 0;
     }
@@ -461,12 +461,12 @@ static void init_cold(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmp
 
 /* shift the plan by one stage (last stage repeated), e_0 = e */
 static void init_warm(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
-                      const fsmpc_real e[6], const fsmpc_real *acc)
+                      const fsmpc_real e[6], const fsmpc_real *acc, int shift)
 {
     const size_t N = (size_t)l->N, m = (size_t)l->m;
     fsmpc_real f;
     size_t k, i;
-    for (k = 0; k < N; ++k) {
+    for (k = 0; k < N && shift; ++k) {
         for (i = 0; i < 6; ++i) {
             w[l->X + 6 * k + i] = w[l->X + 6 * (k + 1) + i];
         }
@@ -595,8 +595,8 @@ static int ip_loop(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_r
 int fsmpc_nmpc_ip_solve(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w, const fsmpc_real e[6],
                         const fsmpc_real *acc, int guess, fsmpc_nmpc_info *info)
 {
-    if (guess == FSMPC_NMPC_GUESS_WARM) {
-        init_warm(d, l, w, e, acc);
+    if (guess == FSMPC_NMPC_GUESS_WARM || guess == FSMPC_NMPC_GUESS_RESUME) {
+        init_warm(d, l, w, e, acc, guess == FSMPC_NMPC_GUESS_WARM);
         return ip_loop(d, l, w, acc, d->max_iter, d->mu_warm, info);
     }
     init_cold(d, l, w, e, acc, guess == FSMPC_NMPC_GUESS_KAPPA_FB);

@@ -16,6 +16,7 @@
 #define FSMPC_NMPC_GUESS_WARM 0         /* the plan in the work array, shifted by one stage */
 #define FSMPC_NMPC_GUESS_KAPPA_FB 1     /* rollout of kappa_fb (5.2) on (5.10) */
 #define FSMPC_NMPC_GUESS_NOMINAL 2      /* rollout of the nominal input alone (ub = 0) */
+#define FSMPC_NMPC_GUESS_RESUME 3       /* the iterate in the work array, unshifted (region re-solve) */
 
 /** Offsets (in reals) of the arrays in the work array; N stages, m = u_rows, mt terminal rows. */
 typedef struct {
@@ -32,6 +33,8 @@ typedef struct {
     size_t A, B, H, G, HT, GT, GS, GA, GTV, JT, GF, C;
     /* Riccati factors */
     size_t P, p, K, kf;
+    /* value regions of the two axes (integers stored as reals; only with a value term) */
+    size_t RG;
     size_t total;
 } fsmpc_nmpc_layout;
 

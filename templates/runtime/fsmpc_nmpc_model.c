@@ -226,8 +226,55 @@ void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], c
     H[9 * 5 + 5] += haa;
 }
 
-fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real *grad,
-                                    fsmpc_real *hess)
+/* the two axes (e1, e3), (e2, e4) of the separable value term (READINGS K2.11) */
+static const int nmpc_axis[2][2] = {{0, 2}, {1, 3}};
+
+/* value_scale (V_r1(e1, e3) + V_r2(e2, e4)), V_r(x) = x'H_r x + f_r'x + c_r on the fixed regions
+ * (region[a] holds an integer, checked by the caller); gradient and Hessian added if not NULL */
+static fsmpc_real value_term(const fsmpc_nmpc_data *d, const fsmpc_real *region, const fsmpc_real x[6],
+                             fsmpc_real *grad, fsmpc_real *hess)
+{
+    const fsmpc_empc *m = d->value_empc;
+    const fsmpc_real c = d->value_scale;
+    fsmpc_real v = 0;
+    int a, i, j;
+    for (a = 0; a < 2; ++a) {
+        const size_t r = (size_t)region[a];
+        const fsmpc_real *H = m->H + 4 * r, *f = m->f + 2 * r;
+        const fsmpc_real y[2] = {x[nmpc_axis[a][0]], x[nmpc_axis[a][1]]};
+        v += (y[0] * H[0] + y[1] * H[2]) * y[0] + (y[0] * H[1] + y[1] * H[3]) * y[1] + f[0] * y[0] +
+             f[1] * y[1] + m->c[r];
+        for (i = 0; i < 2; ++i) {
+            const int p = nmpc_axis[a][i];
+            if (grad != NULL) {
+                grad[p] += c * (f[i] + (H[2 * i] + H[i]) * y[0] + (H[2 * i + 1] + H[2 + i]) * y[1]);
+            }
+            for (j = 0; j < 2 && hess != NULL; ++j) {
+                hess[6 * p + nmpc_axis[a][j]] += c * (H[2 * i + j] + H[2 * j + i]);
+            }
+        }
+    }
+    return c * v;
+}
+
+int fsmpc_nmpc_value_regions(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real region[2])
+{
+    int a;
+    for (a = 0; a < 2; ++a) {
+        const fsmpc_real y[2] = {x[nmpc_axis[a][0]], x[nmpc_axis[a][1]]};
+        int32_t r = -1;
+        if (fsmpc_rt_empc_locate(d->value_empc, y, &r) != FSMPC_OK) {
+            return -1;
+        }
+        if (r >= 0) {                                   /* outside: the region of the last solve is kept */
+            region[a] = (fsmpc_real)r;
+        }
+    }
+    return 0;
+}
+
+fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real *region, const fsmpc_real x[6],
+                                    fsmpc_real *grad, fsmpc_real *hess)
 {
     const fsmpc_real e5 = x[4], a2 = d->e5_poly[0], a3 = d->e5_poly[1], a4 = d->e5_poly[2];
     fsmpc_real v = quad(d->W, x, 5, grad) + a2 * e5 * e5 + a3 * e5 * e5 * e5 + a4 * e5 * e5 * e5 * e5;
@@ -246,6 +293,9 @@ fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real x
             }
         }
         hess[6 * 4 + 4] += 2 * a2 + 6 * a3 * e5 + 12 * a4 * e5 * e5;
+    }
+    if (d->value_empc != NULL) {                        /* READINGS K2.11, N9 */
+        v += value_term(d, region, x, grad, hess);
     }
     return v;
 }

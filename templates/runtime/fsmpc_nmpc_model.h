@@ -29,6 +29,7 @@
 #define fsmpc_nmpc_stage_hessian FSMPC_NMPC_NAME(fsmpc_nmpc_stage_hessian)
 #define fsmpc_nmpc_terminal_cost FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_cost)
 #define fsmpc_nmpc_terminal_rows FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_rows)
+#define fsmpc_nmpc_value_regions FSMPC_NMPC_NAME(fsmpc_nmpc_value_regions)
 #define fsmpc_nmpc_terminal_constraints FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_constraints)
 #define fsmpc_nmpc_terminal_hessian FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_hessian)
 
@@ -52,8 +53,10 @@ void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], c
                               const fsmpc_real y[6], const fsmpc_real *lam, fsmpc_real H[81]);
 
 /** Terminal cost l_N(e) without the a1 |e5| term (one function, so that the terminal cost of a
- *  design can change): value, gradient (6) and Hessian (6x6) unless NULL. */
-fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real *grad,
+ *  design can change): value, gradient (6) and Hessian (6x6) unless NULL. With a value term
+ *  (d->value_empc != NULL) ``region`` holds the two axes' region indices (as reals). */
+fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real *region,
+                                    const fsmpc_real x[6], fsmpc_real *grad,
                                     fsmpc_real *hess);
 
 /** Rows of the terminal constraints g_T(x, s) <= 0 (terminal set, then s >= +-e5). */
@@ -65,5 +68,9 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
 
 /** H (7x7) += Hessian of lam' g_T (only the ellipsoid is curved). */
 void fsmpc_nmpc_terminal_hessian(const fsmpc_nmpc_data *d, const fsmpc_real *lam, fsmpc_real H[49]);
+
+/** Regions of the value term at e_N: region[a] = region of axis a containing it (kept if the
+ *  axis is outside the partition); -1 if the partition is corrupted or x non-finite, else 0. */
+int fsmpc_nmpc_value_regions(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real region[2]);
 
 #endif /* FSMPC_NMPC_MODEL_H */
