@@ -14,9 +14,14 @@ runtime templates/runtime/fsmpc_nmpc*.c.
 and "kappa2" (their terminal_cost / terminal_set, design/terminal.py form).
 """
 
+from pathlib import Path
+
 import numpy as np
 
 from design.codegen.nmpc_table import ELLIPSOID, RUNTIME, VERSION, nmpc_table, work_len
+from design.codegen.stage import RUNTIME_SOURCES
+from design.errors import DesignError
+from design.kappa2.value_cost import EmpcValue
 from design.orbit.artifact import orbit_from_json
 from design.sim.nmpc import nmpc_data
 
@@ -46,6 +51,16 @@ def example_start(table, omega0):
     return [float(v) for v in (EXAMPLE_SCALE * s * d).tolist() + [0.0]]
 
 
+def _terminal_value(terminal_cost, upstream):
+    """The eMPC value function of a "scaled_empc_value" terminal cost (READINGS K2.11, N9), else None."""
+    if terminal_cost.get("kind") != "scaled_empc_value":
+        return None
+    if "empc" not in upstream:
+        raise DesignError("codegen: kappa2.json terminal_cost.kind is scaled_empc_value but there is no "
+                          "empc_partition.json (its value function)")
+    return EmpcValue(upstream["empc"])
+
+
 def controllers(case, upstream, precision):
     name = case.name
     orbit = orbit_from_json(upstream["orbit"])
@@ -54,13 +69,16 @@ def controllers(case, upstream, precision):
         if key not in upstream:
             continue
         k = upstream[key]
-        nd = nmpc_data(kind, case, orbit, k["terminal_cost"], k["terminal_set"])
+        nd = nmpc_data(kind, case, orbit, k["terminal_cost"], k["terminal_set"],
+                       terminal_value=_terminal_value(k["terminal_cost"], upstream))
         t = nmpc_table(nd, precision)
         n = work_len(t)
         out.append({"key": key, "title": title, "t": t, "p": f"fsmpc_{name}_{key}",
                     "P": f"FSMPC_{name.upper()}_{key.upper()}", "work_len": n,
                     "work_bytes": n * (4 if precision == "float" else 8),
-                    "max_iter_step": t["max_iter"] + 2 * t["max_iter_cold"],
+                    "max_iter_step": (t["max_iter"] + 2 * t["max_iter_cold"]
+                                      + (t["max_region_solves"] - 1) * t["max_iter"]),
+                    "value": t["value"],
                     "terminal_kind": "ellipsoid" if t["terminal_kind"] == ELLIPSOID else "polytope x interval",
                     "start": example_start(t, nd.omega0)})
     return out
@@ -75,6 +93,8 @@ def nmpc_files(case, upstream, precision, env):
     stems = sorted(p.stem for p in RUNTIME.glob("fsmpc_nmpc*.c"))
     ctx = {"case": name, "p": f"fsmpc_{name}", "P": f"FSMPC_{name.upper()}", "precision": precision,
            "runtime_stems": stems,
+           "has_value": any(c["value"] for c in ctrls),
+           "case_runtime_stems": [Path(f).stem for f in RUNTIME_SOURCES],
            "is_float": precision == "float", "version": VERSION, "controllers": ctrls,
            "provenance": upstream["orbit"]["provenance"], "steps": EXAMPLE_STEPS}
     files = {f"c/fsmpc_{name}_nmpc.h": env.get_template("fsmpc_case_nmpc.h.j2").render(ctx),

@@ -14,7 +14,7 @@ from design.errors import DesignError
 RUNTIME = Path(__file__).resolve().parents[2] / "templates" / "runtime"
 ELLIPSOID, POLYTOPE_INTERVAL = 0, 1
 VERSION = 1
-MAX_REGION_SOLVES = 6     # READINGS N9: solves of one region-consistent solve (<= FSMPC_NMPC_REGION_SOLVE_LIMIT)
+MAX_REGION_SOLVES = 16    # READINGS N9: solves of one region-consistent solve (<= FSMPC_NMPC_REGION_SOLVE_LIMIT)
 # READINGS N5: KKT tolerance 1e-9 (tighter than IPOPT's 1e-8, so that agreement measures
 # IPOPT's error); a warm-started solve gets 60 iterations, a cold one 300.
 SOLVER = {"double": {"tol": 1e-9, "max_iter": 60, "max_iter_cold": 300, "mu_warm": 1e-4},

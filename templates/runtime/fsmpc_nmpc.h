@@ -69,7 +69,7 @@ extern "C" {
 #define FSMPC_NMPC_MAX_ROWS 4096        /**< largest number of rows of U or of the terminal polytope */
 #define FSMPC_NMPC_ITER_LIMIT 1000      /**< hard bound on the interior-point iterations of one solve */
 #define FSMPC_NMPC_LS_LIMIT 30          /**< hard bound on the backtracking steps of one iteration */
-#define FSMPC_NMPC_REGION_SOLVE_LIMIT 8   /**< hard bound on the solves of one region-consistent solve */
+#define FSMPC_NMPC_REGION_SOLVE_LIMIT 64  /**< hard bound on the solves of one region-consistent solve */
 #define FSMPC_NMPC_REG_LIMIT 12         /**< hard bound on the regularisation increases of one iteration */
 
 /** Terminal set kinds (design/terminal.py). */
