@@ -1,6 +1,7 @@
 """Issue 12: the NMPC (5.12) in the C runtime (templates/runtime/fsmpc_nmpc*.c) against casadi +
 IPOPT (design/nmpc.py): derivatives, agreement on feasible states, fallback chain, bad data."""
 import ctypes
+import os
 from pathlib import Path
 
 import casadi as ca
@@ -21,11 +22,14 @@ from design.orbit.artifact import read_orbit
 _TYPES = ROOT / "templates" / "runtime" / "fsmpc_types.h"
 BAD_DATA = 6 if _TYPES.exists() and "FSMPC_CORRUPT_TABLE" in _TYPES.read_text() else 16
 N_STATES = 100          # per case for kappa2 (2 cases: 200 states), twice that for kappa1
+# the design artifacts the NMPCs are built from (an override runs these tests on a scratch design,
+# e.g. before the committed artifacts are regenerated)
+ARTIFACTS = Path(os.environ.get("FSMPC_NMPC_TEST_ARTIFACTS", ROOT / "artifacts"))
 
 
 def _nmpc(case_name, kind):
     case = load_case(ROOT / "design" / "cases" / f"{case_name}.yaml")
-    folder = ROOT / "artifacts" / case.name
+    folder = ARTIFACTS / case.name
     ctrl, _ = build_controller(kind, case, read_orbit(folder, case), folder)
     return ctrl.nmpc
 
@@ -34,7 +38,7 @@ def _nmpc(case_name, kind):
                 ids=lambda p: f"{p[0]}-{p[1]}")
 def pair(request):
     py = _nmpc(*request.param)
-    return request.param, py, CNMPC(py.d)
+    return request.param, py, CNMPC(py.d, search_tree=False)   # linear point location: no tree build
 
 
 def _input_bound(d):
@@ -111,7 +115,8 @@ def test_agreement_with_ipopt(pair):
             continue
         n += 1
         st, F, info, _ = c.rt.call("fsmpc_nmpc_solve", e, accs, 1)
-        assert st == 0 and info.solver == 0, (e, accs[0], info.solver, info.iterations)
+        assert st == 0 and info.solver == 0, (e, accs[0], info.solver, info.iterations, info.region_solves)
+        c.region_solves_seen = getattr(c, "region_solves_seen", 0) + info.region_solves
         dF = np.max(np.abs(F - ref.F[0]) / bound)
         dJ = abs(info.cost - ref.cost) / max(abs(ref.cost), 1e-12)
         if dF <= 1e-5 and dJ <= 1e-6:
@@ -122,6 +127,8 @@ def test_agreement_with_ipopt(pair):
         other_optimum.append((info.cost - ref.cost) / ref.cost)
     assert n == n_states, f"only {n} feasible states in {tried} samples"
     assert len(other_optimum) <= 0.05 * n_states, other_optimum
+    if c.rt.table["value"]:             # the region-consistent solve did change regions (READINGS N9)
+        assert c.region_solves_seen > 0
 
 
 def test_model_derivatives_against_casadi(pair):
@@ -152,9 +159,85 @@ def test_model_derivatives_against_casadi(pair):
         np.testing.assert_allclose(H.reshape(9, 9), H_ref, atol=1e-12)
 
 
+def _value_case():
+    """appendix_b_long's kappa2, whose terminal cost is the scaled eMPC value (READINGS K2.11)."""
+    py = _nmpc("appendix_b_long", "k2")
+    assert py.d.terminal_cost.get("kind") == "scaled_empc_value", \
+        f"{ARTIFACTS}/appendix_b_long/kappa2.json: terminal cost is not scaled_empc_value (stale artifacts?)"
+    return py
+
+
+def test_value_terminal_cost_against_python():
+    """The C terminal cost with the eMPC value term (READINGS N9): regions located by the runtime's
+    point location equal the Python locator's, value equals l_N of the design (T(e5) + c sum V),
+    gradient equals central differences, Hessian equals the regions' (H + H') scaled, on 300 points."""
+    py = _value_case()
+    c = CNMPC(py.d, search_tree=False)
+    rt, R = c.rt, c.rt.real
+    v, tc = py.d.terminal_value, py.d.terminal_cost
+    scale, W, a = float(tc["empc_value_scale"]), np.asarray(tc["W"], float), tc["e5_poly"]
+    locate, cost = rt.fn("fsmpc_nmpc_value_regions"), rt.fn("fsmpc_nmpc_terminal_cost")
+    cost.restype = R
+
+    def l_py(e, reg):                   # l_N without a1 |e5| on the fixed regions reg
+        out = float(e[:5] @ W @ e[:5]) + a[0] * e[4] ** 2 + a[1] * e[4] ** 3 + a[2] * e[4] ** 4
+        return out + scale * sum(v.rs.value(i, e[list(b)]) for i, b in zip(reg, v.blocks))
+
+    rng = np.random.default_rng(9)
+    n = 0
+    while n < 300:
+        e = np.concatenate([rng.uniform(-5, 5, 2), rng.uniform(-0.5, 0.5, 2), rng.uniform(-0.07, 0.07, 2)])
+        if not np.isfinite(v.value(e)):
+            continue
+        n += 1
+        reg = np.full(2, -1.0)
+        x = np.ascontiguousarray(e, dtype=float)
+        P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
+        assert locate(ctypes.byref(rt.data), P(x), P(reg)) == 0
+        assert tuple(int(r) for r in reg) == v.regions(e)
+        g, H = np.zeros(6), np.zeros(36)
+        val = cost(ctypes.byref(rt.data), P(reg), P(x), P(g), P(H))
+        ref = l_py(e, v.regions(e))
+        assert abs(val - ref) <= 1e-12 * max(1.0, abs(ref))
+        h = 1e-6
+        fd = [(l_py(e + h * np.eye(6)[i], v.regions(e)) - l_py(e - h * np.eye(6)[i], v.regions(e))) / (2 * h)
+              for i in range(6)]
+        np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6 * max(1.0, np.abs(fd).max()))
+        Href = np.zeros((6, 6))
+        Href[:5, :5] = 2 * W
+        Href[4, 4] += 2 * a[0] + 6 * a[1] * e[4] + 12 * a[2] * e[4] ** 2
+        for i, b in zip(v.regions(e), v.blocks):
+            Href[np.ix_(b, b)] += scale * (v.rs.H[i] + v.rs.H[i].T)
+        np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-13, atol=1e-12)
+
+
+def test_region_solve_bound_and_bad_value_data():
+    """A region-consistent solve is bounded by max_region_solves (1 solve: MAX_ITER whenever the
+    regions change, reported in info); inconsistent value data are refused as corrupted."""
+    py = _value_case()
+    t = nmpc_table(py.d)
+    e, accs = np.array([2.0, -1.5, 0.1, 0.05, 0.02, 0.4]), np.zeros((py.d.horizon, 2))
+    rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
+    st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
+    assert st == 0 and info.solver == 0 and info.region_solves >= 1
+    assert tuple(info.region) == py.d.terminal_value.regions(rt.plan()[0][-1])
+    rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)   # fresh: regions unset
+    rt.data.max_region_solves = 1
+    st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
+    assert st == 0 and info.solver == 1 and info.region_solves == 0
+    for field, value in (("max_region_solves", 0), ("max_region_solves", 65), ("value_scale", -1.0),
+                         ("value_scale", float("inf"))):
+        rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
+        setattr(rt.data, field, value)
+        assert rt.call("fsmpc_nmpc_step", e, accs)[0] == BAD_DATA, field
+
+
 def test_work_len_and_bad_data(pair):
     (_, _), py, c = pair
     t = nmpc_table(py.d)
+    tv = py.d.terminal_value
+    CRuntime_ = CRuntime
+    CRuntime = lambda t: CRuntime_(t, partition=None if tv is None else tv.partition, search_tree=False)  # noqa: N806
     assert c.rt.n_work == work_len(t)
     e, accs = np.zeros(6), np.zeros((py.d.horizon, 2))
     e_bad = e.copy()
@@ -205,15 +288,22 @@ def generated(tmp_path_factory):
     from design.codegen.stage import environment
     from design.codegen.nmpc import nmpc_files, runtime_files
     from design.sim.nmpc_c import types_header
+    from design.codegen.stage import render
     out = {}
     for name in ("appendix_b", "appendix_b_long"):
         case = load_case(ROOT / "design" / "cases" / f"{name}.yaml")
-        a = ROOT / "artifacts" / name
+        a = ARTIFACTS / name
         up = {k: json.loads((a / f).read_text()) for k, f in
               (("orbit", "virtual_fault.json"), ("kappa1", "kappa1.json"), ("kappa2", "kappa2.json"))}
+        value = up["kappa2"]["terminal_cost"].get("kind") == "scaled_empc_value"
+        if value:                       # the value term lives in the case's eMPC tables (READINGS N9)
+            up["empc"] = json.loads((a / "empc_partition.json").read_text())
         for prec in ("double", "float"):
             files, _ = nmpc_files(case, up, prec, environment())
             files.update(runtime_files())
+            if value:                   # the case package: fsmpc_<case>.c and the fixed runtime
+                files.update(render(name, prec, up)[0])
+                files.pop("c/example_main.c")
             d = tmp_path_factory.mktemp(f"{name}_{prec}")
             for rel, text in files.items():
                 (d / Path(rel).name).write_text(text)
@@ -225,7 +315,7 @@ def generated(tmp_path_factory):
 def _build(d, name, prec, extra=()):
     import subprocess
     from design.sim.nmpc_c import STRICT
-    srcs = ["nmpc_example.c", f"fsmpc_{name}_nmpc.c"] + sorted(p.name for p in d.glob("fsmpc_nmpc*.c"))
+    srcs = ["nmpc_example.c"] + sorted(p.name for p in d.glob("fsmpc_*.c"))
     exe = d / ("ex" + "".join(x.strip("-=,") for x in extra))
     subprocess.run(["cc", *STRICT, "-O1", "-g", f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", *extra,
                     "-o", str(exe), *srcs, "-lm"], cwd=d, check=True)

@@ -154,6 +154,8 @@ class CRuntime:
         S = _struct(self.real)
         ptr = lambda k: self._keep[k].ctypes.data_as(ctypes.POINTER(self.real)) if len(self._keep[k]) else None
         vals, self._arrays = {}, []
+        if table["value"] and partition is None:
+            raise DesignError("the NMPC's terminal cost has the eMPC value term: its empc_partition.json is needed")
         self._empc = None if not table["value"] else empc_struct(partition, precision, self._arrays, search_tree)
         for name, typ in S._fields_:
             if name == "value_empc":
