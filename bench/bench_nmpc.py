@@ -126,8 +126,15 @@ def callgrind(case, kind, run, E, A, tmp):
     folder = ROOT / "artifacts" / case.name
     up = {"orbit": json.loads((folder / "virtual_fault.json").read_text())}
     up[key] = json.loads((folder / f"{key}.json").read_text())
+    if up[key]["terminal_cost"].get("kind") == "scaled_empc_value":    # READINGS N9: the case's eMPC tables
+        up["empc"] = json.loads((folder / "empc_partition.json").read_text())
     files, _ = nmpc_files(case, up, "double", environment())
     files.update(runtime_files())
+    from design.codegen.stage import render, runtime_files as case_runtime
+    files.update(case_runtime())                # fsmpc_runtime.h, fsmpc_empc.c (point location)
+    if "empc" in up:
+        files.update(render(case.name, "double", up)[0])
+    files.pop("c/example_main.c", None)
     cdir = Path(tmp) / f"{case.name}_{run}"
     cdir.mkdir(parents=True)
     for name, text in files.items():
@@ -140,7 +147,7 @@ def callgrind(case, kind, run, E, A, tmp):
                                    f"{{\n{states}\n}};\nstatic const fsmpc_real accs[{len(E)}][{A[0].size}] = "
                                    f"{{\n{accs}\n}};\n")
     (cdir / "driver.c").write_text(DRIVER % {"p": f"fsmpc_{case.name}", "key": key})
-    srcs = ["driver.c", f"fsmpc_{case.name}_nmpc.c"] + sorted(p.name for p in cdir.glob("fsmpc_nmpc*.c"))
+    srcs = ["driver.c"] + sorted(p.name for p in cdir.glob("fsmpc_*.c"))
     subprocess.run(["cc", *STRICT, "-O2", "-o", "driver", *srcs, "-lm"], cwd=cdir, check=True)
     r = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=cg.out.%p",
                         "--toggle-collect=fsmpc_nmpc_step_d", "--dump-after=fsmpc_nmpc_step_d", "./driver"],

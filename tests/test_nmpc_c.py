@@ -11,6 +11,7 @@ from scipy.optimize import linprog
 
 from conftest import ROOT
 from design.case import load_case
+from design.errors import DesignError
 from design.sim.nmpc import SUCCESS
 from design.codegen.nmpc_table import nmpc_table, work_len
 from design.sim.nmpc_c import CNMPC, CRuntime
@@ -236,19 +237,19 @@ def test_work_len_and_bad_data(pair):
     (_, _), py, c = pair
     t = nmpc_table(py.d)
     tv = py.d.terminal_value
-    CRuntime_ = CRuntime
-    CRuntime = lambda t: CRuntime_(t, partition=None if tv is None else tv.partition, search_tree=False)  # noqa: N806
+    def make_rt(t):
+        return CRuntime(t, partition=None if tv is None else tv.partition, search_tree=False)
     assert c.rt.n_work == work_len(t)
     e, accs = np.zeros(6), np.zeros((py.d.horizon, 2))
     e_bad = e.copy()
     e_bad[2] = np.nan
     assert c.rt.call("fsmpc_nmpc_step", e_bad, accs)[0] == 3                   # FSMPC_NONFINITE_INPUT
     for field, value in (("horizon", 0), ("version", 99), ("tol", float("nan")), ("max_iter", 100000)):
-        rt = CRuntime(t)
+        rt = make_rt(t)
         setattr(rt.data, field, value)
         st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
         assert st == BAD_DATA and info.source == 3 and not F.any(), field
-    rt = CRuntime(t)
+    rt = make_rt(t)
     rt.n_work -= 1
     assert rt.call("fsmpc_nmpc_step", e, accs)[0] == BAD_DATA
 
@@ -288,7 +289,7 @@ def generated(tmp_path_factory):
     from design.codegen.stage import environment
     from design.codegen.nmpc import nmpc_files, runtime_files
     from design.sim.nmpc_c import types_header
-    from design.codegen.stage import render
+    from design.codegen.stage import render, runtime_files as case_runtime
     out = {}
     for name in ("appendix_b", "appendix_b_long"):
         case = load_case(ROOT / "design" / "cases" / f"{name}.yaml")
@@ -299,8 +300,15 @@ def generated(tmp_path_factory):
         if value:                       # the value term lives in the case's eMPC tables (READINGS N9)
             up["empc"] = json.loads((a / "empc_partition.json").read_text())
         for prec in ("double", "float"):
+            if value and prec == "float":   # READINGS N9: refused, with a clear error
+                with pytest.raises(DesignError, match="double only"):
+                    nmpc_files(case, up, prec, environment())
+                out[name, prec] = None
+                continue
             files, _ = nmpc_files(case, up, prec, environment())
             files.update(runtime_files())
+            files.update({k: v for k, v in case_runtime().items()                   # fsmpc_runtime.h,
+                          if k.endswith(".h") or k == "c/fsmpc_empc.c"})                # point location
             if value:                   # the case package: fsmpc_<case>.c and the fixed runtime
                 files.update(render(name, prec, up)[0])
                 files.pop("c/example_main.c")
@@ -329,6 +337,8 @@ def test_generated_c_builds_and_closes_the_loop(generated, name, prec):
     loop converges with no fallback and F in U (float: READINGS N8 for its accuracy)."""
     import re
     import subprocess
+    if generated[name, prec] is None:
+        pytest.skip(f"{name}: the value terminal cost is refused in {prec} (READINGS N9, asserted by the fixture)")
     d, files = generated[name, prec]
     code = re.sub(r"/\*.*?\*/", "", files[f"c/fsmpc_{name}_nmpc.c"], flags=re.S)
     assert not re.search(r"\b(for|while|do)\b", code)

@@ -47,6 +47,10 @@ def nmpc_table(d, precision="double"):
          "P": [0.0] * 25, "beta": 0.0, "T_A": [], "T_b": [], "e5_max": 0.0,
          "tol": opts["tol"], "mu_warm": opts["mu_warm"], "value": 0, "value_scale": 0.0, "max_region_solves": 1}
     if kind == "scaled_empc_value":                      # READINGS K2.11, N9
+        if precision == "float":
+            raise DesignError("the C NMPC runtime supports the scaled_empc_value terminal cost in double only "
+                              "(READINGS N9: in float the interior point misses its tolerance on many cold "
+                              "solves); set tuning.precision: double")
         v = d.terminal_value
         if v is None or [list(b) for b in v.blocks] != [[0, 2], [1, 3]]:
             raise DesignError("the C NMPC runtime evaluates the eMPC value term on the separable one-axis "
