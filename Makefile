@@ -13,7 +13,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc clean $(CASE_TARGETS)
+.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc bench-library clean $(CASE_TARGETS)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -50,7 +50,23 @@ endif
 .PHONY: FORCE
 FORCE:
 
-artifacts: $(ARTIFACT_TARGETS)
+# --- fault libraries (issue 13): one per robot, its K, its tuning (default Appendix B) ------
+# `pipeline.py library` is incremental itself (one content-hash keyed job per class), so the rule
+# always runs it. K per robot keeps `make test` in budget: the KTH robot's K = 2 holds 8
+# micro_orbit designs; the Astrobee layout's K = 1 is all nominal (K = 2 would add 4 designs).
+LIBRARY_K_kth_freeflyer := 2
+LIBRARY_K_astrobee_planar := 1
+LIBRARY_TUNING := design/cases/appendix_b.yaml
+LIBRARY_JOBS ?= 2
+LIBRARIES := $(foreach r,$(sort $(basename $(notdir $(wildcard design/robots/*.yaml)))),$(if $(LIBRARY_K_$(r)),$(r)))
+.PHONY: libraries $(LIBRARIES:%=library-%)
+$(LIBRARIES:%=library-%): library-%: $(STAMP)
+	$(PY) pipeline.py library --robot design/robots/$*.yaml --max-failures $(LIBRARY_K_$*) \
+	    --tuning $(or $(LIBRARY_TUNING_$*),$(LIBRARY_TUNING)) -j $(LIBRARY_JOBS)
+libraries: $(LIBRARIES:%=library-%)
+artifacts/REPORT.md: | libraries
+
+artifacts: $(ARTIFACT_TARGETS) libraries
 
 # --- tests ---------------------------------------------------------------------------
 # The unit tests and the regeneration check run side by side (2 cores).
@@ -67,8 +83,12 @@ check: $(STAMP)
 	$(PY) pipeline.py check
 
 # --- benchmarks (not part of the tests) ----------------------------------------------
-bench: bench-empc bench-mpqp bench-pointloc
+bench: bench-empc bench-mpqp bench-pointloc bench-library
 	$(PY) bench/bench_scenarios.py
+
+# fault library: compiled size of the C package, dispatch cost in callgrind instructions
+bench-library: | $(STAMP)
+	$(PY) bench/bench_library.py --library artifacts/kth_freeflyer
 
 bench-empc: $(STAMP)
 	bash bench/run_empc.sh

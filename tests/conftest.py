@@ -44,3 +44,22 @@ def appendix_b_orbit():
     from design.case import load_case
     from design.orbit.stage import orbit_stage
     return json.loads(dumps(orbit_stage(load_case(APPENDIX_B))))
+
+
+@pytest.fixture(scope="session")
+def quick_library(tmp_path_factory):
+    """Issue 13: the KTH K = 2 library plan with two representatives designed (F11 = F21 = F_max,
+    F11 = F31 = F_max) at a short eMPC horizon (5: congruence does not need 50). Returns
+    (plan, library folder, tuning mapping)."""
+    from design.library.plan import plan_library
+    from design.library.jobs import case_name, library_tuning, run_jobs, write_jobs
+    from design.scenarios.robot import load_robot
+    robot = load_robot(KTH)
+    tuning, t, _ = library_tuning(APPENDIX_B, [(("kappa2", "empc", "horizon"), 5)])
+    plan = plan_library(robot, 2, t.radius)
+    lib = tmp_path_factory.mktemp("library") / "kth_freeflyer" / "library"
+    jobs = write_jobs(plan, KTH, tuning, lib)
+    wanted = {case_name(robot, c.representative) for c in plan.classes
+              if c.representative in (((0, 1.75), (2, 1.75)), ((0, 1.75), (4, 1.75)))}
+    run_jobs([j for j in jobs if j[0].stem in wanted], workers=2)
+    return plan, lib, tuning
