@@ -13,7 +13,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc bench-library clean $(CASE_TARGETS)
+.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc clean $(CASE_TARGETS)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -83,7 +83,7 @@ check: $(STAMP)
 	$(PY) pipeline.py check
 
 # --- benchmarks (not part of the tests) ----------------------------------------------
-bench: bench-empc bench-mpqp bench-pointloc bench-library
+bench: bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc
 	$(PY) bench/bench_scenarios.py
 
 # fault library: compiled size of the C package, dispatch cost in callgrind instructions
@@ -99,6 +99,12 @@ bench-mpqp: $(STAMP)
 
 bench-pointloc: artifacts/appendix_b/empc_partition.json | $(STAMP)
 	$(PY) bench/bench_pointloc.py
+
+# issue 12: C NMPC vs Python + IPOPT on the states of the committed simulations (callgrind Ir/step)
+NMPC_BENCH_RUNS := appendix_b/k1_point_inside appendix_b/k1_circle appendix_b_long/k2_point \
+                   appendix_b_long/k2_circle_inside
+bench-nmpc: $(foreach s,$(NMPC_BENCH_RUNS),artifacts/$(word 1,$(subst /, ,$(s)))/sim/$(word 2,$(subst /, ,$(s)))/metrics.json) | $(STAMP)
+	$(PY) bench/bench_nmpc.py --runs $(NMPC_BENCH_RUNS) --json bench/bench_nmpc.json
 
 clean:
 	rm -rf build

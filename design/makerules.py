@@ -99,6 +99,8 @@ def _sim_target(case, name, options, graph):
     design = [f"{folder}/{FILES[k]}" for k in ("orbit", *terminal)]        # what the run reads
     cmd = (f"$(PY) pipeline.py simulate {_rel(case.path)} {options} --quiet --out {folder}/sim/{name}")
     inputs = (_rel(case.path), _rel(case.robot_path), *design, *source_closure(["design.sim.cli"], graph))
+    if "--runtime c" in options:           # issue 12: the compiled NMPC runtime is an input of the run
+        inputs += tuple(_rel(p) for p in sorted((ROOT / "templates" / "runtime").glob("fsmpc_nmpc*")))
     return Target((out,), inputs, tuple(design), cmd, _stamp(out, "metrics"), SIM_EXIT_INFEASIBLE)
 
 

@@ -25,6 +25,9 @@ Controllers:
   k2    NMPC (5.12) with kappa2's terminal ingredients (artifacts/<case>/kappa2.json)
   The NMPCs use the case's horizon and weights, the Euler model (5.10), F in U at
   every step and the nominal input (5.11); IPOPT via casadi, built once per run.
+  --runtime c solves the same NMPC with the compiled C runtime (interior point,
+  templates/runtime/fsmpc_nmpc*.c, through ctypes; fallback chain in C); metrics.json
+  then says runtime "c". --runtime python (default): casadi + IPOPT.
 
 Tasks:
   point    stabilise the orbit centre at the origin
@@ -73,7 +76,8 @@ def cmd_simulate(args):
             raise InputError("--state-box", "-", "expected five positive numbers e1,e2,e3,e4,e5")
     try:
         m = simulate(case, args.artifacts, args.controller, task, start, seconds, args.seed, out,
-                     progress=not args.quiet, circle_period=args.circle_period, state_box=box)
+                     progress=not args.quiet, circle_period=args.circle_period, state_box=box,
+                     runtime=args.runtime)
     except InfeasibleStartError as exc:
         print(f"error: infeasible start: {exc}", file=sys.stderr)
         print(f"(diagnosis written to {out / 'metrics.json'})", file=sys.stderr)
@@ -104,6 +108,8 @@ def register(subparsers):
                    help=f"period of the circle task in s (default {CIRCLE_PERIOD:g})")
     p.add_argument("--state-box", metavar="e1,e2,e3,e4,e5",
                    help="optional state constraint X of (5.12): |e_i| <= value (NMPC only)")
+    p.add_argument("--runtime", choices=("python", "c"), default="python",
+                   help="NMPC solver: python (casadi + IPOPT, default) or c (the compiled C runtime)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
     return p

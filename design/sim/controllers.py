@@ -1,15 +1,14 @@
 """The controllers of a closed-loop run: kappa_fb (5.2) with truncation, and the NMPC (5.12) with
 kappa1's or kappa2's terminal ingredients read from the case's stage JSON."""
 import time
+from dataclasses import replace
 from pathlib import Path
-
-import numpy as np
 
 from design.artifacts import read_json
 from design.errors import InputError
 from design.geometry.halfspaces import HPolytope
 from design.orbit.kappa_fb import FeedbackGains, kappa_fb
-from design.sim.nmpc import NMPC, NMPCData
+from design.sim.nmpc import NMPC, nmpc_data
 from design.terminal.artifact import read_terminal
 
 
@@ -46,30 +45,33 @@ class NMPCController:
         return F, {"iterations": it, "solve_time": dt, "status": "ok" if kind is None else f"fallback_{kind}"}
 
 
-def build_controller(kind, case, orbit, folder, state_box=None):
+def _empc_value(folder, terminal):
+    """The eMPC value function of the partition the terminal cost names (design/kappa2/value_cost.py)."""
+    from design.kappa2.value_cost import EmpcValue
+    path = Path(folder) / str(terminal.terminal_cost.get("partition", "empc_partition.json"))
+    if not path.exists():
+        raise InputError(Path(folder) / terminal.file, "terminal_cost.partition",
+                         f"{path.name} (the eMPC value function) is missing")
+    return EmpcValue(read_json(path), where=str(path))
+
+
+def build_controller(kind, case, orbit, folder, state_box=None, runtime="python"):
     """(controller, terminal ingredients or None) for ``kind`` in kfb, k1, k2; ``orbit`` is the
     case's design/orbit/artifact.py Orbit, the terminal ingredients are read (and their provenance
-    checked) from ``folder``."""
-    t = case.tuning
+    checked) from ``folder``. ``runtime`` "c" solves the NMPC with the compiled C runtime."""
     U = HPolytope.of(orbit.U_A, orbit.U_b)
     gains = FeedbackGains(*orbit.gains)
     if kind == "kfb":
         return FeedbackController(gains, orbit.omega0, orbit.radius, orbit.M, U, case.robot.mass), None
     terminal = read_terminal(folder, case, {"k1": "kappa1", "k2": "kappa2"}[kind])
-    value = None
+    nd = nmpc_data(kind, case, orbit, terminal.terminal_cost, terminal.terminal_set, state_box)
     if terminal.terminal_cost.get("kind") == "scaled_empc_value":   # l_N needs V_eMPC (READINGS K2.11)
-        from design.kappa2.value_cost import EmpcValue
-        ppath = Path(folder) / str(terminal.terminal_cost.get("partition", "empc_partition.json"))
-        if not ppath.exists():
-            raise InputError(Path(folder) / terminal.file, "terminal_cost.partition",
-                             f"{ppath.name} (the eMPC value function) is missing")
-        value = EmpcValue(read_json(ppath), where=str(ppath))
-    if kind == "k1":
-        horizon, Q_e, Q_u = t.k1_horizon, t.k1_Q_e, t.k1_Q_u
-    else:
-        horizon, Q_e, Q_u = t.k2_horizon, t.k2_Q_e, t.k2_Q_u
-    nd = NMPCData(horizon=horizon, Q_e=Q_e, Q_u=Q_u, delta=t.delta, mass=case.robot.mass, omega0=orbit.omega0,
-                  radius=orbit.radius, M=orbit.M, U_A=U.A, U_b=U.b, terminal_cost=terminal.terminal_cost,
-                  terminal_set=terminal.terminal_set, gains=gains,
-                  state_box=None if state_box is None else np.asarray(state_box, float), terminal_value=value)
+        nd = replace(nd, terminal_value=_empc_value(folder, terminal))
+        if runtime == "c":
+            raise InputError(Path(folder) / terminal.file, "terminal_cost.kind",
+                             "scaled_empc_value (READINGS K2.11) is not implemented by the C runtime yet: "
+                             "run this case with the Python NMPC")
+    if runtime == "c":                       # the compiled C runtime (issue 12, READINGS N1)
+        from design.sim.nmpc_c import CNMPC
+        return NMPCController(kind, CNMPC(nd)), terminal
     return NMPCController(kind, NMPC(nd)), terminal

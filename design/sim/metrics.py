@@ -35,7 +35,10 @@ DEFINITIONS = {
     "distance_to_reference": "|robot position (x1, y1) - chi(t)| (approaches r on the orbit)",
     "constraint_violations": f"controller steps whose demand left U by more than {U_TOL} N or "
                              "could not be allocated within the thruster bounds",
-    "solve_time": "wall-clock seconds per controller evaluation; machine-dependent",
+    "solve_time": "wall-clock seconds per controller evaluation (statistics, and per_step in order); "
+                  "machine-dependent",
+    "runtime": "python: casadi + IPOPT (design/sim/nmpc.py); c: the compiled C runtime "
+               "(templates/runtime/fsmpc_nmpc*.c via ctypes; solve_time includes the ctypes call)",
     "impulse_working_thrusters": "sum over working thrusters of F_ij * delta (N s)",
 }
 
@@ -70,7 +73,8 @@ def closed_loop_metrics(meta, rows, plant, ctrl, log, is_law):
            and ctrl.nmpc.d.terminal_value is not None else {}),
         "controller_steps": len(rows) - 1,
         "iterations": None if is_law else {"median": float(np.median(its)), "max": int(np.max(its))},
-        "solve_time": dict(_stats(log["solve_time"]), machine_dependent=True, unit="s"),
+        "solve_time": dict(_stats(log["solve_time"]), machine_dependent=True, unit="s",
+                           per_step=[float(v) for v in log["solve_time"]]),
         "impulse_working_thrusters": log["impulse"],
         "definitions": DEFINITIONS,
     })

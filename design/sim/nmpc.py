@@ -107,6 +107,21 @@ class NMPCData:
     terminal_value: object = None  # design.kappa2.value_cost.EmpcValue when l_N has the scaled eMPC value term
 
 
+def nmpc_data(kind, case, orbit, terminal_cost, terminal_set, state_box=None):
+    """NMPCData of kappa1 (kind "k1") or kappa2 ("k2") from the case, the orbit stage
+    (design/orbit/artifact.py Orbit) and the terminal ingredients (design/terminal/ingredients.py form)."""
+    t = case.tuning
+    if kind == "k1":
+        horizon, Q_e, Q_u = t.k1_horizon, t.k1_Q_e, t.k1_Q_u
+    else:
+        horizon, Q_e, Q_u = t.k2_horizon, t.k2_Q_e, t.k2_Q_u
+    return NMPCData(horizon=horizon, Q_e=Q_e, Q_u=Q_u, delta=t.delta, mass=case.robot.mass, omega0=orbit.omega0,
+                    radius=orbit.radius, M=np.asarray(orbit.M, float), U_A=np.asarray(orbit.U_A, float),
+                    U_b=np.asarray(orbit.U_b, float), terminal_cost=terminal_cost, terminal_set=terminal_set,
+                    gains=FeedbackGains(*orbit.gains),
+                    state_box=None if state_box is None else np.asarray(state_box, float))
+
+
 class NMPC:
     """One NMPC (5.12); ``start`` once, then ``step`` per controller sample."""
 

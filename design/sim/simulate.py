@@ -53,6 +53,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_ARTIFACTS = ROOT / "artifacts"
 EXIT_INFEASIBLE = 3
 CONTROLLERS = ("kfb", "k1", "k2")
+RUNTIMES = ("python", "c")
 THESIS_STARTS = {                    # Sec. 6.2 / 6.3, Fig. 6.2-6.4
     ("kfb", "point"): (5.0, 5.0, 0.1, 0.0, 0.0, 0.0),
     ("k2", "point"): (5.0, 5.0, 0.1, 0.0, 0.0, 0.0),
@@ -107,11 +108,15 @@ class _Run:
     steps: int
 
 
-def _checked(case, controller, seconds, start):
+def _checked(case, controller, seconds, start, runtime="python", state_box=None):
     if not hasattr(case, "tuning"):
         case = load_case(case)
     if controller not in CONTROLLERS:
         raise InputError("--controller", "-", f"must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+    if runtime not in RUNTIMES:
+        raise InputError("--runtime", "-", f"must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+    if runtime == "c" and state_box is not None:
+        raise InputError("--state-box", "-", "the C NMPC runtime has no state constraint X: use --runtime python")
     if not (isinstance(seconds, (int, float)) and seconds > 0 and math.isfinite(seconds)):
         raise InputError("--seconds", "-", f"must be a positive number, got {seconds!r}")
     start = tuple(float(v) for v in start)
@@ -134,10 +139,11 @@ def _reference_feasibility(case, orbit, ref, task):
             "disk_radius_U": rho, "used_fraction": mass * a_ref / rho}
 
 
-def _meta(run, start, seed, feasibility, terminal):
+def _meta(run, start, seed, feasibility, terminal, runtime="python"):
     t, ref, controller = run.case.tuning, run.ref, run.controller
     design_acc = terminal.design_acceleration if terminal is not None else None
-    meta = {"case": run.case.name, "controller": controller, "task": ref.name, "reference": ref.describe(),
+    meta = {"case": run.case.name, "controller": controller, "runtime": runtime, "task": ref.name,
+            "reference": ref.describe(),
             "start": list(start), "seconds": round(run.steps * t.delta, 9), "seed": seed, "delta": t.delta,
             "delta_env": t.delta_env, "noise_position": t.noise_position,
             "noise_orientation": t.noise_orientation, "horizon": run.ctrl.horizon if controller != "kfb" else None,
@@ -206,24 +212,24 @@ def _closed_loop(run, plant, meta, start, out_dir, bar):
 
 
 def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_dir, progress=True,
-             circle_period=CIRCLE_PERIOD, state_box=None):
+             circle_period=CIRCLE_PERIOD, state_box=None, runtime="python"):
     """Run one closed-loop simulation and write log.csv, path.png, states.png and
     metrics.json into ``out_dir``. ``case`` is a Case or a path; ``task`` is "point",
     "circle" or a CSV path; ``start`` is c = (c1, c2, c3, c4, omega, alpha).
     Returns the metrics dict. Raises InfeasibleStartError (after writing metrics.json)
     if an NMPC start is outside its feasible set, InputError for bad input."""
     from design.sim import plots as sim_plots
-    case, start = _checked(case, controller, seconds, start)
+    case, start = _checked(case, controller, seconds, start, runtime, state_box)
     folder = Path(artifacts_dir) / case.name
     orbit = read_orbit(folder, case)
     ref = make_reference(task, circle_period)
     feasibility = _reference_feasibility(case, orbit, ref, task)
-    ctrl, terminal = build_controller(controller, case, orbit, folder, state_box)
+    ctrl, terminal = build_controller(controller, case, orbit, folder, state_box, runtime)
     run = _Run(case, orbit, ref, ctrl, controller, orbit.omega0, orbit.radius, orbit.frame_angle,
                int(round(seconds / case.tuning.delta)))
     plant = Plant.from_artifacts(case, orbit, robot_state(np.array(start), run.radius, run.frame_angle), seed)
     out_dir = Path(out_dir)
-    meta = _meta(run, start, seed, feasibility, terminal)
+    meta = _meta(run, start, seed, feasibility, terminal, runtime)
     bar = Progress(run.steps, f"simulate {case.name} {controller} {ref.name}", progress)
     rows, log = _closed_loop(run, plant, meta, start, out_dir, bar)
     metrics = closed_loop_metrics(meta, rows, plant, ctrl, log, controller == "kfb")
