@@ -290,3 +290,45 @@ def test_codegen_rejects_upstream_of_another_case(tmp_path):
     assert res.returncode == 2, res.stderr
     assert "kappa1.json" in res.stderr and "provenance.inputs_sha256" in res.stderr, res.stderr
     assert not (art / "appendix_b/c").exists()
+
+
+def kappa2_value_cost_errors(folder, samples=300, seed=7):
+    """Compile a case package whose kappa2 terminal cost is the scaled eMPC value (READINGS K2.11)
+    and compare its C l_N with the Python formula on states inside and outside X_t,1: returns
+    (max relative error inside, statuses outside)."""
+    from design.kappa2.value_cost import EmpcValue
+    c = folder / "c"
+    k2 = json.loads((folder / "kappa2.json").read_text())
+    tc = k2["terminal_cost"]
+    assert tc["kind"] == "scaled_empc_value", tc["kind"]
+    value = EmpcValue(json.loads((folder / "empc_partition.json").read_text()))
+    name = folder.name
+    lib = c / f"lib{name}_value.so"
+    run([cc(), *CFLAGS, "-O0", "-fPIC", "-shared", "-o", lib, c / f"fsmpc_{name}.c",
+         *[c / f for f in RUNTIME_SOURCES], "-lm"])
+    so = ctypes.CDLL(str(lib))
+    rng = np.random.default_rng(seed)
+    W, a1, poly, scale = np.asarray(tc["W"]), tc["e5_abs"], tc["e5_poly"], tc["empc_value_scale"]
+    worst, outside = 0.0, []
+    for _ in range(samples):
+        e = np.concatenate([rng.uniform(-3.0, 3.0, 2), rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.05, 0.05, 1)])
+        got = np.zeros(1)
+        st = _call(so, f"fsmpc_{name}_kappa2_terminal_cost", e, got)
+        V = value.value(e)
+        if math.isnan(V):
+            outside.append(st)
+            continue
+        e5 = e[4]
+        want = e @ W @ e + a1 * abs(e5) + poly[0] * e5 ** 2 + poly[1] * e5 ** 3 + poly[2] * e5 ** 4 + scale * V
+        assert st == 0, (e, st)
+        worst = max(worst, abs(got[0] - want) / max(1.0, abs(want)))
+    return worst, outside
+
+
+def test_kappa2_value_terminal_cost_in_c():
+    """appendix_b_long publishes l_N = c V_eMPC + T(e5) (no quadratic certifies (5.58)): the C
+    runtime's kappa2 terminal cost includes the value term (not silently the quadratic part only)
+    and returns OUTSIDE_PARTITION outside X_t,1."""
+    worst, outside = kappa2_value_cost_errors(ROOT / "artifacts/appendix_b_long")
+    assert worst <= 1e-9, worst
+    assert outside and all(s == 1 for s in outside), set(outside)

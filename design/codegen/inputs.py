@@ -165,10 +165,28 @@ def kappa2_context(d):
         raise DesignError(f"codegen: {w} terminal_set.A has no rows")
     return {"cost": _terminal_cost(d, w), "A": A, "b": _mat(ts, "b", (len(A),), f"{w} terminal_set"),
             "rows": len(A), "e5_max": _num(ts, "e5_max", f"{w} terminal_set"),
+            "empc_value_scale": _value_scale(d["terminal_cost"], w),
             "P_bar": _square(_section(d, "P_bar", w), "matrix", (4, 5), f"{w} P_bar"),
             "k_w": _num(_section(d, "weights", w), "k_w", f"{w} weights"),
             "u3_max": _num(_section(d, "cylinder", w), "u3_max", f"{w} cylinder"),
             "r_empc": _num(_section(d, "cylinder", w), "r_empc", f"{w} cylinder")}
+
+
+def _value_scale(tc, where):
+    """c of l_N = c V_eMPC + (5.48) for the certified value cost (READINGS K2.11), 0 for a quadratic;
+    the runtime evaluates V on the blocks (e1, e3), (e2, e4) of a separable partition (fsmpc_rt_empc_mu)."""
+    kind = tc.get("kind", "quadratic")
+    if kind == "quadratic":
+        return 0.0
+    if kind != "scaled_empc_value":
+        raise DesignError(f"codegen: {where} terminal_cost.kind {kind!r} has no C implementation")
+    if tc.get("empc_value_blocks") not in ([[0, 2], [1, 3]], [[0, 1, 2, 3]]):
+        raise DesignError(f"codegen: {where} terminal_cost.empc_value_blocks {tc.get('empc_value_blocks')!r}: "
+                          "the runtime evaluates V on (e1, e3) + (e2, e4) or on e1..e4")
+    scale = _num(tc, "empc_value_scale", f"{where} terminal_cost")
+    if not scale > 0:
+        raise DesignError(f"codegen: {where} terminal_cost.empc_value_scale must be > 0, got {scale!r}")
+    return scale
 
 
 def _section(d, key, where):

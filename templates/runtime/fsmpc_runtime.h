@@ -34,7 +34,7 @@ extern "C" {
 #endif
 
 /** Version of the runtime's data layout; generated scenarios record it. */
-#define FSMPC_RUNTIME_VERSION 1
+#define FSMPC_RUNTIME_VERSION 2
 /** Largest number of thrusters the runtime accepts (n_thrusters of a scenario). */
 #define FSMPC_MAX_THRUSTERS 20
 /** Largest eMPC state and input length. */
@@ -125,6 +125,7 @@ typedef struct {
     const fsmpc_real *A;          /**< [rows x 4] */
     const fsmpc_real *b;          /**< [rows] */
     fsmpc_real e5_max;            /**< rad/s */
+    fsmpc_real empc_value_scale;  /**< c of l_N = c V_eMPC(e1..e4) + (5.48) (READINGS K2.11); 0: none */
 } fsmpc_kappa2_terminal;
 
 /** One fault scenario: sizes, constants and pointers into its const tables. */
@@ -168,6 +169,7 @@ typedef struct {
 #define fsmpc_rt_empc_evaluate          fsmpc_rt_empc_evaluate_f
 #define fsmpc_rt_empc_mu                fsmpc_rt_empc_mu_f
 #define fsmpc_rt_terminal_cost          fsmpc_rt_terminal_cost_f
+#define fsmpc_rt_kappa2_terminal_cost   fsmpc_rt_kappa2_terminal_cost_f
 #define fsmpc_rt_kappa1_in_terminal_set fsmpc_rt_kappa1_in_terminal_set_f
 #define fsmpc_rt_kappa2_in_terminal_set fsmpc_rt_kappa2_in_terminal_set_f
 #else
@@ -186,6 +188,7 @@ typedef struct {
 #define fsmpc_rt_empc_evaluate          fsmpc_rt_empc_evaluate_d
 #define fsmpc_rt_empc_mu                fsmpc_rt_empc_mu_d
 #define fsmpc_rt_terminal_cost          fsmpc_rt_terminal_cost_d
+#define fsmpc_rt_kappa2_terminal_cost   fsmpc_rt_kappa2_terminal_cost_d
 #define fsmpc_rt_kappa1_in_terminal_set fsmpc_rt_kappa1_in_terminal_set_d
 #define fsmpc_rt_kappa2_in_terminal_set fsmpc_rt_kappa2_in_terminal_set_d
 #endif
@@ -253,6 +256,11 @@ fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_
 /* --- terminal ingredients (fsmpc_terminal.c) --------------------------------------------------- */
 
 fsmpc_status fsmpc_rt_terminal_cost(const fsmpc_terminal_cost *t, const fsmpc_real e[5], fsmpc_real *cost);
+/** kappa2's l_N: (5.48) plus, where empc_value_scale > 0, the certified scaled eMPC value
+ *  c (V(e1, e3) + V(e2, e4)) (READINGS K2.11), which needs the eMPC partition m (OUTSIDE_PARTITION
+ *  outside X_t,1; CORRUPT_TABLE when m is missing). */
+fsmpc_status fsmpc_rt_kappa2_terminal_cost(const fsmpc_kappa2_terminal *t, const fsmpc_empc *m,
+                                           const fsmpc_real e[5], fsmpc_real *cost);
 fsmpc_status fsmpc_rt_kappa1_in_terminal_set(const fsmpc_kappa1_terminal *t, const fsmpc_real e[5],
                                              int32_t *inside, fsmpc_real *margin);
 fsmpc_status fsmpc_rt_kappa2_in_terminal_set(const fsmpc_kappa2_terminal *t, const fsmpc_real e[5],

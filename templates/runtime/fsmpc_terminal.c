@@ -41,6 +41,38 @@ fsmpc_status fsmpc_rt_terminal_cost(const fsmpc_terminal_cost *t, const fsmpc_re
     return FSMPC_OK;
 }
 
+fsmpc_status fsmpc_rt_kappa2_terminal_cost(const fsmpc_kappa2_terminal *t, const fsmpc_empc *m,
+                                           const fsmpc_real e[5], fsmpc_real *cost)
+{
+    fsmpc_real v, mu[2], V;
+    fsmpc_status st;
+    if (t == NULL || e == NULL || cost == NULL) {
+        return FSMPC_NULL_ARGUMENT;
+    }
+    st = fsmpc_rt_terminal_cost(&t->cost, e, &v);
+    if (st != FSMPC_OK) {
+        return st;
+    }
+    if (!(t->empc_value_scale >= (fsmpc_real)0) || !isfinite(t->empc_value_scale)) {
+        return FSMPC_CORRUPT_TABLE;
+    }
+    if (t->empc_value_scale > (fsmpc_real)0) {    /* l_N = c V_eMPC(e1..e4) + (5.48), READINGS K2.11 */
+        if (m == NULL) {
+            return FSMPC_CORRUPT_TABLE;
+        }
+        st = fsmpc_rt_empc_mu(m, e, mu, &V);
+        if (st != FSMPC_OK) {
+            return st;
+        }
+        v += t->empc_value_scale * V;
+        if (!isfinite(v)) {
+            return FSMPC_NONFINITE_INPUT;
+        }
+    }
+    *cost = v;
+    return FSMPC_OK;
+}
+
 fsmpc_status fsmpc_rt_kappa1_in_terminal_set(const fsmpc_kappa1_terminal *t, const fsmpc_real e[5],
                                              int32_t *inside, fsmpc_real *margin)
 {
