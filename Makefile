@@ -64,9 +64,11 @@ $(LIBRARIES:%=library-%): library-%: $(STAMP)
 	$(PY) pipeline.py library --robot design/robots/$*.yaml --max-failures $(LIBRARY_K_$*) \
 	    --tuning $(or $(LIBRARY_TUNING_$*),$(LIBRARY_TUNING)) -j $(LIBRARY_JOBS)
 libraries: $(LIBRARIES:%=library-%)
-artifacts/REPORT.md: | libraries
 
-artifacts: $(ARTIFACT_TARGETS) libraries
+# The libraries are not part of `make artifacts` yet: with one region table per entry the KTH
+# K = 2 library is ~32 MB compiled and ~200 MB of files; it joins once entries share the
+# normalized eMPC table (issue 14). `make libraries` builds them into artifacts/ on demand.
+artifacts: $(ARTIFACT_TARGETS)
 
 # --- tests ---------------------------------------------------------------------------
 # The unit tests and the regeneration check run side by side (2 cores).
