@@ -1,7 +1,7 @@
 /**
  * @file fsmpc_nmpc.h
  * @brief Fixed runtime of the fsmpc toolchain: the NMPC (5.12) of kappa1 and kappa2, solved online
- *        by a primal-dual interior-point method with a Riccati factorisation (READINGS N1-N6).
+ *        by a primal-dual interior-point method with a Riccati factorisation (READINGS N1-N9).
  *
  * Hand-written and reviewed once; the generated code of a case holds only a constant
  * fsmpc_nmpc_data (tables, no logic). The problem solved at every step is the one of
