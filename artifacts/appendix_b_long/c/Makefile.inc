@@ -8,21 +8,24 @@
 #         $(CC) -o $@ $^ $(FSMPC_APPENDIX_B_LONG_LDLIBS)
 #     app.o: CPPFLAGS += $(FSMPC_APPENDIX_B_LONG_CPPFLAGS)
 # and `make fsmpc_appendix_b_long_example` builds and `make fsmpc_appendix_b_long_run` runs the example closed loop.
+# $(FSMPC_APPENDIX_B_LONG_OBJS) contains the fixed runtime (fsmpc_*.c, the same bytes in every case package):
+# a program linking several cases links the runtime objects of one of them only.
 
 FSMPC_APPENDIX_B_LONG_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
 FSMPC_APPENDIX_B_LONG_BUILD ?= build/fsmpc_appendix_b_long
-FSMPC_APPENDIX_B_LONG_SRCS := $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_appendix_b_long.c
-FSMPC_APPENDIX_B_LONG_HDRS := $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_appendix_b_long.h $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_types.h
-FSMPC_APPENDIX_B_LONG_OBJS := $(FSMPC_APPENDIX_B_LONG_BUILD)/fsmpc_appendix_b_long.o
+FSMPC_APPENDIX_B_LONG_RUNTIME := fsmpc_kfb fsmpc_alloc fsmpc_alloc_qp fsmpc_empc fsmpc_terminal
+FSMPC_APPENDIX_B_LONG_HDRS := $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_appendix_b_long.h $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_types.h $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_runtime.h $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_rt_util.h
+FSMPC_APPENDIX_B_LONG_RUNTIME_OBJS := $(FSMPC_APPENDIX_B_LONG_RUNTIME:%=$(FSMPC_APPENDIX_B_LONG_BUILD)/%.o)
+FSMPC_APPENDIX_B_LONG_OBJS := $(FSMPC_APPENDIX_B_LONG_BUILD)/fsmpc_appendix_b_long.o $(FSMPC_APPENDIX_B_LONG_RUNTIME_OBJS)
 FSMPC_APPENDIX_B_LONG_CPPFLAGS := -I$(FSMPC_APPENDIX_B_LONG_DIR) -DFSMPC_REAL_IS_FLOAT=0
-FSMPC_APPENDIX_B_LONG_CFLAGS ?= -std=c99 -O2 -Wall -Wextra -pedantic
+FSMPC_APPENDIX_B_LONG_CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Wconversion -pedantic
 FSMPC_APPENDIX_B_LONG_LDLIBS := -lm
 
-$(FSMPC_APPENDIX_B_LONG_BUILD)/fsmpc_appendix_b_long.o: $(FSMPC_APPENDIX_B_LONG_SRCS) $(FSMPC_APPENDIX_B_LONG_HDRS)
+$(FSMPC_APPENDIX_B_LONG_BUILD)/%.o: $(FSMPC_APPENDIX_B_LONG_DIR)/%.c $(FSMPC_APPENDIX_B_LONG_HDRS)
 	@mkdir -p $(@D)
 	$(CC) $(FSMPC_APPENDIX_B_LONG_CFLAGS) $(FSMPC_APPENDIX_B_LONG_CPPFLAGS) -c -o $@ $<
 
-$(FSMPC_APPENDIX_B_LONG_BUILD)/example: $(FSMPC_APPENDIX_B_LONG_DIR)/example_main.c $(FSMPC_APPENDIX_B_LONG_OBJS) $(FSMPC_APPENDIX_B_LONG_HDRS)
+$(FSMPC_APPENDIX_B_LONG_BUILD)/example: $(FSMPC_APPENDIX_B_LONG_DIR)/example_main.c $(FSMPC_APPENDIX_B_LONG_DIR)/example_case.h $(FSMPC_APPENDIX_B_LONG_OBJS) $(FSMPC_APPENDIX_B_LONG_HDRS)
 	@mkdir -p $(@D)
 	$(CC) $(FSMPC_APPENDIX_B_LONG_CFLAGS) $(FSMPC_APPENDIX_B_LONG_CPPFLAGS) -o $@ $< $(FSMPC_APPENDIX_B_LONG_OBJS) $(FSMPC_APPENDIX_B_LONG_LDLIBS)
 

@@ -1,0 +1,317 @@
+/**
+ * @file fsmpc_nmpc.c
+ * @brief The NMPC (5.12) runtime's entry points: data checks, kappa_fb, one solve, one step with the
+ *        fallback chain, the plan (READINGS N1, N7). The iterations are in fsmpc_nmpc_ip.c.
+ */
+#include "fsmpc_nmpc_kkt.h"
+
+static fsmpc_real nmpc_min(fsmpc_real a, fsmpc_real b) { return a < b ? a : b; }
+
+static int finite_all(const fsmpc_real *v, size_t n)
+{
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        if (!isfinite(v[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* the value term (READINGS N9): a separable one-axis partition with its value data, a finite
+ * positive scale, a bound on the region solves; without it scale 0 and one solve */
+static int value_ok(const fsmpc_nmpc_data *d)
+{
+    const fsmpc_empc *m = d->value_empc;
+    if (m == NULL) {
+        return d->value_scale == 0 && d->max_region_solves == 1;
+    }
+    return m->separable == 1 && m->nx == 2 && m->nu == 1 && m->n_regions > 0 && m->H != NULL &&
+           m->f != NULL && m->c != NULL && finite_all(m->H, 4 * (size_t)m->n_regions) &&
+           finite_all(m->f, 2 * (size_t)m->n_regions) && finite_all(m->c, (size_t)m->n_regions) &&
+           isfinite(d->value_scale) && d->value_scale > 0 && d->max_region_solves >= 1 &&
+           d->max_region_solves <= FSMPC_NMPC_REGION_SOLVE_LIMIT;
+}
+
+static int data_ok(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l)
+{
+    const fsmpc_real sc[] = {d->delta, d->mass, d->omega0, d->radius, d->e5_abs, d->beta, d->e5_max,
+                             d->tol, d->mu_warm};
+    if (d->version != FSMPC_NMPC_VERSION || !fsmpc_nmpc_layout_of(d, l) || d->U_A == NULL ||
+        d->U_b == NULL || d->max_iter < 1 || d->max_iter > FSMPC_NMPC_ITER_LIMIT ||
+        d->max_iter_cold < 1 || d->max_iter_cold > FSMPC_NMPC_ITER_LIMIT) {
+        return 0;
+    }
+    if (!finite_all(sc, sizeof sc / sizeof sc[0]) || !(d->delta > 0) || !(d->tol > 0) || !(d->mu_warm > 0) ||
+        !finite_all(d->M, 9) || !finite_all(d->M_inv, 9) || !finite_all(d->Q_e, 25) ||
+        !finite_all(d->Q_u, 9) || !finite_all(d->kfb, 3) || !finite_all(d->W, 25) ||
+        !finite_all(d->e5_poly, 3) || !finite_all(d->U_A, 3 * (size_t)d->u_rows) ||
+        !finite_all(d->U_b, (size_t)d->u_rows)) {
+        return 0;
+    }
+    if (!value_ok(d)) {
+        return 0;
+    }
+    if (d->terminal_kind == FSMPC_NMPC_ELLIPSOID) {
+        return d->beta > 0 && finite_all(d->P, 25);
+    }
+    return d->terminal_kind == FSMPC_NMPC_POLYTOPE_INTERVAL && d->terminal_rows > 0 && d->T_A != NULL &&
+           d->T_b != NULL && finite_all(d->T_A, 4 * (size_t)d->terminal_rows) &&
+           finite_all(d->T_b, (size_t)d->terminal_rows) && d->e5_max > 0;
+}
+
+size_t fsmpc_nmpc_work_len(const fsmpc_nmpc_data *d)
+{
+    fsmpc_nmpc_layout l;
+    if (d == NULL || !data_ok(d, &l)) {
+        return 0;
+    }
+    return l.total;
+}
+
+void fsmpc_nmpc_reset(fsmpc_nmpc_memory *mem)
+{
+    if (mem != NULL) {
+        mem->has_plan = 0;
+        mem->plan_age = 0;
+    }
+}
+
+fsmpc_status fsmpc_nmpc_kappa_fb(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC_NMPC_NX],
+                                 const fsmpc_real chi_ddot[2], fsmpc_real F[FSMPC_NMPC_NU])
+{
+    fsmpc_nmpc_layout l;
+    const fsmpc_real *k;
+    fsmpc_real u[3], Ru[3], gamma = 1, c, s, f;
+    int i;
+    if (d == NULL || e == NULL || chi_ddot == NULL || F == NULL) {
+        return FSMPC_NULL_ARGUMENT;
+    }
+    if (!data_ok(d, &l)) {
+        return FSMPC_NMPC_BAD_DATA;
+    }
+    if (!finite_all(e, 6) || !finite_all(chi_ddot, 2)) {
+        return FSMPC_NONFINITE_INPUT;
+    }
+    k = d->kfb;
+    c = FSMPC_COS(e[5]);
+    s = FSMPC_SIN(e[5]);
+    f = (2 * d->omega0 + e[4]) * e[4] * d->radius;                       /* (4.22) */
+    u[0] = -s * f + chi_ddot[0] - k[0] * e[0] - k[1] * e[2];           /* (5.2), K of (5.3) */
+    u[1] = c * f + chi_ddot[1] - k[0] * e[1] - k[1] * e[3];
+    u[2] = -k[2] * e[4];
+    Ru[0] = c * u[0] + s * u[1];                                        /* R^-1 u */
+    Ru[1] = -s * u[0] + c * u[1];
+    Ru[2] = u[2];
+    for (i = 0; i < 3; ++i) {                                           /* F = M^-1 R^-1 u (4.19) */
+        F[i] = d->M_inv[3 * i] * Ru[0] + d->M_inv[3 * i + 1] * Ru[1] + d->M_inv[3 * i + 2] * Ru[2];
+    }
+    for (i = 0; i < d->u_rows; ++i) {                                   /* truncation (Def. 10) */
+        const fsmpc_real *a = d->U_A + 3 * i;
+        fsmpc_real af = a[0] * F[0] + a[1] * F[1] + a[2] * F[2];
+        if (af > 0) {
+            gamma = nmpc_min(gamma, d->U_b[i] / af);
+        }
+    }
+    for (i = 0; i < 3; ++i) {
+        F[i] *= gamma;
+    }
+    return finite_all(F, 3) ? FSMPC_OK : FSMPC_NONFINITE_INPUT;
+}
+
+static int args_ok(const fsmpc_nmpc_data *d, const fsmpc_real *e, const fsmpc_real *acc,
+                   const fsmpc_nmpc_memory *mem, const fsmpc_real *work, const fsmpc_nmpc_info *info)
+{
+    return d != NULL && e != NULL && acc != NULL && mem != NULL && work != NULL && info != NULL;
+}
+
+static void info_clear(fsmpc_nmpc_info *info)
+{
+    info->solver = FSMPC_NMPC_NOT_RUN;
+    info->source = FSMPC_NMPC_FROM_NOTHING;
+    info->iterations = 0;
+    info->cold = 0;
+    info->regularised = 0;
+    info->cost = 0;
+    info->kkt_stationarity = 0;
+    info->kkt_equality = 0;
+    info->kkt_inequality = 0;
+    info->kkt_complementarity = 0;
+    info->region_solves = 0;
+    info->region[0] = -1;
+    info->region[1] = -1;
+}
+
+static void store_plan_inputs(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
+                              const fsmpc_real *acc)
+{
+    size_t k;
+    for (k = 0; k < (size_t)l->N; ++k) {
+        fsmpc_nmpc_model_input(d, w[l->X + 6 * k + 5], w + l->U + 3 * k, acc + 2 * k, w + l->FP + 3 * k);
+    }
+}
+
+/* one solve from ``guess``; with a value term its regions are first located at the guess'
+ * terminal state (region 0 where an axis is outside the partition and no solve has set one) */
+static int first_solve(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w, const fsmpc_real *e,
+                       const fsmpc_real *acc, int guess, fsmpc_nmpc_info *info)
+{
+    if (d->value_empc != NULL) {
+        const int warm = guess == FSMPC_NMPC_GUESS_WARM;
+        const size_t off = warm ? l->X + 6 * (size_t)l->N : l->X;   /* warm: the unshifted e_N */
+        fsmpc_real *rg = w + l->RG;
+        if (!(rg[0] >= 0 && rg[0] < (fsmpc_real)d->value_empc->n_regions && rg[1] >= 0 &&
+              rg[1] < (fsmpc_real)d->value_empc->n_regions)) {
+            rg[0] = 0;
+            rg[1] = 0;
+        }
+        if (warm && fsmpc_nmpc_value_regions(d, w + off, rg) != 0) {
+            return FSMPC_NMPC_NUMERICAL;
+        }
+    }
+    return fsmpc_nmpc_ip_solve(d, l, w, e, acc, guess, info);
+}
+
+/* READINGS N9: re-solve from the solution with the regions of its terminal state until they
+ * are the regions used, a region pair repeats, or max_region_solves solves were made */
+static int region_consistent(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
+                             const fsmpc_real *e, const fsmpc_real *acc, fsmpc_nmpc_info *info)
+{
+    fsmpc_real seen[2 * FSMPC_NMPC_REGION_SOLVE_LIMIT], *rg = w + l->RG;
+    int n = 0, k, st = FSMPC_NMPC_SOLVED, again = 1;
+    while (again && st == FSMPC_NMPC_SOLVED) {
+        fsmpc_real nr[2];
+        seen[2 * n] = rg[0];
+        seen[2 * n + 1] = rg[1];
+        ++n;
+        nr[0] = rg[0];
+        nr[1] = rg[1];
+        if (fsmpc_nmpc_value_regions(d, w + l->X + 6 * (size_t)l->N, nr) != 0) {
+            return FSMPC_NMPC_NUMERICAL;
+        }
+        again = 0;
+        if (nr[0] != rg[0] || nr[1] != rg[1]) {
+            again = 1;
+            for (k = 0; k < n; ++k) {
+                again = again && !(seen[2 * k] == nr[0] && seen[2 * k + 1] == nr[1]);
+            }
+        }
+        if (again && n >= d->max_region_solves) {
+            return FSMPC_NMPC_MAX_ITER;                 /* regions still changing: not region-consistent */
+        }
+        if (again) {
+            rg[0] = nr[0];
+            rg[1] = nr[1];
+            info->region_solves += 1;
+            st = fsmpc_nmpc_ip_solve(d, l, w, e, acc, FSMPC_NMPC_GUESS_RESUME, info);
+        }
+    }
+    info->region[0] = (int)rg[0];
+    info->region[1] = (int)rg[1];
+    return st;
+}
+
+fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC_NMPC_NX],
+                              const fsmpc_real *chi_ddot, int cold, fsmpc_nmpc_memory *mem,
+                              fsmpc_real *work, size_t work_len, fsmpc_real F[FSMPC_NMPC_NU],
+                              fsmpc_nmpc_info *info)
+{
+    fsmpc_nmpc_layout l;
+    int st, guess;
+    size_t i;
+    if (info != NULL) {
+        info_clear(info);
+    }
+    if (!args_ok(d, e, chi_ddot, mem, work, info)) {
+        return FSMPC_NULL_ARGUMENT;
+    }
+    if (!data_ok(d, &l) || work_len < l.total) {
+        return FSMPC_NMPC_BAD_DATA;
+    }
+    if (!finite_all(e, 6) || !finite_all(chi_ddot, 2 * (size_t)l.N)) {
+        return FSMPC_NONFINITE_INPUT;
+    }
+    st = FSMPC_NMPC_MAX_ITER;
+    if (!cold && mem->has_plan) {
+        st = first_solve(d, &l, work, e, chi_ddot, FSMPC_NMPC_GUESS_WARM, info);
+    }
+    for (guess = FSMPC_NMPC_GUESS_KAPPA_FB; guess <= FSMPC_NMPC_GUESS_NOMINAL && st != FSMPC_NMPC_SOLVED; ++guess) {
+        info->cold = 1;                                  /* cold: the kappa_fb rollout, then ub = 0 */
+        st = first_solve(d, &l, work, e, chi_ddot, guess, info);
+    }
+    if (st == FSMPC_NMPC_SOLVED && d->value_empc != NULL) {
+        st = region_consistent(d, &l, work, e, chi_ddot, info);
+    }
+    info->solver = st;
+    if (st == FSMPC_NMPC_SOLVED) {
+        store_plan_inputs(d, &l, work, chi_ddot);
+        mem->has_plan = 1;
+        mem->plan_age = 0;
+        if (F != NULL) {
+            for (i = 0; i < 3; ++i) {
+                F[i] = work[l.FP + i];
+            }
+        }
+    } else if (mem->has_plan) {                          /* keep the (shifted) plan for the next warm start */
+        for (i = 0; i < l.plan_end; ++i) {
+            work[i] = work[l.BK + i];
+        }
+    }
+    return FSMPC_OK;
+}
+
+fsmpc_status fsmpc_nmpc_step(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC_NMPC_NX],
+                             const fsmpc_real *chi_ddot, fsmpc_nmpc_memory *mem, fsmpc_real *work,
+                             size_t work_len, fsmpc_real F[FSMPC_NMPC_NU], fsmpc_nmpc_info *info)
+{
+    fsmpc_nmpc_layout l;
+    const int had_plan = mem != NULL && mem->has_plan;
+    fsmpc_status st;
+    int i;
+    if (F == NULL) {
+        if (info != NULL) {
+            info_clear(info);
+        }
+        return FSMPC_NULL_ARGUMENT;
+    }
+    st = fsmpc_nmpc_solve(d, e, chi_ddot, 0, mem, work, work_len, F, info);
+    if (st != FSMPC_OK) {
+        return st;
+    }
+    if (info->solver == FSMPC_NMPC_SOLVED) {
+        info->source = FSMPC_NMPC_FROM_SOLUTION;
+        return FSMPC_OK;
+    }
+    (void)fsmpc_nmpc_layout_of(d, &l);
+    mem->plan_age += 1;                                  /* READINGS S.4: previous plan, then kappa_fb */
+    if (had_plan && mem->plan_age < l.N) {
+        for (i = 0; i < 3; ++i) {
+            F[i] = work[l.FP + 3 * (size_t)mem->plan_age + (size_t)i];
+        }
+        info->source = FSMPC_NMPC_FROM_PLAN;
+        return FSMPC_OK;
+    }
+    info->source = FSMPC_NMPC_FROM_KAPPA_FB;
+    return fsmpc_nmpc_kappa_fb(d, e, chi_ddot, F);
+}
+
+fsmpc_status fsmpc_nmpc_plan(const fsmpc_nmpc_data *d, const fsmpc_nmpc_memory *mem,
+                             const fsmpc_real *work, size_t work_len, fsmpc_real *e_plan,
+                             fsmpc_real *F_plan)
+{
+    fsmpc_nmpc_layout l;
+    size_t i;
+    if (d == NULL || mem == NULL || work == NULL || e_plan == NULL || F_plan == NULL) {
+        return FSMPC_NULL_ARGUMENT;
+    }
+    if (!data_ok(d, &l) || work_len < l.total || !mem->has_plan || mem->plan_age != 0) {
+        return FSMPC_NMPC_BAD_DATA;
+    }
+    for (i = 0; i < 6 * ((size_t)l.N + 1); ++i) {
+        e_plan[i] = work[l.X + i];
+    }
+    for (i = 0; i < 3 * (size_t)l.N; ++i) {
+        F_plan[i] = work[l.FP + i];
+    }
+    return FSMPC_OK;
+}
