@@ -292,10 +292,11 @@ def test_codegen_rejects_upstream_of_another_case(tmp_path):
     assert not (art / "appendix_b/c").exists()
 
 
-def kappa2_value_cost_errors(folder, samples=300, seed=7):
+def kappa2_value_cost_errors(folder, build, samples=300, seed=7):
     """Compile a case package whose kappa2 terminal cost is the scaled eMPC value (READINGS K2.11)
     and compare its C l_N with the Python formula on states inside and outside X_t,1: returns
-    (max relative error inside, statuses outside)."""
+    (max relative error inside, statuses outside). The library is built in ``build``, never in
+    the (committed) case folder."""
     from design.kappa2.value_cost import EmpcValue
     c = folder / "c"
     k2 = json.loads((folder / "kappa2.json").read_text())
@@ -303,7 +304,7 @@ def kappa2_value_cost_errors(folder, samples=300, seed=7):
     assert tc["kind"] == "scaled_empc_value", tc["kind"]
     value = EmpcValue(json.loads((folder / "empc_partition.json").read_text()))
     name = folder.name
-    lib = c / f"lib{name}_value.so"
+    lib = Path(build) / f"lib{name}_value.so"
     run([cc(), *CFLAGS, "-O0", "-fPIC", "-shared", "-o", lib, c / f"fsmpc_{name}.c",
          *[c / f for f in RUNTIME_SOURCES], "-lm"])
     so = ctypes.CDLL(str(lib))
@@ -325,10 +326,10 @@ def kappa2_value_cost_errors(folder, samples=300, seed=7):
     return worst, outside
 
 
-def test_kappa2_value_terminal_cost_in_c():
+def test_kappa2_value_terminal_cost_in_c(tmp_path):
     """appendix_b_long publishes l_N = c V_eMPC + T(e5) (no quadratic certifies (5.58)): the C
     runtime's kappa2 terminal cost includes the value term (not silently the quadratic part only)
     and returns OUTSIDE_PARTITION outside X_t,1."""
-    worst, outside = kappa2_value_cost_errors(ROOT / "artifacts/appendix_b_long")
+    worst, outside = kappa2_value_cost_errors(ROOT / "artifacts/appendix_b_long", tmp_path)
     assert worst <= 1e-9, worst
     assert outside and all(s == 1 for s in outside), set(outside)

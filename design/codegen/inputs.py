@@ -143,23 +143,25 @@ def _checked(d, stage):
         raise DesignError(f"codegen: {exc}") from None
 
 
-def kappa1_context(d):
-    w = "kappa1.json"
-    _checked(d, "kappa1")
+def _terminal_set(d, stage, kind):
+    """(file name, terminal_set) of a checked kappa1/kappa2 stage JSON whose terminal set has ``kind``."""
+    w = f"{stage}.json"
+    _checked(d, stage)
     ts = d["terminal_set"]
-    if ts.get("kind") != "ellipsoid":
-        raise DesignError(f"codegen: {w} terminal_set.kind must be 'ellipsoid', got {ts.get('kind')!r}")
+    if ts.get("kind") != kind:
+        raise DesignError(f"codegen: {w} terminal_set.kind must be {kind!r}, got {ts.get('kind')!r}")
+    return w, ts
+
+
+def kappa1_context(d):
+    w, ts = _terminal_set(d, "kappa1", "ellipsoid")
     return {"cost": _terminal_cost(d, w), "P_set": _mat(ts, "P", (5, 5), f"{w} terminal_set"),
             "beta": _num(ts, "beta", f"{w} terminal_set"),
             "K": _mat(d, "K", (3, 5), w), "P": _mat(d, "P", (5, 5), w)}
 
 
 def kappa2_context(d):
-    w = "kappa2.json"
-    _checked(d, "kappa2")
-    ts = d["terminal_set"]
-    if ts.get("kind") != "polytope_interval":
-        raise DesignError(f"codegen: {w} terminal_set.kind must be 'polytope_interval', got {ts.get('kind')!r}")
+    w, ts = _terminal_set(d, "kappa2", "polytope_interval")
     A = _mat(ts, "A", (None, 4), f"{w} terminal_set")
     if len(A) == 0:
         raise DesignError(f"codegen: {w} terminal_set.A has no rows")
