@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from design.codegen.nmpc_table import ELLIPSOID, RUNTIME, VERSION, nmpc_table, work_len
-from design.codegen.stage import RUNTIME_SOURCES
+from design.codegen.runtime import RUNTIME_SOURCES
 from design.errors import DesignError
 from design.kappa2.value_cost import EmpcValue
 from design.orbit.artifact import orbit_from_json

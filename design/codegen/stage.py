@@ -39,13 +39,8 @@ from design.codegen.inputs import (TOLERANCES, clear_cache, empc_context, kappa1
                                    kappa2_context, orbit_context)
 from design.errors import DesignError
 
-TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
-RUNTIME = TEMPLATES / "runtime"
-RUNTIME_HEADERS = ("fsmpc_types.h", "fsmpc_runtime.h", "fsmpc_rt_util.h")
-RUNTIME_SOURCES = ("fsmpc_kfb.c", "fsmpc_alloc.c", "fsmpc_alloc_qp.c", "fsmpc_empc.c", "fsmpc_terminal.c")
-RUNTIME_EXAMPLE = "example_main.c"        # fixed example program (not linked into libraries)
-TYPES_VERSION = 2         # FSMPC_TYPES_VERSION of templates/runtime/fsmpc_types.h
-RUNTIME_VERSION = 2       # FSMPC_RUNTIME_VERSION of templates/runtime/fsmpc_runtime.h
+from design.codegen.runtime import (RUNTIME, RUNTIME_EXAMPLE, RUNTIME_HEADERS, RUNTIME_SOURCES,  # noqa: F401
+                                    RUNTIME_VERSION, TEMPLATES, TYPES_VERSION)
 TEST_API_MACRO = "FSMPC_ENABLE_TEST_API"   # test-only functions (the linear-scan locator)
 
 
