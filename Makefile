@@ -43,8 +43,11 @@ endif
 stamps:
 	$(PY) pipeline.py stamp --all
 else
-artifacts stamps:
-	@echo "make: no $(PY) yet: run \`make setup\` first (it creates the virtual environment)" >&2; exit 2
+# No .venv yet: create it (make setup), then run the goal again with the generated rules. Under
+# `make -n` the setup is only printed, so the recursion is skipped and nothing is created.
+artifacts stamps: $(STAMP)
+	@if [ -x $(PY) ]; then $(MAKE) --no-print-directory $@; \
+	else echo "make: $(VENV) would be created first (make setup), then the rules of \`pipeline.py deps\` run"; fi
 endif
 
 .PHONY: FORCE
