@@ -60,8 +60,38 @@ def check_provenance(data, case, path):
                          f"changed): {rerun}")
 
 
+def _scalar(v):
+    return v is None or isinstance(v, (bool, int, float, str))
+
+
+def _flat(v):
+    """A scalar, a list of scalars or a matrix (list of lists of scalars): written on one line."""
+    return _scalar(v) or (isinstance(v, list) and all(
+        _scalar(x) or (isinstance(x, list) and all(_scalar(y) for y in x)) for x in v))
+
+
+def _one(v):
+    return json.dumps(v, allow_nan=False, ensure_ascii=True)
+
+
+def _lines(v, depth, in_list):
+    """Compact, diffable JSON: numeric arrays on one line, a record of a table (a dict in a list
+    whose values are all flat) on one line, everything else one key or item per line."""
+    pad = " " * (depth + 1)
+    if _flat(v) or (in_list and isinstance(v, dict) and all(_flat(x) for x in v.values())):
+        return _one(v)
+    if isinstance(v, dict):
+        if not v:
+            return "{}"
+        items = [f"{pad}{_one(k)}: {_lines(x, depth + 1, False)}" for k, x in v.items()]
+        return "{\n" + ",\n".join(items) + "\n" + " " * depth + "}"
+    items = [pad + _lines(x, depth + 1, True) for x in v]
+    return "[\n" + ",\n".join(items) + "\n" + " " * depth + "]"
+
+
 def dumps(obj):
-    return json.dumps(jsonable(obj), indent=1, allow_nan=False, ensure_ascii=True) + "\n"
+    """Artifact JSON text: floats by ``repr`` (round-trip), no NaN/inf, ASCII, LF, final newline."""
+    return _lines(jsonable(obj), 0, False) + "\n"
 
 
 def write_atomic(path, content):

@@ -52,3 +52,27 @@ def test_check_c_text_drift(tmp_path):
     out = []
     diff_text("x = 1.0;\n", "x = 1.1;\n", "f.c", out)
     assert out and "beyond tolerance" in out[0]
+
+
+def test_artifact_json_is_compact_diffable_and_round_trips():
+    """design.artifacts.dumps: numeric arrays and table records on one line each (one line per
+    eMPC region), floats by repr (bit-exact round trip), no NaN, deterministic bytes."""
+    import math
+    import pytest
+    from design.artifacts import dumps
+    x = 0.1 + 0.2                                        # 0.30000000000000004: repr digits matter
+    obj = {"provenance": {"inputs_sha256": "ab", "tool_version": "0"},
+           "regions": [{"A": [[1.0, -0.0], [x, 2.5e-300]], "b": [x, 1e308], "c": 0.0},
+                       {"A": [[3.0, 4.0]], "b": [5.0], "c": -1.5}],
+           "empty": [], "nested": [[1, 2], [3]], "flag": True}
+    text = dumps(obj)
+    assert json.loads(text)["regions"][0]["A"][1][0] == x
+    assert text == dumps(json.loads(text))               # stable under a re-read
+    lines = text.splitlines()
+    assert lines[0] == "{" and lines[-1] == "}" and text.endswith("}\n")
+    rows = [ln.strip().rstrip(",") for ln in lines if ln.strip().startswith('{"A"')]
+    assert len(rows) == 2 and all(json.loads(r)["A"] for r in rows)   # one region per line
+    assert ' "nested": [[1, 2], [3]],' in lines
+    assert "-0.0" not in text                            # no -0.0 churn
+    with pytest.raises(ValueError):
+        dumps({"x": [math.nan]})
