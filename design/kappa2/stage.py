@@ -44,6 +44,7 @@ from design.kappa2.certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, ka
 from design.geometry.polygons import regular_polygon
 from design.geometry.quadratic_min import region_geometry
 from design.kappa2.cost import NoQuadratic, design_P_bar, e5_terms, lyapunov_margin_bound, q_tilde
+from design.kappa2.normalized_table import empc_table
 from design.kappa2.regions import RegionSet
 from design.orbit.artifact import orbit_from_json
 from design.orbit.stage import orbit_inputs
@@ -199,11 +200,17 @@ def _empc(orbit, tu, Q_e, r_e, progress):
                       f"partition grows very fast with the horizon ({tu.empc_horizon})", stacklevel=3)
     prob, lq = empc_problem(orbit["delta"], tu.empc_Q, tu.empc_R, tu.empc_box, tu.polygon_sides, r_e,
                             tu.empc_horizon, axes)
-    part = solve_mpqp(prob, progress=None if progress is None else (
-        lambda nr, nq, t: progress(f"kappa2: eMPC partition {nr} regions, queue {nq}, {t:.0f} s "
-                                   f"({nr / max(t, 1e-9):.0f} regions/s; the total is not known in advance)")))
-    _progress(progress, f"kappa2: eMPC partition {len(part.regions)} regions ({axes})")
-    return axes, prob, lq, part
+
+    def solve(problem):
+        return solve_mpqp(problem, progress=None if progress is None else (
+            lambda nr, nq, t: progress(f"kappa2: eMPC partition {nr} regions, queue {nq}, {t:.0f} s "
+                                       f"({nr / max(t, 1e-9):.0f} regions/s; the total is not known in advance)")))
+    if axes == "separable":            # the normalized table where the state box is inactive (READINGS E1)
+        prob, part, table = empc_table(prob, lq, solve, (tu.empc_box[0], tu.empc_box[2]))
+    else:
+        part, table = solve(prob), {"kind": "own", "scale": None, "box_inactive_proof": None}
+    _progress(progress, f"kappa2: eMPC partition {len(part.regions)} regions ({axes}, {table['kind']} table)")
+    return axes, prob, dict(lq, table=table), part
 
 
 def _terminal_set_1(prob, part, rs, axes):
@@ -311,7 +318,7 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
         "polygon": {**lq["polygon"], "half_side": float(lq["polygon"]["b"][0]) if tu.polygon_sides == 4 else None},
         "empc": {"axes": axes, "horizon": int(tu.empc_horizon), "regions": len(part.regions),
                  "A": prob.A, "B": prob.B, "Q": prob.Q, "R": prob.R, "P": prob.P,
-                 "lqr_K": lq["lqr_K"], "terminal_set_rows": int(len(prob.terminal_set[1])),
+                 "lqr_K": lq["lqr_K"], "terminal_set_rows": int(len(prob.terminal_set[1])), "table": lq["table"],
                  "qp_rows": part.stats.get("qp_rows"), "parameter_rows": part.stats.get("parameter_rows")},
         "X_t1": {"A": A4, "b": b4, "e1_reach": e1_reach(A4, b4), "cross_check": xcheck,
                  **({"axis": {"A": Af, "b": bf, "coordinates": "(position, velocity) of one axis"}}
@@ -422,6 +429,7 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
               "readings": "READINGS K2.1-K2.11",
               "summary": {"kappa2": summary},
               "provenance": prov}
-    partition = {"axes": d["empc"]["axes"], "problem": part.problem.to_json(),
+    partition = {"axes": d["empc"]["axes"], "table": {k: d["empc"]["table"][k] for k in ("kind", "scale")},
+                 "problem": part.problem.to_json(),
                  "regions": [r.to_json() for r in part.regions], "provenance": prov}
     return {"kappa2.json": kappa2, "empc_partition.json": partition}
