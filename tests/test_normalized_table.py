@@ -85,3 +85,26 @@ def test_appendix_b_box_is_active_for_a_large_bound():
     prob = one_axis_problem(10, u_max=0.3)                 # box (5, 1.5): active (issue 14's N = 10, a = 0.3)
     S, _ = free_feasible_set(prob.A, prob.B, _K(prob), 10)
     assert not box_inactive_proof(S, 0.3, (5.0, 1.5))["inactive"]
+
+
+def test_normalized_table_is_solved_once_and_memo_survives_corruption(tmp_path):
+    from design.kappa2.normalized_table import memo_solve, normalized_problems
+    a = 0.05
+    prob = one_axis_problem(4, u_max=a)
+    S, O_free = free_feasible_set(prob.A, prob.B, _K(prob), 4)
+    hat, _ = normalized_problems(prob, a, S, O_free)
+    calls = []
+
+    def solve(p):
+        calls.append(p)
+        return solve_mpqp(p)
+    first = memo_solve(hat, solve, memo=tmp_path)
+    again = memo_solve(hat, solve, memo=tmp_path)
+    assert len(calls) == 1
+    _same_partition(first, again, 1.0)
+    for r, q in zip(first.regions, again.regions):
+        assert r.H.tolist() == q.H.tolist() and r.c == q.c            # bit-exact round trip
+    (memo,) = tmp_path.glob("*.json")
+    memo.write_text(memo.read_text()[:100])                           # truncated file
+    _same_partition(memo_solve(hat, solve, memo=tmp_path), first, 1.0)
+    assert len(calls) == 2

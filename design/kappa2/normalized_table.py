@@ -25,7 +25,10 @@ too, by the same argument with a = 1), whichever case asks first.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -34,6 +37,8 @@ from design.geometry.polygons import polygon_vertices
 from design.kappa2.controllable_sets import controllable_sets_2d
 
 MARGIN = 1e-6            # ratio must be <= 1 - MARGIN (rounding of the recursion is ~1e-12)
+ROOT = Path(__file__).resolve().parents[2]
+MEMO = ROOT / "build" / "empc_tables"      # gitignored; one file per normalized problem and solver code
 
 
 def free_feasible_set(A, B, K, N):
@@ -92,6 +97,38 @@ def normalized_problems(prob, a, S, O_free):
     return hat, case
 
 
+def _memo_key(problem):
+    """sha256 of the normalized problem's data and of the solver's code (design/mpqp/, this module)."""
+    h = hashlib.sha256(json.dumps(problem.to_json(), sort_keys=True).encode())
+    for f in sorted((ROOT / "design" / "mpqp").glob("*.py")) + [Path(__file__)]:
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def memo_solve(hat, solve, memo=MEMO):
+    """``solve(hat)``, memoized on disk by content hash: the classes of a fault library (and cases
+    with the same delta, N_hat, Q, R) solve the normalized table once. A memo file that does not
+    parse or does not match its key is recomputed; writes are atomic."""
+    from design.artifacts import dumps, write_atomic
+    from design.mpqp.kkt import condense
+    from design.mpqp.partition import CriticalRegion, Partition
+    key = _memo_key(hat)
+    path = Path(memo) / f"{key}.json"
+    try:
+        d = json.loads(path.read_text())
+        if d["key"] != key:
+            raise ValueError("key")
+        regions = tuple(CriticalRegion(*(np.asarray(r[k], float) for k in ("A", "b", "F", "g", "H", "f")),
+                                       float(r["c"]), tuple(r["active"])) for r in d["regions"])
+        return Partition(hat, condense(hat), regions, d["stats"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    part = solve(hat)
+    rows = [dict(r.to_json(), active=list(r.active_set)) for r in part.regions]
+    write_atomic(path, dumps({"key": key, "stats": part.stats, "regions": rows}))
+    return part
+
+
 def _no_box_row_active(part, prob):
     """Cross-check of the proof on the solved partition: no state-box row is in any active set."""
     nb, nu = len(prob.state_constraints[1]), len(prob.input_constraints[1])
@@ -114,7 +151,7 @@ def empc_table(prob, lq, solve, box):
     if not proof["inactive"]:
         return prob, solve(prob), {"kind": "own", "scale": a, "box_inactive_proof": proof}
     hat, case = normalized_problems(prob, a, S, O_free)
-    part_hat = solve(hat)
+    part_hat = memo_solve(hat, solve)
     _no_box_row_active(part_hat, hat)
     part = scaled_partition(part_hat, case, a)
     return case, part, {"kind": "normalized", "scale": a, "box_inactive_proof": proof,
