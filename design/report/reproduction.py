@@ -179,6 +179,11 @@ def _sec_ch5(cases, lines):
            "M·U (adopted) or M⁻¹·U (literal)"],
         ["κ2: eMPC horizon N̂, regions", "N̂ = 50, regions not stated"]
         + [fmt([get(r, "kappa2", "empc", "horizon"), get(r, "kappa2", "empc", "regions")]) for r in cols] + [""],
+        ["κ2: eMPC table (normalized: the shared a = 1 table scaled by a; own: solved for this case), "
+         "state-box ratio", "—"]
+        + [fmt([get(r, "kappa2", "empc", "table"), get(r, "kappa2", "empc", "box_ratio")]) for r in cols]
+        + ["beyond the thesis: ratio = max over the box-free feasible set of |x_i| a / box_i; < 1 proves the "
+           "state box inactive, so the normalized table is exact (READINGS E1)"],
         ["κ1 certificate (sampled, worst input / invariance / decrease margins)", "none (not checked)"]
         + [certificate_text(get(r, "kappa1", "certificate")) for r in cols]
         + ["beyond the thesis: sampled check of the terminal controller on X_term (READINGS K1.8)"],
