@@ -1,6 +1,9 @@
 """Issue 12: the NMPC (5.12) in the C runtime (templates/runtime/fsmpc_nmpc*.c) against casadi +
 IPOPT (design/nmpc.py): derivatives, agreement on feasible states, fallback chain, bad data."""
 import ctypes
+import functools
+import hashlib
+import json
 import os
 from pathlib import Path
 
@@ -28,11 +31,35 @@ N_STATES = 100          # per case for kappa2 (2 cases: 200 states), twice that 
 ARTIFACTS = Path(os.environ.get("FSMPC_NMPC_TEST_ARTIFACTS", ROOT / "artifacts"))
 
 
+@functools.cache
 def _nmpc(case_name, kind):
+    """The Python NMPC of a committed design, built once per session (appendix_b_long's kappa2 with
+    its 28 541-region value partition takes ~12 CPU s); the tests only read it."""
     case = load_case(ROOT / "design" / "cases" / f"{case_name}.yaml")
     folder = ARTIFACTS / case.name
     ctrl, _ = build_controller(kind, case, read_orbit(folder, case), folder)
     return ctrl.nmpc
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _one_empc_struct():
+    """CRuntime's fsmpc_empc of a value partition built once per (partition, precision, tree) in this
+    module (~3 CPU s each; the bad-data tests make a dozen runtimes on the same partition). The
+    struct is const data for the runtime and no test writes to it; the arrays stay alive here."""
+    import design.sim.nmpc_c as nc
+    memo, build = {}, nc.empc_struct
+
+    def shared(partition, precision, keep, search_tree=True):
+        key = (id(partition), precision, search_tree)
+        if key not in memo:
+            arrays = []
+            memo[key] = (partition, arrays, build(partition, precision, arrays, search_tree))
+        keep.extend(memo[key][1])
+        return memo[key][2]
+    mp = pytest.MonkeyPatch()
+    mp.setattr(nc, "empc_struct", shared)
+    yield
+    mp.undo()
 
 
 @pytest.fixture(scope="module", params=[("appendix_b", "k1"), ("appendix_b", "k2"), ("appendix_b_long", "k2")],
@@ -289,7 +316,7 @@ def generated(tmp_path_factory):
     from design.codegen.stage import environment
     from design.codegen.nmpc import nmpc_files, runtime_files
     from design.sim.nmpc_c import types_header
-    from design.codegen.stage import render, runtime_files as case_runtime
+    from design.codegen.stage import runtime_files as case_runtime
     out = {}
     for name in ("appendix_b", "appendix_b_long"):
         case = load_case(ROOT / "design" / "cases" / f"{name}.yaml")
@@ -310,13 +337,31 @@ def generated(tmp_path_factory):
             files.update({k: v for k, v in case_runtime().items()                   # fsmpc_runtime.h,
                           if k.endswith(".h") or k == "c/fsmpc_empc.c"})                # point location
             if value:                   # the case package: fsmpc_<case>.c and the fixed runtime
-                files.update(render(name, prec, up)[0])
-                files.pop("c/example_main.c")
+                files.update({k: v for k, v in case_runtime().items() if k != "c/example_main.c"})
+                files.update(_committed_case_data(case, a))
             d = tmp_path_factory.mktemp(f"{name}_{prec}")
             for rel, text in files.items():
                 (d / Path(rel).name).write_text(text)
             (d / "fsmpc_types.h").write_text(types_header().read_text())
             out[name, prec] = (d, files)
+    return out
+
+
+def _committed_case_data(case, folder):
+    """The case's data files (fsmpc_<case>.{h,c}, example_case.h, Makefile.inc) as committed in
+    folder/c, instead of re-rendering a 28 541-region package (~34 CPU s; test_codegen tests the
+    renderer, `pipeline.py check` that these files are what it renders now). Stale files fail:
+    codegen.json must carry the case's inputs, the current runtime version and each file's sha256."""
+    from design.codegen.runtime import RUNTIME_VERSION
+    c = folder / "c"
+    meta = json.loads((c / "codegen.json").read_text())
+    assert meta["provenance"]["inputs_sha256"] == case.inputs_sha256, f"{c}: made from other inputs (stale)"
+    assert meta["runtime"]["version"] == RUNTIME_VERSION, f"{c}: runtime version {meta['runtime']['version']} (stale)"
+    out = {}
+    for rel in (f"c/fsmpc_{case.name}.h", f"c/fsmpc_{case.name}.c", "c/example_case.h", "c/Makefile.inc"):
+        text = (folder / rel).read_text()
+        assert hashlib.sha256(text.encode()).hexdigest() == meta["sha256"][rel], f"{folder / rel}: edited or stale"
+        out[rel] = text
     return out
 
 
