@@ -16,6 +16,28 @@ def run_cli(*args, cwd=ROOT):
                           capture_output=True, text=True)
 
 
+def run_main(*args):
+    """``pipeline.py ARGS`` in this process (no interpreter start and imports, ~1.3 CPU s a call):
+    the same main(), exit status (argparse's SystemExit included), stdout and stderr, with every
+    Python warning written to stderr as the command line would print it. For matrices of bad
+    inputs; the process itself (entry point, exit status) is tested through run_cli."""
+    import contextlib
+    import io
+    import warnings
+    import pipeline
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            code = pipeline.main([str(a) for a in args])
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 1
+    for w in caught:
+        err.write(warnings.formatwarning(w.message, w.category, w.filename, w.lineno, w.line))
+    return subprocess.CompletedProcess(["pipeline.py", *map(str, args)], code, out.getvalue(), err.getvalue())
+
+
 @pytest.fixture
 def write_case(tmp_path):
     """Write a case file (dict, YAML-dumped) next to a copy-free robot reference."""

@@ -4,7 +4,7 @@ import copy
 import pytest
 import yaml
 
-from conftest import KTH, run_cli
+from conftest import KTH, run_cli, run_main
 
 GOOD_ROBOT = yaml.safe_load(KTH.read_text())
 
@@ -45,7 +45,7 @@ ROBOT_CASES = {
 def test_bad_robot(tmp_path, name):
     mutate, words = ROBOT_CASES[name]
     out = tmp_path / "out"
-    r = run_cli("scenarios", "--robot", _robot(tmp_path, mutate), "--out", out)
+    r = run_main("scenarios", "--robot", _robot(tmp_path, mutate), "--out", out)     # in-process
     _assert_clean_failure(r, out, *words)
 
 
@@ -100,7 +100,7 @@ def test_bad_case(tmp_path, write_case, appendix_b_dict, name):
     data = copy.deepcopy(appendix_b_dict)
     mutate(data)
     out = tmp_path / "out"
-    r = run_cli("run", write_case(data), "--out", out)
+    r = run_main("run", write_case(data), "--out", out)       # in-process
     _assert_clean_failure(r, out, *words)
 
 

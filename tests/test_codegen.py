@@ -27,6 +27,7 @@ import re
 import shutil
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -135,7 +136,7 @@ def cases(tmp_path_factory):
                               "empc": voronoi_partition(4, 40, seed=3, provenance=o["provenance"])})
     ab = _temp_case(tmp, "astrobee_c2", "astrobee_planar.yaml", {"P_SIDE_F": 0.6, "P_SIDE_A": 0.6})
     specs["astrobee_c2"] = (ab, {"orbit": _json(orbit_stage(ab))})
-    out = {}
+    out, builds = {}, []
     for name, (case, upstream) in specs.items():
         files = codegen_stage(case, upstream)
         folder = tmp / name
@@ -145,10 +146,13 @@ def cases(tmp_path_factory):
         cdir = folder / "c"
         flags = CFLAGS + [f"-DFSMPC_REAL_IS_FLOAT={int(case.tuning.precision == 'float')}"]
         lib = cdir / f"libfsmpc_{name}.so"
-        run([cc, *flags, TEST_API, "-O1", "-fPIC", "-shared", "-o", lib, *case_sources(cdir, name), "-lm"])
+        builds.append([cc, *flags, TEST_API, "-O1", "-fPIC", "-shared", "-o", lib, *case_sources(cdir, name), "-lm"])
         out[name] = SimpleNamespace(name=name, case=case, upstream=upstream, files=files, dir=cdir,
-                                    meta=files["c/codegen.json"], lib=lib, flags=flags,
-                                    c=CLib(lib, case.tuning.precision))
+                                    meta=files["c/codegen.json"], lib=lib, flags=flags)
+    with ThreadPoolExecutor(2) as pool:             # the compilers run side by side (2 cores)
+        list(pool.map(run, builds))
+    for g in out.values():
+        g.c = CLib(g.lib, g.case.tuning.precision)
     return out
 
 
@@ -864,7 +868,14 @@ def test_example_under_valgrind_and_sanitizers(cases, tmp_path):
     cc, vg = require("cc"), require("valgrind")
     g = cases["appendix_b"]
     exe = tmp_path / "example"
-    run([cc, *CFLAGS, "-g", "-O1", "-I", g.dir, "-o", exe, g.dir / "example_main.c", *case_sources(g.dir, "appendix_b"), "-lm"])
+    others = ("kth_diag", "astrobee_c2", "appendix_b_f32")
+    builds = [[cc, *CFLAGS, "-g", "-O1", "-I", g.dir, "-o", exe, g.dir / "example_main.c",
+               *case_sources(g.dir, "appendix_b"), "-lm"]]
+    builds += [[cc, *cases[n].flags, "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-I",
+                cases[n].dir, "-o", tmp_path / f"example_{n}", cases[n].dir / "example_main.c",
+                *case_sources(cases[n].dir, n), "-lm"] for n in others]
+    with ThreadPoolExecutor(2) as pool:             # the compilers run side by side (2 cores)
+        list(pool.map(run, builds))
     res = run([vg, "--error-exitcode=1", "--leak-check=full", "--errors-for-leak-kinds=all", "-q", exe])
     assert _final_error(res.stdout) < 1e-6, res.stdout
     # the example exercises the terminal ingredients and the eMPC (inside at the final error
@@ -873,12 +884,9 @@ def test_example_under_valgrind_and_sanitizers(cases, tmp_path):
                  "kappa2 terminal set (margin): status 0, inside 1", "kappa2 terminal set (margin): status 0, inside 0",
                  "kappa1 terminal cost: status 0", "kappa2 terminal cost: status 0", "eMPC mu1: status 0"):
         assert what in res.stdout, res.stdout
-    for name in ("kth_diag", "astrobee_c2", "appendix_b_f32"):
+    for name in others:
         h = cases[name]
-        exe = tmp_path / f"example_{name}"
-        run([cc, *h.flags, "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-I", h.dir, "-o", exe,
-             h.dir / "example_main.c", *case_sources(h.dir, name), "-lm"])
-        res = run([exe])
+        res = run([tmp_path / f"example_{name}"])
         assert _final_error(res.stdout) < (1e-6 if _prec(h) == "double" else 1e-4), res.stdout
 
 

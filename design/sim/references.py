@@ -8,7 +8,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from design.errors import InputError
 
@@ -90,6 +89,7 @@ class SplineReference:
             raise InputError(self.path, f"line {n}", "times must be strictly increasing")
         self.t0, self.t1 = float(data[0, 0]), float(data[-1, 0])
         self.points = data
+        from scipy.interpolate import CubicSpline   # here, not at import: every CLI call imports this module
         self.spline = CubicSpline(data[:, 0] - self.t0, data[:, 1:], bc_type="clamped", axis=0)
         self.d1, self.d2 = self.spline.derivative(1), self.spline.derivative(2)
 
