@@ -249,5 +249,5 @@ def test_two_axis_hexagon_small_horizon():
 
 def test_progress_callback():
     calls = []
-    solve_mpqp(one_axis_problem(4), progress=lambda *a: calls.append(a))
+    solve_mpqp(one_axis_problem(2), progress=lambda *a: calls.append(a))      # N = 2: the same callback path
     assert calls and all(len(c) == 3 for c in calls) and calls[-1][1] == 0
