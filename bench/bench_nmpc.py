@@ -4,8 +4,10 @@ Python + casadi + IPOPT (design/sim/nmpc.py), on the same states, in one run (is
 
 States: the closed-loop states of a committed Python simulation (artifacts/<case>/sim/<run>/log.csv),
 replayed in order through both controllers, each warm-started from its own previous plan (the
-first state solves cold). Wall-clock per call (perf_counter around the Python call; ctypes
-overhead included for C), the smallest of --repeats calls from the same warm start: median,
+first state solves cold), the two controllers in turn at every state (alternating which goes
+first), so that a slow phase of the loaded machine falls on both. Wall-clock per call
+(perf_counter around the Python call; ctypes overhead included for C), the smallest of --repeats
+calls from the same warm start: median,
 worst, ratio; the worst C step against delta = 0.1 s.
 Instructions per step (valgrind callgrind, fsmpc_nmpc_step_d only, a C driver compiled with -O2 on
 the case's generated data, repeatable to the instruction) and the work-array size in bytes.
@@ -97,25 +99,31 @@ def _restore(nmpc, st):
         nmpc.prev, nmpc.prev_raw, nmpc.plan_age, nmpc.fallback_steps = copy.deepcopy(st)
 
 
-def time_controller(nmpc, E, A, repeats):
-    """Per step: the smallest wall-clock time of ``repeats`` calls from the same warm start (the
-    smallest is the least disturbed by other jobs on the machine)."""
-    times, its = [], []
+def time_step(nmpc, k, e, a, repeats):
+    """One step: the smallest wall-clock time of ``repeats`` calls from the same warm start (the
+    smallest is the least disturbed by other jobs on the machine); (seconds, iterations)."""
+    best, it = np.inf, 0
+    for r in range(repeats):
+        st = _state(nmpc) if r + 1 < repeats else None
+        t0 = time.perf_counter()
+        it = nmpc.start(e, a).iterations if k == 0 else nmpc.step(e, a)[3]
+        best = min(best, time.perf_counter() - t0)
+        if st is not None:
+            _restore(nmpc, st)
+    return best, it
+
+
+def time_controllers(nmpcs, E, A, repeats):
+    """Per step, both controllers in turn (the order alternating from state to state), so that a
+    slow phase of a loaded machine falls on both sides; per controller (times, iterations)."""
+    out = [([], []) for _ in nmpcs]
     for k, (e, a) in enumerate(zip(E, A)):
-        best = np.inf
-        for r in range(repeats):
-            st = _state(nmpc) if r + 1 < repeats else None
-            t0 = time.perf_counter()
-            if k == 0:
-                it = nmpc.start(e, a).iterations
-            else:
-                it = nmpc.step(e, a)[3]
-            best = min(best, time.perf_counter() - t0)
-            if st is not None:
-                _restore(nmpc, st)
-        times.append(best)
-        its.append(it)
-    return np.array(times), np.array(its)
+        order = range(len(nmpcs)) if k % 2 == 0 else reversed(range(len(nmpcs)))
+        for i in order:
+            t, it = time_step(nmpcs[i], k, e, a, repeats)
+            out[i][0].append(t)
+            out[i][1].append(it)
+    return [(np.array(t), np.array(it)) for t, it in out]
 
 
 def callgrind(case, kind, run, E, A, tmp):
@@ -173,8 +181,7 @@ def bench_run(spec, tmp, repeats):
     E, A = replay_states(case, run)
     py = build_controller(kind, case, orbit, folder)[0].nmpc
     c = CNMPC(py.d)
-    tp, ip = time_controller(py, E, A, repeats)
-    tc, ic = time_controller(c, E, A, repeats)
+    (tp, ip), (tc, ic) = time_controllers((py, c), E, A, repeats)
     delta = case.tuning.delta
     res = {"run": spec, "steps": len(E), "horizon": py.d.horizon, "repeats": repeats,
            "python_ipopt": {"median_s": float(np.median(tp)), "worst_s": float(tp.max()),

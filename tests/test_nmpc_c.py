@@ -231,6 +231,18 @@ def test_region_solve_bound_and_bad_value_data():
         rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
         setattr(rt.data, field, value)
         assert rt.call("fsmpc_nmpc_step", e, accs)[0] == BAD_DATA, field
+    # a non-finite value entry is found where the regions' data are read (not by a scan of the
+    # whole table at every step): refused as corrupted, nothing applied; the plan is kept
+    for field, stride in (("H", 4), ("f", 2), ("c", 1)):
+        rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
+        assert rt.call("fsmpc_nmpc_step", e, accs)[0] == 0
+        plan = rt.plan_arrays()
+        arr = getattr(rt._empc, field)
+        for r in range(rt._empc.n_regions):
+            arr[stride * r] = float("nan")
+        st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
+        assert st == BAD_DATA and info.source == 3 and not F.any(), field
+        assert rt.mem.has_plan == 1 and all(np.array_equal(v, rt.plan_arrays()[k]) for k, v in plan.items())
 
 
 def test_work_len_and_bad_data(pair):

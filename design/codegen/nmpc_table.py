@@ -15,6 +15,7 @@ RUNTIME = Path(__file__).resolve().parents[2] / "templates" / "runtime"
 ELLIPSOID, POLYTOPE_INTERVAL = 0, 1
 VERSION = 1
 MAX_REGION_SOLVES = 16    # READINGS N9: solves of one region-consistent solve (<= FSMPC_NMPC_REGION_SOLVE_LIMIT)
+NJ = 17                   # FSMPC_NMPC_NJ: reals of a stage's compact Jacobian of (5.10) (fsmpc_nmpc_model.h)
 # READINGS N5: KKT tolerance 1e-9 (tighter than IPOPT's 1e-8, so that agreement measures
 # IPOPT's error); a warm-started solve gets 60 iterations, a cold one 300.
 SOLVER = {"double": {"tol": 1e-9, "max_iter": 60, "max_iter_cold": 300, "mu_warm": 1e-4},
@@ -74,6 +75,6 @@ def work_len(t):
     plan = 6 * (N + 1) + 3 * N + 1 + 6 * N + 2 * m * N + 2 * mt
     trial = 6 * (N + 1) + 3 * N + 1 + m * N + mt
     direction = 6 * (N + 1) + 3 * N + 1 + 6 * N + 2 * m * N + 2 * mt
-    lin = 36 * N + 18 * N + 81 * N + 9 * N + 49 + 7 + 2 * m * N + mt + 7 * mt + 9 * N + 7 + 6 * N
+    lin = NJ * N + 81 * N + 9 * N + 49 + 7 + 2 * m * N + mt + 7 * mt + 9 * N + 7 + 6 * N
     ric = 36 * (N + 1) + 6 * (N + 1) + 18 * N + 3 * N
     return plan + 3 * N + plan + trial + direction + lin + ric + (2 if t["value"] else 0)
