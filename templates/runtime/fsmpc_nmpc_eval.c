@@ -29,7 +29,7 @@ static fsmpc_real eval_stage(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *
     for (i = 0; i < 3; ++i) {
         z[6 + i] = w[U + 3 * k + (size_t)i];
     }
-    fsmpc_nmpc_point_eval(d, z[5], z + 6, acc, full, &p);
+    fsmpc_nmpc_point_eval(d, z[5], z + 6, acc, full != 0, &p);
     f = fsmpc_nmpc_stage_cost(d, z, full ? w + l->GF + 9 * k : NULL);
     fsmpc_nmpc_point_step(d, z, &p, acc, xn);
     for (i = 0; i < 6; ++i) {
@@ -61,7 +61,7 @@ void fsmpc_nmpc_eval(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc
     if (full) {
         w[l->GF + 9 * N + 6] = d->e5_abs;
     }
-    fsmpc_nmpc_terminal_constraints(d, w + X + 6 * N, w[S], w + l->GTV, full ? w + l->JT : NULL);
+    fsmpc_nmpc_terminal_constraints(d, w + X + 6 * N, w[S], w + l->GTV, full ? w + l->JT : NULL, full == 2);
     *f_out = f;
 }
 
@@ -174,28 +174,37 @@ fsmpc_real fsmpc_nmpc_dual_scale(const fsmpc_nmpc_layout *l, const fsmpc_real *w
 static void newton_terminal(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real mu)
 {
     const size_t N = (size_t)l->N, mt = (size_t)l->mt;
-    fsmpc_real h36[36];
+    fsmpc_real h36[36], *HT = w + l->HT, *GT = w + l->GT;
     size_t i;
     int a, b;
     fsmpc_nmpc_terminal_cost(d, w + l->RG, w + l->X + 6 * N, NULL, h36);
     for (a = 0; a < 49; ++a) {
-        w[l->HT + (size_t)a] = (a / 7 < 6 && a % 7 < 6) ? h36[6 * (a / 7) + a % 7] : 0;
+        HT[a] = (a / 7 < 6 && a % 7 < 6) ? h36[6 * (a / 7) + a % 7] : 0;
     }
-    fsmpc_nmpc_terminal_hessian(d, w + l->LT, w + l->HT);
+    fsmpc_nmpc_terminal_hessian(d, w + l->LT, HT);
     for (a = 0; a < 7; ++a) {
-        w[l->GT + (size_t)a] = w[l->GF + 9 * N + (size_t)a];
+        GT[a] = w[l->GF + 9 * N + (size_t)a];
     }
-    for (i = 0; i < mt; ++i) {
+    for (i = 0; i < mt; ++i) {                          /* + J' diag(lam / t) J, the nonzeros of J only */
         const fsmpc_real t = w[l->TT + i], lam = w[l->LT + i], *J = w + l->JT + 7 * i;
         const fsmpc_real sig = lam / t, coef = sig * (w[l->GTV + i] + t) + mu / t;
+        int nz[7], n = 0, p, q;
         for (a = 0; a < 7; ++a) {
-            if (J[a] == 0) {                            /* polytope rows touch e1..e4 only */
-                continue;
+            if (J[a] != 0) {                            /* polytope rows touch e1..e4 only */
+                nz[n++] = a;
             }
-            w[l->GT + (size_t)a] += J[a] * coef;
-            for (b = 0; b < 7; ++b) {
-                w[l->HT + 7 * (size_t)a + (size_t)b] += sig * J[a] * J[b];
+        }
+        for (p = 0; p < n; ++p) {
+            const fsmpc_real sja = sig * J[nz[p]];
+            GT[nz[p]] += J[nz[p]] * coef;
+            for (q = 0; q <= p; ++q) {                  /* lower triangle (nz ascending), mirrored below */
+                HT[7 * nz[p] + nz[q]] += sja * J[nz[q]];
             }
+        }
+    }
+    for (a = 0; a < 7; ++a) {
+        for (b = 0; b < a; ++b) {
+            HT[7 * b + a] = HT[7 * a + b];
         }
     }
 }
@@ -226,40 +235,43 @@ void fsmpc_nmpc_newton(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsm
     newton_terminal(d, l, w, mu);
 }
 
+/* Delta t, Delta lam of one row with J d = jd; the fraction-to-boundary bounds *ap, *ad updated */
+static void row_direction(fsmpc_real g, fsmpc_real t, fsmpc_real lam, fsmpc_real jd, fsmpc_real mu, fsmpc_real tau,
+                          fsmpc_real *dt, fsmpc_real *dl, fsmpc_real *ap, fsmpc_real *ad)
+{
+    *dt = -(g + t) - jd;                                 /* linearised g + t = 0 */
+    *dl = lam / t * (jd + g + t) - lam + mu / t;         /* linearised lam t = mu */
+    if (*dt < 0) {
+        *ap = nmpc_min(*ap, -tau * t / *dt);
+    }
+    if (*dl < 0) {
+        *ad = nmpc_min(*ad, -tau * lam / *dl);
+    }
+}
+
 void fsmpc_nmpc_slack_directions(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
                                  fsmpc_real mu, fsmpc_real tau, fsmpc_real *ap, fsmpc_real *ad)
 {
-    const size_t N = (size_t)l->N, m = (size_t)l->m, ms = m * N, mt = (size_t)l->mt;
-    size_t i;
-    int j;
+    const size_t N = (size_t)l->N, m = (size_t)l->m, mt = (size_t)l->mt;
+    const fsmpc_real *dxN = w + l->DX + 6 * N;
+    size_t k, i;
     *ap = 1;
     *ad = 1;
-    for (i = 0; i < ms + mt; ++i) {
-        const int st = i < ms;
-        const size_t r = st ? i : i - ms, k = st ? i / m : N;
-        const fsmpc_real g = st ? w[l->GS + r] : w[l->GTV + r];
-        const fsmpc_real t = st ? w[l->TS + r] : w[l->TT + r];
-        const fsmpc_real lam = st ? w[l->LS + r] : w[l->LT + r];
-        fsmpc_real jd = 0, dt, dl;
-        if (st) {
-            const fsmpc_real *au = d->U_A + 3 * (i % m), *du = w + l->DU + 3 * k;
-            jd = w[l->GA + r] * w[l->DX + 6 * k + 5] + au[0] * du[0] + au[1] * du[1] + au[2] * du[2];
-        } else {
-            for (j = 0; j < 6; ++j) {
-                jd += w[l->JT + 7 * r + (size_t)j] * w[l->DX + 6 * N + (size_t)j];
-            }
-            jd += w[l->JT + 7 * r + 6] * w[l->DS];
+    for (k = 0; k < N; ++k) {                            /* stage rows: (dg/dalpha, A_U) */
+        const fsmpc_real *du = w + l->DU + 3 * k, da = w[l->DX + 6 * k + 5];
+        for (i = 0; i < m; ++i) {
+            const size_t r = m * k + i;
+            const fsmpc_real *au = d->U_A + 3 * i;
+            const fsmpc_real jd = w[l->GA + r] * da + au[0] * du[0] + au[1] * du[1] + au[2] * du[2];
+            row_direction(w[l->GS + r], w[l->TS + r], w[l->LS + r], jd, mu, tau, w + l->DTS + r, w + l->DLS + r,
+                          ap, ad);
         }
-        dt = -(g + t) - jd;                                  /* linearised g + t = 0 */
-        dl = lam / t * (jd + g + t) - lam + mu / t;          /* linearised lam t = mu */
-        w[(st ? l->DTS : l->DTT) + r] = dt;
-        w[(st ? l->DLS : l->DLT) + r] = dl;
-        if (dt < 0) {
-            *ap = nmpc_min(*ap, -tau * t / dt);
-        }
-        if (dl < 0) {
-            *ad = nmpc_min(*ad, -tau * lam / dl);
-        }
+    }
+    for (i = 0; i < mt; ++i) {                           /* terminal rows */
+        const fsmpc_real *J = w + l->JT + 7 * i;
+        const fsmpc_real jd = J[0] * dxN[0] + J[1] * dxN[1] + J[2] * dxN[2] + J[3] * dxN[3] + J[4] * dxN[4] +
+                              J[5] * dxN[5] + J[6] * w[l->DS];
+        row_direction(w[l->GTV + i], w[l->TT + i], w[l->LT + i], jd, mu, tau, w + l->DTT + i, w + l->DLT + i, ap, ad);
     }
 }
 

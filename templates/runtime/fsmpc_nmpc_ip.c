@@ -96,6 +96,18 @@ static fsmpc_real line_search(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout 
     return a;
 }
 
+/* t <- t2, lam <- lam + ad dlam kept within [mu / (kappa t), kappa mu / t] (n rows) */
+static void accept_rows(fsmpc_real *t, fsmpc_real *lam, const fsmpc_real *t2, const fsmpc_real *dl, size_t n,
+                        fsmpc_real ad, fsmpc_real mu)
+{
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        const fsmpc_real li = lam[i] + ad * dl[i];
+        t[i] = t2[i];
+        lam[i] = nmpc_max(nmpc_min(li, NMPC_LAM_KAPPA * mu / t[i]), mu / (NMPC_LAM_KAPPA * t[i]));
+    }
+}
+
 static void accept(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real a, fsmpc_real ad, fsmpc_real mu)
 {
     const size_t N = (size_t)l->N, ms = (size_t)l->m * N, mt = (size_t)l->mt;
@@ -110,14 +122,8 @@ static void accept(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real a, fsmp
     for (i = 0; i < 6 * N; ++i) {
         w[l->Y + i] += a * (w[l->YN + i] - w[l->Y + i]);
     }
-    for (i = 0; i < ms + mt; ++i) {
-        const int st = i < ms;
-        const size_t r = st ? i : i - ms;
-        fsmpc_real *t = w + (st ? l->TS : l->TT) + r, *lam = w + (st ? l->LS : l->LT) + r;
-        *t = w[(st ? l->TS2 : l->TT2) + r];
-        *lam += ad * w[(st ? l->DLS : l->DLT) + r];
-        *lam = nmpc_max(nmpc_min(*lam, NMPC_LAM_KAPPA * mu / *t), mu / (NMPC_LAM_KAPPA * *t));
-    }
+    accept_rows(w + l->TS, w + l->LS, w + l->TS2, w + l->DLS, ms, ad, mu);
+    accept_rows(w + l->TT, w + l->LT, w + l->TT2, w + l->DLT, mt, ad, mu);
 }
 
 /* ------------------------------------------------------------------ initial points */
@@ -265,7 +271,7 @@ static int ip_loop(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_r
     int it, have_v = 0;
     for (it = 0; it <= max_iter; ++it) {
         fsmpc_real tau, ap, ad, a, sd, err;
-        fsmpc_nmpc_eval(d, l, w, l->X, l->U, l->S, acc, 1, &f);
+        fsmpc_nmpc_eval(d, l, w, l->X, l->U, l->S, acc, it == 0 ? 2 : 1, &f);
         fsmpc_nmpc_residuals(d, l, w, &r);
         if (!report(&r, f, info)) {
             return FSMPC_NMPC_NUMERICAL;

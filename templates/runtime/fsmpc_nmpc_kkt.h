@@ -82,8 +82,9 @@ typedef struct {
 } fsmpc_nmpc_kkt;
 
 /** Objective *f, defects C, constraints GS, GTV at (X, U, S) (offsets into w); with full != 0
- *  also the gradients GF, the compact Jacobians J, GA, JT and the stage Hessians H of the
- *  Lagrangian at the multipliers Y, LS. */
+ *  also the gradients GF, the compact Jacobians J, GA, the x-dependent rows of JT and the stage
+ *  Hessians H of the Lagrangian at the multipliers Y, LS; full == 2 (first iterate of a solve)
+ *  also writes the constant rows of JT. */
 void fsmpc_nmpc_eval(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w, size_t X, size_t U,
                      size_t S, const fsmpc_real *acc, int full, fsmpc_real *f);
 

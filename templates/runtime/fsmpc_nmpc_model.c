@@ -355,11 +355,11 @@ int fsmpc_nmpc_terminal_rows(const fsmpc_nmpc_data *d)
 }
 
 void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real s,
-                                     fsmpc_real *g, fsmpc_real *J)
+                                     fsmpc_real *g, fsmpc_real *J, int all)
 {
     const int rows = fsmpc_nmpc_terminal_rows(d);
     int i, k, n = 0;
-    if (J != NULL) {
+    if (J != NULL && all) {
         for (i = 0; i < 7 * rows; ++i) {
             J[i] = 0;
         }
@@ -367,7 +367,7 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
     if (d->terminal_kind == FSMPC_NMPC_ELLIPSOID) {     /* e'Pe / beta - 1 <= 0 (5.37, scaled) */
         fsmpc_real gr[5];
         g[0] = quad(d->P, x, 5, gr) / d->beta - 1;
-        if (J != NULL) {
+        if (J != NULL) {                                /* the only row that depends on x */
             for (i = 0; i < 5; ++i) {
                 J[i] = gr[i] / d->beta;
             }
@@ -377,7 +377,7 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
         for (k = 0; k < d->terminal_rows; ++k) {
             const fsmpc_real *a = d->T_A + 4 * k;
             g[k] = a[0] * x[0] + a[1] * x[1] + a[2] * x[2] + a[3] * x[3] - d->T_b[k];
-            if (J != NULL) {
+            if (J != NULL && all) {
                 for (i = 0; i < 4; ++i) {
                     J[7 * k + i] = a[i];
                 }
@@ -386,7 +386,7 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
         n = d->terminal_rows;
         g[n] = x[4] - d->e5_max;
         g[n + 1] = -x[4] - d->e5_max;
-        if (J != NULL) {
+        if (J != NULL && all) {
             J[7 * n + 4] = 1;
             J[7 * (n + 1) + 4] = -1;
         }
@@ -395,7 +395,7 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
     if (d->e5_abs != 0) {                               /* s >= e5, s >= -e5 */
         g[n] = x[4] - s;
         g[n + 1] = -x[4] - s;
-        if (J != NULL) {
+        if (J != NULL && all) {
             J[7 * n + 4] = 1;
             J[7 * n + 6] = -1;
             J[7 * (n + 1) + 4] = -1;

@@ -104,9 +104,11 @@ fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real *
 /** Rows of the terminal constraints g_T(x, s) <= 0 (terminal set, then s >= +-e5). */
 int fsmpc_nmpc_terminal_rows(const fsmpc_nmpc_data *d);
 
-/** Terminal constraint values (rows) and Jacobian rows (rows x 7) unless NULL. */
+/** Terminal constraint values (rows) and, unless NULL, the Jacobian rows (rows x 7): all of them
+ *  if all != 0, else only those that depend on x (the ellipsoid's; the others are constant and
+ *  kept from a call with all != 0). */
 void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real s,
-                                     fsmpc_real *g, fsmpc_real *J);
+                                     fsmpc_real *g, fsmpc_real *J, int all);
 
 /** H (7x7) += Hessian of lam' g_T (only the ellipsoid is curved). */
 void fsmpc_nmpc_terminal_hessian(const fsmpc_nmpc_data *d, const fsmpc_real *lam, fsmpc_real H[49]);
