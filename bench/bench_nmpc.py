@@ -8,7 +8,9 @@ first state solves cold), the two controllers in turn at every state (alternatin
 first), so that a slow phase of the loaded machine falls on both. Wall-clock per call
 (perf_counter around the Python call; ctypes overhead included for C), the smallest of --repeats
 calls from the same warm start: median,
-worst, ratio; the worst C step against delta = 0.1 s.
+worst, ratio; the worst C step against delta = 0.1 s; the same for the process CPU time (which
+does not count waiting for a core: on a machine shared by several jobs the wall-clock worst case
+is mostly preemption).
 Instructions per step (valgrind callgrind, fsmpc_nmpc_step_d only, a C driver compiled with -O2 on
 the case's generated data, repeatable to the instruction) and the work-array size in bytes.
 
@@ -100,30 +102,31 @@ def _restore(nmpc, st):
 
 
 def time_step(nmpc, k, e, a, repeats):
-    """One step: the smallest wall-clock time of ``repeats`` calls from the same warm start (the
-    smallest is the least disturbed by other jobs on the machine); (seconds, iterations)."""
-    best, it = np.inf, 0
+    """One step: the smallest wall-clock and the smallest process CPU time of ``repeats`` calls
+    from the same warm start (the smallest is the least disturbed by other jobs on the machine;
+    CPU time does not count the time the process waits for a core); (wall s, CPU s, iterations)."""
+    best, best_cpu, it = np.inf, np.inf, 0
     for r in range(repeats):
         st = _state(nmpc) if r + 1 < repeats else None
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         it = nmpc.start(e, a).iterations if k == 0 else nmpc.step(e, a)[3]
         best = min(best, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
         if st is not None:
             _restore(nmpc, st)
-    return best, it
+    return best, best_cpu, it
 
 
 def time_controllers(nmpcs, E, A, repeats):
     """Per step, both controllers in turn (the order alternating from state to state), so that a
-    slow phase of a loaded machine falls on both sides; per controller (times, iterations)."""
-    out = [([], []) for _ in nmpcs]
+    slow phase of a loaded machine falls on both sides; per controller (wall, CPU, iterations)."""
+    out = [([], [], []) for _ in nmpcs]
     for k, (e, a) in enumerate(zip(E, A)):
         order = range(len(nmpcs)) if k % 2 == 0 else reversed(range(len(nmpcs)))
         for i in order:
-            t, it = time_step(nmpcs[i], k, e, a, repeats)
-            out[i][0].append(t)
-            out[i][1].append(it)
-    return [(np.array(t), np.array(it)) for t, it in out]
+            for lst, v in zip(out[i], time_step(nmpcs[i], k, e, a, repeats)):
+                lst.append(v)
+    return [tuple(np.array(v) for v in o) for o in out]
 
 
 def callgrind(case, kind, run, E, A, tmp):
@@ -181,18 +184,22 @@ def bench_run(spec, tmp, repeats):
     E, A = replay_states(case, run)
     py = build_controller(kind, case, orbit, folder)[0].nmpc
     c = CNMPC(py.d)
-    (tp, ip), (tc, ic) = time_controllers((py, c), E, A, repeats)
+    (tp, cp, ip), (tc, cc, ic) = time_controllers((py, c), E, A, repeats)
     delta = case.tuning.delta
     res = {"run": spec, "steps": len(E), "horizon": py.d.horizon, "repeats": repeats,
            "python_ipopt": {"median_s": float(np.median(tp)), "worst_s": float(tp.max()),
+                            "cpu_median_s": float(np.median(cp)), "cpu_worst_s": float(cp.max()),
                             "iterations_median": float(np.median(ip)), "iterations_max": int(ip.max())},
            "c": {"median_s": float(np.median(tc)), "worst_s": float(tc.max()),
+                 "cpu_median_s": float(np.median(cc)), "cpu_worst_s": float(cc.max()),
                  "iterations_median": float(np.median(ic)), "iterations_max": int(ic.max()),
                  "fallback_steps": int(c.fallback_steps),
                  "work_bytes": int(c.rt.n_work * 8), "memory_bytes": 8},
            "speedup_median": float(np.median(tp) / np.median(tc)),
            "speedup_worst": float(tp.max() / tc.max()),
-           "c_worst_margin_to_delta": float(delta / tc.max())}
+           "speedup_cpu_median": float(np.median(cp) / np.median(cc)),
+           "c_worst_margin_to_delta": float(delta / tc.max()),
+           "c_worst_cpu_margin_to_delta": float(delta / cc.max())}
     res["c"]["callgrind"] = callgrind(case, kind, run, E, A, tmp)
     return res
 
@@ -212,7 +219,10 @@ def main(argv=None):
             print(f"{spec}: {r['steps']} states; median C {r['c']['median_s'] * 1e3:.3f} ms vs Python+IPOPT "
                   f"{r['python_ipopt']['median_s'] * 1e3:.3f} ms ({r['speedup_median']:.1f}x); worst C "
                   f"{r['c']['worst_s'] * 1e3:.3f} ms vs {r['python_ipopt']['worst_s'] * 1e3:.3f} ms "
-                  f"(delta / worst C = {r['c_worst_margin_to_delta']:.0f}x); work {r['c']['work_bytes']} B; "
+                  f"(delta / worst C = {r['c_worst_margin_to_delta']:.0f}x); CPU: median C "
+                  f"{r['c']['cpu_median_s'] * 1e3:.3f} ms vs {r['python_ipopt']['cpu_median_s'] * 1e3:.3f} ms "
+                  f"({r['speedup_cpu_median']:.1f}x), worst C {r['c']['cpu_worst_s'] * 1e3:.3f} ms (delta / worst = "
+                  f"{r['c_worst_cpu_margin_to_delta']:.0f}x); work {r['c']['work_bytes']} B; "
                   + (f"callgrind Ir/step median {cg['instructions_per_step_median']:.0f}, max "
                      f"{cg['instructions_per_step_max']}" if cg else "no valgrind"))
     text = json.dumps({"machine_dependent": "wall-clock times (loaded machine); callgrind counts are exact",
