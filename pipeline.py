@@ -11,8 +11,13 @@ simulation start outside the controller's feasible set.
 """
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+# one BLAS thread before numpy is imported, as make sets it: the same numbers on every call
+# (issue 14 item 5); an explicit setting in the environment wins
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))

@@ -1,0 +1,2 @@
+"""Law-only point location of the explicit MPC (issue 14): the exact tree over region facet planes
+whose leaves are labels (an affine law of u0, "outside", or a (law, value piece) pair)."""

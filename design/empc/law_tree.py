@@ -1,0 +1,222 @@
+"""Law-only point location (issue 14 item 1): an exact binary tree over the facet planes of the
+eMPC partition whose leaves are labels, not regions.
+
+Labels. The first input's affine laws u0 = F x + g of the critical regions are grouped (laws.py):
+regions whose (F, g) agree to LAW_TOL (relative to the data scale, far above solver rounding and far
+below the published membership tolerance) share one law (appendix_b: 13 429 regions, ~1 700 laws;
+11 738 regions have F = 0, saturated at +-u_max). Where the published terminal cost needs the value
+function online (kappa2 terminal cost "scaled_empc_value") a label is a (law, value piece) pair.
+One more label, OUTSIDE, covers the complement of the feasible set inside the root box.
+
+Exactness. The root cell is the box B (the feasible set's bounding box, widened by BOX_MARGIN; a
+state outside B is "outside" before the walk). B is tiled exactly by the regions and the convex
+pieces of B minus the feasible set (B ∩ {a_i x >= b_i} ∩ {a_j x <= b_j, j < i} over the feasible
+set's facets i), each with its label. A node splits its cell on one facet plane of its pieces;
+pieces crossing the plane are clipped into both children; a cell becomes a leaf when all its pieces
+carry one label, so every point of a leaf's cell has that label, up to states within ``eps`` of a
+facet, which may be sent across it: there the neighbouring law agrees to eps times its slope (u0
+is continuous in x, Sec. 2.4), and the outside/inside answer is ambiguous only within eps of the
+feasible set's boundary (READINGS "Issue 14 (law tables)").
+
+Reproducibility (issue 14 item 5): planes are canonical unit rows keyed and ordered by their
+coefficients rounded to PLANE_DIGITS, so plane numbering and every tie break (by plane index) do not
+depend on rounding noise of the partition; vertex signs are decided with eps = 1e-10 scale, five
+orders above BLAS noise. Split choice: the candidate minimising (max(#labels left, #labels right),
+#labels left + right, max(#pieces left, #pieces right), plane index), with labels renumbered per
+cell so the count is a sparse product, never a dense (labels x candidates) matrix.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+
+from design.empc.pieces import canonical, clip_points, clip_polygon, region_vertices
+from design.errors import DesignError
+from design.geometry.polyhedra import hull_hrep
+
+CHUNK = 128           # candidate planes scored per numpy block
+MAX_CANDIDATES = 384  # at large nodes an evenly spaced subset (in canonical order) is scored
+PLANE_DIGITS = 9      # canonical plane key: coefficients (d relative to scale) rounded to this
+STORE_DIGITS = 12     # stored plane coefficients rounded to this (d relative to scale)
+BOX_MARGIN = 0.05     # root box = feasible bounding box widened by this fraction (each side)
+OUTSIDE = -1          # label value meaning "outside the feasible set"
+
+
+def _plane_key(a, d, scale):
+    return tuple(np.round(np.append(a, d / scale), PLANE_DIGITS) + 0.0)
+
+
+def _outside_pieces(hull_A, hull_b, lo, hi, scale):
+    """Convex pieces tiling box [lo, hi] minus the feasible set {hull_A x <= hull_b}."""
+    n = len(lo)
+    box_A = np.vstack([np.eye(n), -np.eye(n)])
+    box_b = np.concatenate([hi, -lo])
+    out = []
+    for i in range(len(hull_b)):
+        A = np.vstack([box_A, -hull_A[i:i + 1], hull_A[:i]])
+        b = np.concatenate([box_b, -hull_b[i:i + 1], hull_b[:i]])
+        try:
+            V = region_vertices(A, b, scale)
+        except DesignError:          # empty or flat piece
+            continue
+        out.append((A[2 * n:], b[2 * n:], V))
+    return out
+
+
+class _Planes:
+    """Canonical, deduplicated planes; indices in canonical (sorted key) order once frozen."""
+
+    def __init__(self, scale):
+        self.scale, self.rows = scale, {}
+
+    def add(self, A, b):
+        keys = []
+        for a_row, b_row in zip(np.asarray(A, float), np.asarray(b, float)):
+            a, d = canonical(a_row, b_row)
+            k = _plane_key(a, d, self.scale)
+            self.rows.setdefault(k, (a, d))
+            keys.append(k)
+        return keys
+
+    def freeze(self):
+        order = sorted(self.rows)
+        self.index = {k: i for i, k in enumerate(order)}
+        s = self.scale
+        self.H = np.array([np.round(self.rows[k][0], STORE_DIGITS) + 0.0 for k in order])
+        self.d = np.array([round(self.rows[k][1] / s, STORE_DIGITS) * s + 0.0 for k in order])
+
+
+def build_law_tree(regions, labels, scale):
+    """Tree over ``regions`` = [(A, b)] with ``labels`` = [int >= 0] (one per region).
+
+    Returns {"planes_h", "planes_d" (all candidate planes, canonical order), "node_plane",
+    "node_left", "node_right" (child >= 0 node, < 0 leaf label -child - 1 with OUTSIDE as
+    label n_labels), "root", "depth", "eps", "box_lo", "box_hi"}; only planes used by nodes are
+    kept, renumbered in canonical order."""
+    n = np.asarray(regions[0][0]).shape[1]
+    eps = 1e-10 * scale
+    planes = _Planes(scale)
+    keys, verts = [], []
+    for A, b in regions:
+        keys.append(planes.add(A, b))
+        verts.append(region_vertices(A, b, scale))
+    allv = np.vstack(verts)
+    hull_A, hull_b = hull_hrep(allv)
+    lo, hi = allv.min(axis=0), allv.max(axis=0)
+    lo, hi = lo - BOX_MARGIN * (hi - lo) - eps, hi + BOX_MARGIN * (hi - lo) + eps
+    pieces_lab = list(labels)
+    for A, b, V in _outside_pieces(hull_A, hull_b, lo, hi, scale):
+        keys.append(planes.add(A, b))
+        verts.append(V)
+        pieces_lab.append(OUTSIDE)
+    planes.freeze()
+    piece_planes = [np.array(sorted({planes.index[k] for k in ks}), dtype=np.int64) for ks in keys]
+    lab = np.array(pieces_lab)
+    n_labels = int(max(labels)) + 1
+    leaf_code = np.where(lab == OUTSIDE, n_labels, lab)
+    tree = _grow([(p, verts[p]) for p in range(len(verts))], leaf_code, piece_planes, planes, eps,
+                 clip_polygon if n == 2 else clip_points)
+    return _compact(tree, planes, eps, lo, hi, n_labels)
+
+
+def _grow(root_pieces, code, piece_planes, planes, eps, clip):
+    """Explicit-stack pre-order growth; returns (nodes [(plane, left, right)], root, depth)."""
+    nodes, result, max_depth = [], {}, 0
+    stack = [(root_pieces, None, None, 0)]
+    while stack:
+        pieces, parent, side, depth = stack.pop()
+        max_depth = max(max_depth, depth)
+        codes = np.unique(code[[p for p, _ in pieces]])
+        if len(codes) == 1:
+            ref = -int(codes[0]) - 1
+        else:
+            j, left_mask, right_mask = _best_split(pieces, code, piece_planes, planes, eps)
+            ref = len(nodes)
+            nodes.append([j, None, None])
+            left, right = [], []
+            for (p, V), lm, rm in zip(pieces, left_mask, right_mask):
+                if lm and rm:
+                    Vl, Vr = clip(V, planes.H[j], planes.d[j], eps), clip(V, -planes.H[j], -planes.d[j], eps)
+                    if Vl is not None:
+                        left.append((p, Vl))
+                    if Vr is not None:
+                        right.append((p, Vr))
+                elif lm:
+                    left.append((p, V))
+                elif rm:
+                    right.append((p, V))
+            stack.append((right, ref, 2, depth + 1))
+            stack.append((left, ref, 1, depth + 1))
+        if parent is None:
+            result["root"] = ref
+        else:
+            nodes[parent][side] = ref
+    return nodes, result["root"], max_depth
+
+
+def _best_split(pieces, code, piece_planes, planes, eps):
+    """(plane, left mask, right mask) of the best split of a cell (module docstring)."""
+    cand = np.unique(np.concatenate([piece_planes[p] for p, _ in pieces]))
+    if len(cand) > MAX_CANDIDATES:
+        cand = cand[np.unique(np.linspace(0, len(cand) - 1, MAX_CANDIDATES).round().astype(int))]
+    VT = np.vstack([V for _, V in pieces]).T
+    starts = np.cumsum([0] + [len(V) for _, V in pieces[:-1]])
+    _, local = np.unique(code[[p for p, _ in pieces]], return_inverse=True)   # labels renumbered per cell
+    onehot = sparse.csr_matrix((np.ones(len(local)), (local, np.arange(len(local)))),
+                               shape=(int(local.max()) + 1, len(local)))
+    best = None
+    for k in range(0, len(cand), CHUNK):
+        c = cand[k:k + CHUNK]
+        S = planes.H[c] @ VT - planes.d[c][:, None]
+        lmask = np.minimum.reduceat(S, starts, axis=1) < -eps      # (candidates, pieces): touches left
+        rmask = np.maximum.reduceat(S, starts, axis=1) > eps
+        nl, nr = lmask.sum(axis=1), rmask.sum(axis=1)
+        valid = (nl < len(pieces)) & (nr < len(pieces))             # both children lose a piece
+        if not valid.any():
+            continue
+        ll = np.asarray((onehot @ lmask.T.astype(np.float64)) > 0).sum(axis=0)
+        lr = np.asarray((onehot @ rmask.T.astype(np.float64)) > 0).sum(axis=0)
+        order = np.lexsort((c, np.maximum(nl, nr), ll + lr, np.maximum(ll, lr)))
+        i = next(i for i in order if valid[i])
+        key = (int(max(ll[i], lr[i])), int(ll[i] + lr[i]), int(max(nl[i], nr[i])), int(c[i]))
+        if best is None or key < best[0]:
+            best = (key, int(c[i]), lmask[i].copy(), rmask[i].copy())
+    if best is None:
+        raise DesignError("law tree: no facet plane separates the pieces of a cell with several "
+                          f"labels ({len(pieces)} pieces); the partition is not a tiling")
+    return best[1], best[2], best[3]
+
+
+def _compact(tree, planes, eps, lo, hi, n_labels):
+    nodes, root, depth = tree
+    used = sorted({j for j, _, _ in nodes})
+    new = {j: i for i, j in enumerate(used)}
+    return {"planes_h": planes.H[used].reshape(len(used), -1), "planes_d": planes.d[used],
+            "node_plane": [new[j] for j, _, _ in nodes], "node_left": [lf for _, lf, _ in nodes],
+            "node_right": [r for _, _, r in nodes], "root": root, "depth": depth, "eps": eps,
+            "box_lo": lo, "box_hi": hi, "n_labels": n_labels + 1, "outside_label": n_labels,
+            "candidate_planes": len(planes.d)}
+
+
+def walk(tree, X):
+    """Python reference of the C walk (templates/runtime/fsmpc_empc.c) for states X (k x n): the
+    label of each state (tree["outside_label"] outside the box or in an outside leaf). Arithmetic
+    as the C: s = -d, s += h_j x_j in order; s <= 0 goes left."""
+    X = np.atleast_2d(np.asarray(X, float))
+    out = np.full(len(X), tree["outside_label"], dtype=np.int64)
+    inbox = np.all((X >= tree["box_lo"]) & (X <= tree["box_hi"]), axis=1)
+    ref = np.full(len(X), tree["root"], dtype=np.int64)
+    plane = np.asarray(tree["node_plane"], dtype=np.int64)
+    left, right = np.asarray(tree["node_left"]), np.asarray(tree["node_right"])
+    H, d = np.asarray(tree["planes_h"]), np.asarray(tree["planes_d"])
+    for _ in range(tree["depth"]):
+        act = ref >= 0
+        if not act.any():
+            break
+        j = plane[ref[act]]
+        s = -d[j]
+        for c in range(X.shape[1]):
+            s = s + H[j, c] * X[act, c]
+        ref[act] = np.where(s <= 0.0, left[ref[act]], right[ref[act]])
+    out[inbox] = -ref[inbox] - 1
+    return out
