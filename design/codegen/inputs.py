@@ -1,7 +1,7 @@
 """Reading and checking the upstream JSON of the code generator (design/codegen/stage.py): the
 template context of the orbit stage (virtual_fault.json), kappa1.json, kappa2.json and
 empc_partition.json, every field checked for presence, shape and finiteness (DesignError naming
-the file and the field), and the eMPC search tree (design/codegen/bst.py, memoised).
+the file and the field), and the eMPC law table (design/empc/laws.py, memoised).
 """
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import re
 
 import numpy as np
 
-from design.codegen.bst import build_tree
+from design.empc.laws import law_table
+from design.mpqp.partition import CriticalRegion
 from design.errors import DesignError, InputError
 from design.terminal.artifact import terminal_from_json
 
@@ -23,7 +24,7 @@ MAX_THRUSTERS = 20        # FSMPC_MAX_THRUSTERS of templates/runtime/fsmpc_runti
 NULL_TOL = 1e-12          # design/orbit/allocator.py: null-space components below this are ignored
 
 
-_TREES = {}               # memo of the search trees built in this process (e.g. float and double of one case)
+_TREES = {}               # memo of the law tables built in this process (e.g. float and double of one case)
 
 
 def clear_cache():
@@ -198,9 +199,9 @@ def _section(d, key, where):
     return d[key]
 
 
-def empc_context(d, precision, search_tree=True):
-    """Tables of the fsmpc_empc of empc_partition.json ``d``; ``search_tree`` False: no tree, one
-    leaf holding every region (linear point location; the ctypes NMPC harness of tests, READINGS N9)."""
+def empc_context(d, precision, with_value=False):
+    """Law table (design/empc/laws.py) of empc_partition.json ``d``: merged laws of u0, the value
+    pieces only if ``with_value`` (kappa2's terminal cost "scaled_empc_value"), the law tree."""
     w = "empc_partition.json"
     axes = d.get("axes")
     if axes not in ("separable", "coupled"):
@@ -209,46 +210,38 @@ def empc_context(d, precision, search_tree=True):
     prob = d["problem"]
     _mat(prob, "A", (nx, nx), f"{w} problem")
     _mat(prob, "B", (nx, nu), f"{w} problem")
-    regions = d["regions"]
-    if not regions:
+    if not d.get("regions"):
         raise DesignError(f"codegen: {w} has no regions")
-    rows_A, rows_b, starts, F, g, H, f, c = [], [], [0], [], [], [], [], []
-    for k, r in enumerate(regions):
-        rw = f"{w} regions[{k}]"
-        A = _mat(r, "A", (None, nx), rw)
-        rows_A.append(A)
-        rows_b.append(_mat(r, "b", (len(A),), rw))
-        starts.append(starts[-1] + len(A))
-        F.append(_mat(r, "F", (nu, nx), rw))
-        g.append(_mat(r, "g", (nu,), rw))
-        H.append(_mat(r, "H", (nx, nx), rw))
-        f.append(_mat(r, "f", (nx,), rw))
-        c.append(_num(r, "c", rw))
     uc = prob.get("input_constraints") or {}
     u_A = _mat(uc, "A", (None, nu), f"{w} problem.input_constraints") if uc.get("A") else np.zeros((0, nu))
     u_b = _mat(uc, "b", (len(u_A),), f"{w} problem.input_constraints") if len(u_A) else np.zeros(0)
     if len(u_b) and not np.all(u_b > 0):
         raise DesignError(f"codegen: {w} problem.input_constraints does not contain u = 0 in its interior")
-    scale = max(1.0, max(float(np.abs(b).max()) for b in rows_b))
-    tol = TOLERANCES[precision]["empc"] * scale
-    key = hashlib.sha256(json.dumps([[r["A"], r["b"]] for r in regions]).encode()).hexdigest()
-    if not search_tree:
-        tree = {"root": -1, "nodes": [], "leaves": [list(range(len(regions)))], "depth": 0}
-    else:
-        if key not in _TREES:                 # the tree depends only on the regions' rows
-            if len(_TREES) >= 8:
-                _TREES.clear()
-            _TREES[key] = build_tree(list(zip(rows_A, rows_b)), tol)
-        tree = _TREES[key]
-    leaf_start = np.cumsum([0] + [len(leaf) for leaf in tree["leaves"]])
-    return {"axes": axes, "nx": nx, "nu": nu, "n_regions": len(regions), "horizon": int(prob["horizon"]),
-            "A": np.vstack(rows_A), "b": np.concatenate(rows_b), "row_start": starts,
-            "n_rows": starts[-1], "F_flat": np.array(F).reshape(len(regions), -1), "g": np.array(g),
-            "H_flat": np.array(H).reshape(len(regions), -1),
-            "f": np.array(f), "c": np.array(c), "tol": tol, "tree": tree,
-            "u_rows": len(u_b), "u_A": u_A, "u_b": u_b,
-            "node_h": np.array([nd["h"] for nd in tree["nodes"]]).reshape(-1, nx),
-            "node_d": [nd["d"] for nd in tree["nodes"]],
-            "node_left": [nd["left"] for nd in tree["nodes"]],
-            "node_right": [nd["right"] for nd in tree["nodes"]],
-            "leaf_start": leaf_start, "leaf_regions": [r for leaf in tree["leaves"] for r in leaf]}
+    key = (hashlib.sha256(json.dumps(d["regions"]).encode()).hexdigest(), bool(with_value))
+    if key not in _TREES:                 # float and double of one case share the table
+        if len(_TREES) >= 8:
+            _TREES.clear()
+        _TREES[key] = law_table(_regions(d["regions"], nx, nu, w), with_value)
+    t = _TREES[key]
+    tree = t["tree"]
+    return {"axes": axes, "nx": nx, "nu": nu, "n_regions": len(d["regions"]), "horizon": int(prob["horizon"]),
+            "table": t, "tree": tree, "n_laws": len(t["law_g"]), "law_F": t["law_F"], "law_g": t["law_g"],
+            "label_law": t["label_law"], "label_piece": t["label_piece"],
+            "n_pieces": len(t.get("piece_c", ())), "piece_H": t.get("piece_H"), "piece_f": t.get("piece_f"),
+            "piece_c": t.get("piece_c"), "u_rows": len(u_b), "u_A": u_A, "u_b": u_b,
+            "tol": TOLERANCES[precision]["empc"] * t["scale"], "eps": tree["eps"],
+            "plane_h": tree["planes_h"], "plane_d": tree["planes_d"], "n_planes": len(tree["planes_d"]),
+            "node_plane": tree["node_plane"], "node_left": tree["node_left"], "node_right": tree["node_right"],
+            "n_nodes": len(tree["node_plane"]), "box_lo": tree["box_lo"], "box_hi": tree["box_hi"]}
+
+
+def _regions(regions, nx, nu, w):
+    """CriticalRegion objects of the JSON regions, every field checked."""
+    out = []
+    for k, r in enumerate(regions):
+        rw = f"{w} regions[{k}]"
+        A = _mat(r, "A", (None, nx), rw)
+        out.append(CriticalRegion(A, _mat(r, "b", (len(A),), rw), _mat(r, "F", (nu, nx), rw),
+                                  _mat(r, "g", (nu,), rw), _mat(r, "H", (nx, nx), rw), _mat(r, "f", (nx,), rw),
+                                  _num(r, "c", rw), tuple(r.get("active", ()))))
+    return out

@@ -144,7 +144,7 @@ def _symbols(p, ctx):
 
 def _test_symbols(p, ctx):
     """Functions compiled only with -DFSMPC_ENABLE_TEST_API."""
-    return [f"{p}_empc_locate_linear"] if ctx["empc"] is not None else []
+    return []
 
 
 def runtime_files():
@@ -180,7 +180,10 @@ def build_context(name, precision, upstream):
                provenance=provs["orbit"], tol=TOLERANCES[precision],
                kappa1=kappa1_context(upstream["kappa1"]) if "kappa1" in upstream else None,
                kappa2=kappa2_context(upstream["kappa2"]) if "kappa2" in upstream else None,
-               empc=empc_context(upstream["empc"], precision) if "empc" in upstream else None)
+               empc=None)
+    if "empc" in upstream:                    # the value pieces only where kappa2's terminal cost needs them
+        with_value = ctx["kappa2"] is not None and ctx["kappa2"]["empc_value_scale"] > 0
+        ctx["empc"] = empc_context(upstream["empc"], precision, with_value)
     ctx["alloc_tol"] = TOLERANCES[precision]["alloc"]
     ctx["symbols"] = _symbols(ctx["p"], ctx)
     ctx["test_symbols"] = _test_symbols(ctx["p"], ctx)
@@ -227,11 +230,12 @@ def codegen_stage(case, upstream, progress=None):
         "tolerances": {"empc_membership": ctx["empc"]["tol"] if ctx["empc"] else None,
                        "allocator_feasibility": ctx["alloc_tol"]},
         "point_location": None if ctx["empc"] is None else {
-            "method": "binary search tree over region hyperplanes (Tondel, Johansen & Bemporad 2003)",
-            "regions": ctx["empc"]["n_regions"], "nodes": len(ctx["empc"]["tree"]["nodes"]),
-            "leaves": len(ctx["empc"]["tree"]["leaves"]), "max_depth": ctx["empc"]["tree"]["depth"],
-            "max_leaf_regions": max(len(x) for x in ctx["empc"]["tree"]["leaves"]),
-            "candidate_planes": ctx["empc"]["tree"]["planes"]},
+            "method": "law tree over facet planes, labels = merged laws (design/empc/, issue 14)",
+            "regions": ctx["empc"]["n_regions"], "laws": ctx["empc"]["n_laws"],
+            "labels": len(ctx["empc"]["label_law"]), "value_pieces": ctx["empc"]["n_pieces"],
+            "nodes": ctx["empc"]["n_nodes"], "planes": ctx["empc"]["n_planes"],
+            "max_depth": ctx["empc"]["tree"]["depth"], "eps": ctx["empc"]["eps"],
+            "candidate_planes": ctx["empc"]["tree"]["candidate_planes"]},
         "provenance": ctx["provenance"],
     }
     meta["summary"] = {"codegen": {"precision": precision, "symbols": len(ctx["symbols"]),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import Voronoi
 
-from design.codegen.bst import region_vertices
+from design.empc.pieces import region_vertices
 
 
 def _spd(rng, n, scale=1.0):

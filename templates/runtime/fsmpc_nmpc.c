@@ -26,9 +26,9 @@ static int value_ok(const fsmpc_nmpc_data *d)
     if (m == NULL) {
         return d->value_scale == 0 && d->max_region_solves == 1;
     }
-    return m->separable == 1 && m->nx == 2 && m->nu == 1 && m->n_regions > 0 && m->H != NULL &&
-           m->f != NULL && m->c != NULL && finite_all(m->H, 4 * (size_t)m->n_regions) &&
-           finite_all(m->f, 2 * (size_t)m->n_regions) && finite_all(m->c, (size_t)m->n_regions) &&
+    return m->separable == 1 && m->nx == 2 && m->nu == 1 && m->n_pieces > 0 && m->piece_H != NULL &&
+           m->piece_f != NULL && m->piece_c != NULL && finite_all(m->piece_H, 3 * (size_t)m->n_pieces) &&
+           finite_all(m->piece_f, 2 * (size_t)m->n_pieces) && finite_all(m->piece_c, (size_t)m->n_pieces) &&
            isfinite(d->value_scale) && d->value_scale > 0 && d->max_region_solves >= 1 &&
            d->max_region_solves <= FSMPC_NMPC_REGION_SOLVE_LIMIT;
 }
@@ -160,8 +160,8 @@ static int first_solve(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsm
         const int warm = guess == FSMPC_NMPC_GUESS_WARM;
         const size_t off = warm ? l->X + 6 * (size_t)l->N : l->X;   /* warm: the unshifted e_N */
         fsmpc_real *rg = w + l->RG;
-        if (!(rg[0] >= 0 && rg[0] < (fsmpc_real)d->value_empc->n_regions && rg[1] >= 0 &&
-              rg[1] < (fsmpc_real)d->value_empc->n_regions)) {
+        if (!(rg[0] >= 0 && rg[0] < (fsmpc_real)d->value_empc->n_pieces && rg[1] >= 0 &&
+              rg[1] < (fsmpc_real)d->value_empc->n_pieces)) {
             rg[0] = 0;
             rg[1] = 0;
         }

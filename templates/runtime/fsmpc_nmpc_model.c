@@ -229,28 +229,27 @@ void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], c
 /* the two axes (e1, e3), (e2, e4) of the separable value term (READINGS K2.11) */
 static const int nmpc_axis[2][2] = {{0, 2}, {1, 3}};
 
-/* value_scale (V_r1(e1, e3) + V_r2(e2, e4)), V_r(x) = x'H_r x + f_r'x + c_r on the fixed regions
- * (region[a] holds an integer, checked by the caller); gradient and Hessian added if not NULL */
+/* value_scale (V_r1(e1, e3) + V_r2(e2, e4)), V_r the value piece r of the eMPC law table
+ * (fsmpc_rt_empc_value) on the fixed pieces (region[a] holds an integer, checked by the caller);
+ * gradient and Hessian added if not NULL */
 static fsmpc_real value_term(const fsmpc_nmpc_data *d, const fsmpc_real *region, const fsmpc_real x[6],
                              fsmpc_real *grad, fsmpc_real *hess)
 {
-    const fsmpc_empc *m = d->value_empc;
     const fsmpc_real c = d->value_scale;
     fsmpc_real v = 0;
     int a, i, j;
     for (a = 0; a < 2; ++a) {
-        const size_t r = (size_t)region[a];
-        const fsmpc_real *H = m->H + 4 * r, *f = m->f + 2 * r;
         const fsmpc_real y[2] = {x[nmpc_axis[a][0]], x[nmpc_axis[a][1]]};
-        v += (y[0] * H[0] + y[1] * H[2]) * y[0] + (y[0] * H[1] + y[1] * H[3]) * y[1] + f[0] * y[0] +
-             f[1] * y[1] + m->c[r];
+        fsmpc_real va = 0, ga[2] = {0, 0}, ha[4] = {0, 0, 0, 0};
+        (void)fsmpc_rt_empc_value(d->value_empc, (int32_t)region[a], y, &va, ga, ha);
+        v += va;
         for (i = 0; i < 2; ++i) {
             const int p = nmpc_axis[a][i];
             if (grad != NULL) {
-                grad[p] += c * (f[i] + (H[2 * i] + H[i]) * y[0] + (H[2 * i + 1] + H[2 + i]) * y[1]);
+                grad[p] += c * ga[i];
             }
             for (j = 0; j < 2 && hess != NULL; ++j) {
-                hess[6 * p + nmpc_axis[a][j]] += c * (H[2 * i + j] + H[2 * j + i]);
+                hess[6 * p + nmpc_axis[a][j]] += c * ha[2 * i + j];
             }
         }
     }
@@ -263,7 +262,7 @@ int fsmpc_nmpc_value_regions(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fs
     for (a = 0; a < 2; ++a) {
         const fsmpc_real y[2] = {x[nmpc_axis[a][0]], x[nmpc_axis[a][1]]};
         int32_t r = -1;
-        if (fsmpc_rt_empc_locate(d->value_empc, y, &r) != FSMPC_OK) {
+        if (fsmpc_rt_empc_piece(d->value_empc, y, &r) != FSMPC_OK) {
             return -1;
         }
         if (r >= 0) {                                   /* outside: the region of the last solve is kept */
