@@ -120,23 +120,21 @@ int main(void)
         int flips, f;
         tabs[0] = heap_copy(m0->node_left, sizeof(int32_t) * (size_t)m0->n_nodes);
         tabs[1] = heap_copy(m0->node_right, sizeof(int32_t) * (size_t)m0->n_nodes);
-        tabs[2] = heap_copy(m0->leaf_start, sizeof(int32_t) * (size_t)(m0->n_leaves + 1));
-        tabs[3] = heap_copy(m0->leaf_regions, sizeof(int32_t) * (size_t)m0->n_leaf_regions);
-        tabs[4] = heap_copy(m0->row_start, sizeof(int32_t) * (size_t)(m0->n_regions + 1));
-        lens[0] = lens[1] = (size_t)m0->n_nodes;
-        lens[2] = (size_t)m0->n_leaves + 1;
-        lens[3] = (size_t)m0->n_leaf_regions;
-        lens[4] = (size_t)m0->n_regions + 1;
-        rtabs[0] = heap_copy(m0->node_h, sizeof(fsmpc_real) * (size_t)(m0->n_nodes * m0->nx));
-        rtabs[1] = heap_copy(m0->node_d, sizeof(fsmpc_real) * (size_t)m0->n_nodes);
-        rtabs[2] = heap_copy(m0->A, sizeof(fsmpc_real) * (size_t)(m0->n_rows * m0->nx));
-        rlens[0] = (size_t)(m0->n_nodes * m0->nx);
-        rlens[1] = (size_t)m0->n_nodes;
-        rlens[2] = (size_t)(m0->n_rows * m0->nx);
+        tabs[2] = heap_copy(m0->node_plane, sizeof(int32_t) * (size_t)m0->n_nodes);
+        tabs[3] = heap_copy(m0->label_law, sizeof(int32_t) * (size_t)m0->n_labels);
+        tabs[4] = heap_copy(m0->node_left, sizeof(int32_t) * (size_t)m0->n_nodes);   /* spare copy */
+        lens[0] = lens[1] = lens[2] = lens[4] = (size_t)m0->n_nodes;
+        lens[3] = (size_t)m0->n_labels;
+        rtabs[0] = heap_copy(m0->plane_h, sizeof(fsmpc_real) * (size_t)(m0->n_planes * m0->nx));
+        rtabs[1] = heap_copy(m0->plane_d, sizeof(fsmpc_real) * (size_t)m0->n_planes);
+        rtabs[2] = heap_copy(m0->law_F, sizeof(fsmpc_real) * (size_t)(m0->n_laws * m0->nx * m0->nu));
+        rlens[0] = (size_t)(m0->n_planes * m0->nx);
+        rlens[1] = (size_t)m0->n_planes;
+        rlens[2] = (size_t)(m0->n_laws * m0->nx * m0->nu);
         flips = 1 + (int)(next_random() % 4);
         for (f = 0; f < flips; ++f) {          /* flip one bit of one word of one table */
             if (next_random() % 4 != 0) {
-                int t = (int)(next_random() % 5);
+                int t = (int)(next_random() % 4);
                 size_t k = (size_t)(next_random() % lens[t]);
                 tabs[t][k] ^= (int32_t)(1u << (next_random() % 31));
             } else {
@@ -149,20 +147,19 @@ int main(void)
         }
         m.node_left = tabs[0];
         m.node_right = tabs[1];
-        m.leaf_start = tabs[2];
-        m.leaf_regions = tabs[3];
-        m.row_start = tabs[4];
-        m.node_h = rtabs[0];
-        m.node_d = rtabs[1];
-        m.A = rtabs[2];
+        m.node_plane = tabs[2];
+        m.label_law = tabs[3];
+        m.plane_h = rtabs[0];
+        m.plane_d = rtabs[1];
+        m.law_F = rtabs[2];
         for (q = 0; q < 20; ++q) {
-            fsmpc_real x[2], u[1], cost;
+            fsmpc_real x[2], u[1];
             int32_t region = -7;
             fsmpc_status st;
             x[0] = (fsmpc_real)((double)(next_random() % 20001) / 2000.0 - 5.0);
             x[1] = (fsmpc_real)((double)(next_random() % 20001) / 6000.0 - 1.5);
-            st = fsmpc_rt_empc_evaluate(&m, x, u, &cost, &region);
-            if (st < 0 || st > 7 || (st == FSMPC_OK && (region < 0 || region >= m.n_regions))) {
+            st = fsmpc_rt_empc_evaluate(&m, x, u, NULL, &region);
+            if (st < 0 || st > 7 || (st == FSMPC_OK && (region < 0 || region >= m.n_laws))) {
                 printf("bad: status %d region %d\n", (int)st, (int)region);
                 return 1;
             }
@@ -227,12 +224,16 @@ def test_outputs_satisfy_their_sets_exactly(packages, prec):
         worst = max(worst, float(m))
     assert worst > -1e-3                      # the samples reach the boundary of U
     uc = up["empc"]["problem"]["input_constraints"]
+    inside = 0
     for k in range(1500):
         x = (rng.uniform(-1, 1, 2) * [5, 1.5]).astype(dt)
-        u, cost, reg = np.full(1, 7.0, dt), np.full(1, 7.0, dt), ctypes.c_int32(-7)
-        st = _call(lib, "fsmpc_rtc_empc_evaluate", x, u, cost, ctypes.byref(reg))
+        u, reg = np.full(1, 7.0, dt), ctypes.c_int32(-7)
+        st = _call(lib, "fsmpc_rtc_empc_evaluate", x, u, None, ctypes.byref(reg))
+        assert st in (OK, OUTSIDE_PARTITION), st
         if st == OK:
+            inside += 1
             assert _exact_max(uc["A"], uc["b"], u) <= 0, f"u0 = {u[0]!r} leaves the input set"
+    assert inside > 500, inside
 
 
 @pytest.mark.parametrize("prec", ["double", "float"])

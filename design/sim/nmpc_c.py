@@ -44,32 +44,26 @@ def _struct(real):
     return type("fsmpc_nmpc_data", (ctypes.Structure,), {"_fields_": fields})
 
 
-EMPC_FIELDS = (("nx", "i"), ("nu", "i"), ("separable", "i"), ("n_regions", "i"), ("n_rows", "i"),
-               ("A", "r*"), ("b", "r*"), ("row_start", "i*"), ("F", "r*"), ("g", "r*"), ("H", "r*"),
-               ("f", "r*"), ("c", "r*"), ("tol", "r"), ("u_rows", "i"), ("u_A", "r*"), ("u_b", "r*"),
-               ("n_nodes", "i"), ("n_leaves", "i"), ("n_leaf_regions", "i"), ("max_depth", "i"),
-               ("root", "i"), ("node_h", "r*"), ("node_d", "r*"), ("node_left", "i*"), ("node_right", "i*"),
-               ("leaf_start", "i*"), ("leaf_regions", "i*"))
+EMPC_FIELDS = (("nx", "i"), ("nu", "i"), ("separable", "i"), ("n_laws", "i"), ("law_F", "r*"),
+               ("law_g", "r*"), ("n_labels", "i"), ("label_law", "i*"), ("label_piece", "i*"),
+               ("n_pieces", "i"), ("piece_H", "r*"), ("piece_f", "r*"), ("piece_c", "r*"),
+               ("u_rows", "i"), ("u_A", "r*"), ("u_b", "r*"), ("box_lo", "r*"), ("box_hi", "r*"),
+               ("n_planes", "i"), ("plane_h", "r*"), ("plane_d", "r*"), ("n_nodes", "i"),
+               ("max_depth", "i"), ("root", "i"), ("node_plane", "i*"), ("node_left", "i*"),
+               ("node_right", "i*"))
 
 
-def empc_struct(partition, precision, keep, search_tree=True):
+def empc_struct(partition, precision, keep, with_value=True):
     """fsmpc_empc (templates/runtime/fsmpc_runtime.h) of an empc_partition.json, from the codegen's
-    own tables (design/codegen/inputs.py empc_context: the same numbers and search tree as the
+    own law table (design/codegen/inputs.py empc_context: the same numbers and tree as the
     generated fsmpc_<case>.c); arrays are appended to ``keep`` (they must outlive the struct)."""
     from design.codegen.inputs import empc_context
     R = ctypes.c_float if precision == "float" else ctypes.c_double
     npr = np.float32 if precision == "float" else np.float64
-    e = empc_context(partition, precision, search_tree)
-    tree = e["tree"]
-    vals = {"nx": e["nx"], "nu": e["nu"], "separable": int(e["axes"] == "separable"),
-            "n_regions": e["n_regions"], "n_rows": e["n_rows"], "A": e["A"], "b": e["b"],
-            "row_start": e["row_start"], "F": e["F_flat"], "g": e["g"], "H": e["H_flat"], "f": e["f"],
-            "c": e["c"], "tol": e["tol"], "u_rows": e["u_rows"], "u_A": e["u_A"], "u_b": e["u_b"],
-            "n_nodes": len(e["node_d"]), "n_leaves": len(tree["leaves"]),
-            "n_leaf_regions": len(e["leaf_regions"]), "max_depth": int(tree["depth"]),
-            "root": int(tree["root"]), "node_h": e["node_h"], "node_d": e["node_d"],
-            "node_left": e["node_left"], "node_right": e["node_right"], "leaf_start": e["leaf_start"],
-            "leaf_regions": e["leaf_regions"]}
+    e = empc_context(partition, precision, with_value)
+    vals = dict(e, separable=int(e["axes"] == "separable"), n_labels=len(e["label_law"]),
+                max_depth=int(e["tree"]["depth"]), root=int(e["tree"]["root"]))
+    vals.update({k: (vals[k] if vals[k] is not None else []) for k in ("piece_H", "piece_f", "piece_c")})
     typ = {"i": ctypes.c_int32, "r": R, "r*": ctypes.POINTER(R), "i*": ctypes.POINTER(ctypes.c_int32)}
     S = type("fsmpc_empc", (ctypes.Structure,), {"_fields_": [(n, typ[k]) for n, k in EMPC_FIELDS]})
     args = {}
@@ -156,7 +150,7 @@ class CRuntime:
         vals, self._arrays = {}, []
         if table["value"] and partition is None:
             raise DesignError("the NMPC's terminal cost has the eMPC value term: its empc_partition.json is needed")
-        self._empc = None if not table["value"] else empc_struct(partition, precision, self._arrays, search_tree)
+        self._empc = None if not table["value"] else empc_struct(partition, precision, self._arrays)
         for name, typ in S._fields_:
             if name == "value_empc":
                 vals[name] = None if self._empc is None else ctypes.addressof(self._empc)
