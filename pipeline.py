@@ -152,8 +152,12 @@ def cmd_verify(args):
     regions = tuple(CriticalRegion(*(np.asarray(r[k], float) for k in ("A", "b", "F", "g", "H", "f")),
                                    float(r["c"]), tuple(r.get("active", ()))) for r in data["regions"])
     partition = Partition(problem, condense(problem), regions, {})
-    report = verify_partition(problem, partition, samples=args.samples, seed=args.seed)
-    print(json.dumps(report, indent=1, default=float))
+    c_eval = None
+    if not getattr(args, "no_c", False):     # issue 14 item 4: the compiled generated C on the same samples
+        from design.empc.c_check import compiled_evaluator
+        c_eval = compiled_evaluator(path.parent / "c", case.name, case.tuning.precision)
+    report = verify_partition(problem, partition, samples=args.samples, seed=args.seed, c_evaluate=c_eval)
+    print(json.dumps(report, indent=None if getattr(args, "json", False) else 1, default=float))
     ok = bool(report.get("ok", False))
     print(f"verify {case.name}: {'passed' if ok else 'FAILED'} ({len(partition.regions)} regions, "
           f"{args.samples} samples)", file=sys.stderr)
@@ -353,9 +357,13 @@ def _commands():
         ("verify", cmd_verify, "verify a case's eMPC partition against direct QP solves",
          "Sample states of the eMPC state box and check: the explicit law equals a direct QP solve of (5.42) to "
          "1e-7 and its cost to 1e-7 relative; every feasible state lies in a region (no holes); infeasible states "
-         "lie in none; region interiors do not overlap. Exit 1 on any failure.",
+         "lie in none; region interiors do not overlap; the compiled generated C (OUT/<case>/c) gives the "
+         "same law on the same samples (max_law_error_c, c_outside_when_feasible, c_inside_when_infeasible). "
+         "Exit 1 on any failure.",
          [CASE, (("--out",), OUT_HELP), (("--samples",), {"type": int, "default": 10000}),
-          (("--seed",), {"type": int, "default": 0})]),
+          (("--seed",), {"type": int, "default": 0}),
+          (("--json",), {"action": "store_true", "help": "the report as one JSON line on stdout"}),
+          (("--no-c",), {"action": "store_true", "help": "do not compile and evaluate the generated C"})]),
         ("horizon", cmd_horizon, "smallest eMPC horizon N_hat making kappa2 feasible from a start",
          "Find the smallest eMPC horizon N_hat for which the kappa2 NMPC (5.12) with the terminal set "
          "X_t,1(N_hat) x X_t,2 is feasible from START (READINGS K2.10): the one-axis controllable sets by "

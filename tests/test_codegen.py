@@ -43,7 +43,10 @@ from design.terminal import ingredients as terminal  # noqa: E402
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
 from design.codegen.stage import RUNTIME_SOURCES, DesignError, clear_cache, codegen_stage, environment, render  # noqa: E402
-from design.codegen.bst import build_tree, linear_locate, region_vertices, tree_locate  # noqa: E402
+from design.codegen.inputs import empc_context  # noqa: E402
+from design.empc.laws import LAW_TOL, law_table, table_evaluate  # noqa: E402
+from design.empc.pieces import region_vertices  # noqa: E402
+from design.mpqp.partition import CriticalRegion  # noqa: E402
 from design.codegen.synth import kappa1_fixture, kappa2_fixture, voronoi_partition  # noqa: E402
 from design.orbit.stage import orbit_stage  # noqa: E402
 
@@ -53,6 +56,7 @@ CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"
 TEST_API = "-DFSMPC_ENABLE_TEST_API"
 RUNTIME_C = list(RUNTIME_SOURCES)          # the runtime's .c files, as the package lists them
 OK, OUTSIDE_PARTITION, OUTSIDE_TERMINAL_SET, NONFINITE, INFEASIBLE, NULL_ARG = range(6)
+CORRUPT = 6
 TOL = {"double": 1e-12, "float": 2e-4}
 SENTINEL = 1234.5
 REPORT = {}                       # function -> max error, printed at the end (pytest -s)
@@ -552,27 +556,24 @@ def _law(d, r, x):
 
 @pytest.mark.parametrize("name", ["appendix_b", "appendix_b_f32", "kth_diag"])
 def test_empc(cases, name):
-    """Tree point location and law vs a linear scan in Python. A point may lie (within the
-    membership tolerance) in several regions; the tree may then return any of them, which must
-    contain x within the tolerance; x said to be outside must not lie inside a region by more
-    than the tolerance band."""
+    """Law-table point location and law in C vs the Python reference walk of the same table
+    (design/empc/laws.py table_evaluate: the same label in double) and vs the partition (a linear
+    scan in Python): away from region boundaries (by more than the band) C returns the region's
+    law, and says outside exactly where no region contains x; mu = the two axis laws."""
     g = cases[name]
     d, regs = _empc_data(g)
-    tol = g.meta["tolerances"]["empc_membership"]
-    margins = Margins(regs, tol)
+    table = empc_context(d, _prec(g))["table"]
     nx = regs[0][0].shape[1]
     nu = 1 if nx == 2 else 2
-    band = tol + (1e-7 if _prec(g) == "double" else 1e-4) * max(1, max(np.abs(b).max() for _, b in regs))
+    band = (1e-7 if _prec(g) == "double" else 1e-4) * max(1, max(np.abs(b).max() for _, b in regs))
+    margins = Margins(regs, 1e-9 * max(1, max(np.abs(b).max() for _, b in regs)))
     verts = [region_vertices(A, b, 1.0) for A, b in regs]
     pts = np.vstack(verts)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     rng = np.random.default_rng(5)
     mid, half = (lo + hi) / 2, (hi - lo) / 2 * 1.25
     X = mid + samples(rng, N_EMPC, half, _prec(g))
-    # 10 % at region vertices (shared by several regions: the ambiguous places), 40 % inside
-    # random regions (random convex combinations of their vertices), 50 % in and around the
-    # bounding box including far, huge, NaN and inf points
-    k = N_EMPC // 10
+    k = N_EMPC // 10                           # 10 % at region vertices, 40 % inside random regions
     X[:k] = pts[rng.integers(len(pts), size=k)]
     for i in range(k, 5 * k):
         Vr = verts[rng.integers(len(regs))]
@@ -580,105 +581,72 @@ def test_empc(cases, name):
     if _prec(g) == "float":
         with np.errstate(over="ignore"):
             X = X.astype(np.float32).astype(float)
-    t, tl = Tally(g, "empc_evaluate"), Tally(g, "empc_locate")
+    t = Tally(g, "empc_evaluate")
     sym = f"fsmpc_{name}_empc_"
-    res = []
+    fin = np.array([finite(x) for x in X])
+    py_law, py_u = np.full(N_EMPC, -2), np.full((N_EMPC, nu), np.nan)
+    py_law[fin], py_u[fin] = table_evaluate(table, X[fin])[:2]
+    U = _input_set(d)
+    merge = LAW_TOL * table["scale"]           # merged laws agree with each member's to this per coefficient
+    first, at_first, low = np.full(N_EMPC, -1), np.full(N_EMPC, np.inf), np.full(N_EMPC, np.inf)
+    first[fin], at_first[fin], low[fin] = margins.batch(X[fin])
     for i, x in enumerate(X):
         xc = np.ascontiguousarray(x, g.c.dtype)
-        u, cost = g.c.out(nu), g.c.out(1)
-        reg, reg_lin, reg_loc = ctypes.c_int32(-7), ctypes.c_int32(-7), ctypes.c_int32(-7)
-        st = g.c(sym + "evaluate", xc, u, cost, reg)
-        st_loc = g.c(sym + "locate", xc, reg_loc)
-        st_lin = g.c(sym + "locate_linear", xc, reg_lin)
-        st_loc, st_lin = _located(st_loc, reg_loc), _located(st_lin, reg_lin)
+        u, law, law_loc = g.c.out(nu), ctypes.c_int32(-7), ctypes.c_int32(-7)
+        st = g.c(sym + "evaluate", xc, u, None, law)
+        st_loc = g.c(sym + "locate", xc, law_loc)
         t.status(st)
-        tl.status(st_loc)
-        if st_loc != st or reg_loc.value != reg.value:
-            t.fail(i, f"locate ({st_loc}, {reg_loc.value}) and evaluate ({st}, {reg.value}) disagree")
-        res.append((st, reg.value, st_lin, reg_lin.value, u, cost))
-    fin = np.array([finite(x) for x in X])
-    first, low = np.full(N_EMPC, -1), np.full(N_EMPC, np.inf)
-    first[fin], _, low[fin] = margins.batch(X[fin])
-    ambiguous = 0
-    for i, (x, (st, r, st_lin, r_lin, u, cost)) in enumerate(zip(X, res)):
         if not fin[i]:
-            if not (st == st_lin == NONFINITE and r == -7):
-                t.fail(i, f"non-finite input: statuses {st}, {st_lin}, region {r}")
-            expect_untouched(t, i, [u, cost])
+            if not (st == st_loc == NONFINITE and law.value == -7):
+                t.fail(i, f"non-finite input: statuses {st}, {st_loc}, law {law.value}")
+            expect_untouched(t, i, [u])
             continue
-        if st_lin != (OK if first[i] >= 0 else OUTSIDE_PARTITION) or \
-                (r_lin != first[i] and _prec(g) == "double"):
-            t.fail(i, f"linear scan: status {st_lin} region {r_lin}, Python first region {first[i]}")
-        if st == OK:
-            picked = margins.one(r, x)
-            if not picked <= band:
-                t.fail(i, f"tree returned region {r} with margin {picked:.3g} > tol")
-                continue
-            ambiguous += r != first[i]               # x lies in several regions (within tol)
-            pu, pv, scale = _law(d, r, x)
-            t.compare(i, u, pu)
-            t.compare(i, cost, [pv], scale=scale)
+        if st_loc != OK or law_loc.value != law.value:
+            t.fail(i, f"locate ({st_loc}, {law_loc.value}) and evaluate ({st}, {law.value}) disagree")
+        if _prec(g) == "double" and law.value != py_law[i]:
+            t.fail(i, f"C law {law.value}, Python reference walk {py_law[i]}")
+        clear = at_first[i] < -band                # inside its region by more than the band
+        if st == OK and clear:
+            pu = _law(d, int(first[i]), x)[0]      # the region's own law, truncated
+            if _prec(g) == "double":               # C = the table's law (the same walk in Python)
+                t.compare(i, u, py_u[i] if U is None else kfb_mod.truncate(py_u[i], U)[0])
+            else:
+                t.compare(i, u, pu)
+            if not np.max(np.abs(u - pu)) <= merge * (1 + np.abs(x).sum()) + TOL[_prec(g)] * max(1, np.abs(pu).max()):
+                t.fail(i, f"law {law.value} differs from region {first[i]}'s by {np.max(np.abs(u - pu)):.3g}")
         elif st == OUTSIDE_PARTITION:
-            if r != -1:
-                t.fail(i, f"outside but region {r}")
-            if low[i] < -band:
-                t.fail(i, f"tree says outside, but x is inside a region by {-low[i]:.3g}")
-            ambiguous += first[i] >= 0
-            expect_untouched(t, i, [u, cost])
-        else:
+            if law.value != -1 or low[i] < -band:
+                t.fail(i, f"outside (law {law.value}), but x is inside a region by {-low[i]:.3g}")
+            expect_untouched(t, i, [u])
+        elif st == OK and first[i] < 0 and low[i] == np.inf and margins(x).min() > band:
+            t.fail(i, "a law outside every region")
+        elif st not in (OK, OUTSIDE_PARTITION):
             t.fail(i, f"status {st}")
-    REPORT[f"{name}:empc ambiguous boundary points"] = ambiguous
-    if _prec(g) == "double":                     # only the deliberately placed boundary points
-        assert ambiguous <= N_EMPC // 10 + N_EMPC // 100
     assert t.statuses.get(OK, 0) > N_EMPC // 2 and t.statuses.get(OUTSIDE_PARTITION, 0) > N_EMPC // 20
     t.done()
-    tl.done()
-
     # mu on (e1..e4): separable = two axis evaluations, coupled = one
-    # (not at vertices, where several discontinuous synthetic laws meet)
-    p, q = rng.integers(k, N_EMPC, size=N_EMPC), rng.integers(k, N_EMPC, size=N_EMPC)
-    if nx == 2:
-        E = np.column_stack([X[p, 0], X[q, 0], X[p, 1], X[q, 1]])
-        axes = [E[:, [0, 2]], E[:, [1, 3]]]
-    else:
-        E = X[p]
-        axes = [E]
+    p, q = rng.integers(k, N_EMPC, size=N_EMPC // 4), rng.integers(k, N_EMPC, size=N_EMPC // 4)
+    E = np.column_stack([X[p, 0], X[q, 0], X[p, 1], X[q, 1]]) if nx == 2 else X[p]
+    axes = [E[:, [0, 2]], E[:, [1, 3]]] if nx == 2 else [E]
     tm = Tally(g, "empc_mu")
-    out = []
-    for e in E:
-        mu, cost = g.c.out(2), g.c.out(1)
-        st = g.c(f"fsmpc_{name}_empc_mu", np.ascontiguousarray(e, g.c.dtype), mu, cost)
+    for i, e in enumerate(E):
+        mu = g.c.out(2)
+        st = g.c(f"fsmpc_{name}_empc_mu", np.ascontiguousarray(e, g.c.dtype), mu, None)
         tm.status(st)
-        out.append((st, mu, cost))
-    fin = np.array([finite(e) for e in E])
-    ax_first, ax_at, ax_low = [], [], []
-    for A in axes:
-        f_, a_, l_ = np.full(N_EMPC, -1), np.full(N_EMPC, np.inf), np.full(N_EMPC, np.inf)
-        f_[fin], a_[fin], l_[fin] = margins.batch(A[fin])
-        ax_first.append(f_)
-        ax_at.append(a_)
-        ax_low.append(l_)
-    for i, (e, (st, mu, cost)) in enumerate(zip(E, out)):
-        if not fin[i]:
+        if not finite(e):
             if st != NONFINITE:
                 tm.fail(i, f"status {st} for a non-finite input")
-            expect_untouched(tm, i, [mu, cost])
             continue
-        inside = all(f[i] >= 0 for f in ax_first)
-        # within the tolerance band of the boundary of Python's region, C may use the neighbour,
-        # whose law differs there by up to |F| band (float builds: band ~ 1e-4)
-        edge = any(a[i] > -band for a in ax_at)
-        if st == OK and inside and not (edge and _prec(g) == "float"):
-            laws = [_law(d, int(f[i]), A[i]) for f, A in zip(ax_first, axes)]
-            tm.compare(i, mu, np.concatenate([lw[0] for lw in laws]))
-            tm.compare(i, cost, [sum(lw[1] for lw in laws)], scale=sum(lw[2] for lw in laws))
-        elif st == OUTSIDE_PARTITION:
-            expect_untouched(tm, i, [mu, cost])
-            if not any(lw[i] > -band for lw in ax_low):
-                tm.fail(i, "outside, but every axis state is inside a region")
-        elif st != OK or not finite(mu, cost):
-            tm.fail(i, f"status {st}, Python inside {inside}")
-    assert tm.statuses.get(OK, 0) > N_EMPC // 10
+        ax = [margins.batch(A[i:i + 1]) for A in axes]
+        if st == OK and all(a[1][0] < -band for a in ax):
+            own = np.concatenate([_law(d, int(a[0][0]), A[i])[0] for a, A in zip(ax, axes)])
+            tab = np.concatenate([table_evaluate(table, A[i:i + 1])[1][0] for A in axes])
+            tm.compare(i, mu, (tab if U is None else np.concatenate(
+                [kfb_mod.truncate(tab[j * nu:(j + 1) * nu], U)[0] for j in range(len(axes))]))
+                if _prec(g) == "double" else own)
+            if not np.max(np.abs(mu - own)) <= merge * (1 + np.abs(e).sum()) + TOL[_prec(g)]:
+                tm.fail(i, f"mu differs from the regions' laws by {np.max(np.abs(mu - own)):.3g}")
+    assert tm.statuses.get(OK, 0) > N_EMPC // 40
     tm.done()
 
 
@@ -778,7 +746,7 @@ def test_exported_symbols_and_metadata(cases, name):
     assert all(s.startswith("fsmpc_rt_") for s in exported if s not in case_api)
     suffix = "_f" if _prec(g) == "float" else "_d"           # the runtime's link names carry the precision
     assert all(s.endswith(suffix) for s in exported if s not in case_api)
-    assert "fsmpc_rt_empc_locate_linear" + suffix in exported
+    assert "fsmpc_rt_empc_locate" + suffix in exported and "fsmpc_rt_empc_value" + suffix in exported
     # the scenario description is exported const data (in a PIC library, const data holding
     # pointers lives in .data.rel.ro, read-only after relocation: nm shows D)
     assert re.search(rf" [RD] fsmpc_{name}_scenario$", nm, re.M)
@@ -931,21 +899,26 @@ def test_strict_templates_and_bad_inputs(cases):
         render("appendix_b", "double", dict(g.upstream, kappa1=dict(g.upstream["kappa1"], stage="kappa2")))
 
 
-def test_search_tree_matches_linear_scan():
+def test_law_tree_matches_linear_scan():
+    """The law tree (design/empc/) gives every state the law of the region containing it (the
+    first, by a linear scan) and "outside" where none does; rebuilding gives the same tree."""
     for nx, cells, seed in ((2, 200, 7), (4, 30, 8)):
         part = voronoi_partition(nx, cells, seed=seed)
-        regs = [(np.array(r["A"]), np.array(r["b"])) for r in part["regions"]]
-        tree = build_tree(regs, 1e-9)
+        nu = 1 if nx == 2 else 2
+        regs = [CriticalRegion(np.array(r["A"]), np.array(r["b"]), np.array(r["F"]).reshape(nu, nx),
+                               np.array(r["g"]).ravel(), np.array(r["H"]), np.array(r["f"]), r["c"], ())
+                for r in part["regions"]]
+        table = law_table(regs, with_value=False)
         rng = np.random.default_rng(seed)
         box = np.array([5.0, 1.5] if nx == 2 else [5, 5, 1.5, 1.5])
         X = rng.uniform(-1.1 * box, 1.1 * box, (2000, nx))
-        margins = Margins(regs, 1e-9)
-        got = [tree_locate(tree, regs, x, 1e-9) for x in X]
-        want = margins.batch(X)[0].tolist()
-        assert got == want
-        assert [linear_locate(regs, x, 1e-9) for x in X[:100]] == want[:100]
-        assert tree["depth"] <= 4 * np.log2(cells)
-        assert again_equal(build_tree(regs, 1e-9), tree)
+        margins = Margins([(r.A, r.b) for r in regs], 1e-9)
+        first, at_first, _ = margins.batch(X)
+        law = table_evaluate(table, X)[0]
+        clear = (at_first < -1e-7) | (first < 0)
+        want = np.where(first >= 0, np.asarray(table["region_law"])[np.maximum(first, 0)], -1)
+        assert np.array_equal(law[clear], want[clear])
+        assert again_equal(law_table(regs, with_value=False)["tree"], table["tree"])
 
 
 def again_equal(a, b):
@@ -975,7 +948,7 @@ def test_handmade_partition(cases, tmp_path, split):
     g = cases["astrobee_c2"]
     orbit = g.upstream["orbit"]
     files, ctx = render("hand", "double", {"orbit": orbit, "empc": _handmade_partition(split, orbit["provenance"])})
-    assert (len(ctx["empc"]["node_d"]) > 0) == split          # one region: no tree, only the leaf check
+    assert ctx["empc"]["n_laws"] == (3 if split else 1)
     for rel, text in files.items():
         (tmp_path / Path(rel).name).write_text(text)
     lib = tmp_path / "libhand.so"
@@ -984,13 +957,15 @@ def test_handmade_partition(cases, tmp_path, split):
     rng = np.random.default_rng(9)
     X = rng.uniform([-4, -3], [4, 3], (2000, 2))
     for x in X:
-        u, cost, reg = c.out(1), c.out(1), ctypes.c_int32(-7)
-        st = c("fsmpc_hand_empc_evaluate", np.ascontiguousarray(x), u, cost, reg)
+        u, reg = c.out(1), ctypes.c_int32(-7)
+        st = c("fsmpc_hand_empc_evaluate", np.ascontiguousarray(x), u, None, reg)
         if abs(x[0]) <= 3 and abs(x[1]) <= 2:
-            assert st == OK and u[0] == (np.clip(-x[0], -1, 1) if split else -x[0]) and abs(cost[0] - (x @ x + 0.25)) <= 1e-15 * (x @ x)
-            assert reg.value == (int(np.searchsorted([-1, 1], x[0])) if split else 0)
+            assert st == OK and u[0] == (np.clip(-x[0], -1, 1) if split else -x[0])
+            want = ctx["empc"]["table"]["region_law"][int(np.searchsorted([-1, 1], x[0]))] if split else 0
+            assert reg.value == want
         else:
             assert st == OUTSIDE_PARTITION and reg.value == -1 and u[0] == SENTINEL
     mu, cost = c.out(2), c.out(1)
-    assert c("fsmpc_hand_empc_mu", np.array([0.5, -2.0, 0.1, 0.0]), mu, cost) == OK
-    assert mu.tolist() == [-0.5, 1.0 if split else 2.0] and abs(cost[0] - (0.26 + 4.0 + 0.5)) < 1e-12
+    assert c("fsmpc_hand_empc_mu", np.array([0.5, -2.0, 0.1, 0.0]), mu, None) == OK
+    assert mu.tolist() == [-0.5, 1.0 if split else 2.0]
+    assert c("fsmpc_hand_empc_mu", np.array([0.5, -2.0, 0.1, 0.0]), mu, cost) == CORRUPT   # no value stored

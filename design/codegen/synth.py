@@ -34,7 +34,10 @@ def voronoi_partition(nx, cells, seed=0, box=None, provenance=None):
         nbrs[j].add(int(i))
     regions = []
     for i in range(cells):
-        rows = [((pts[j] - pts[i]), (pts[j] @ pts[j] - pts[i] @ pts[i]) / 2) for j in sorted(nbrs[i])]
+        # in n > 2, Qhull's ridge list may miss a neighbour (the cells then overlap): take every
+        # bisector there and keep the facet rows below
+        near = sorted(nbrs[i]) if nx == 2 else [j for j in range(cells) if j != i]
+        rows = [((pts[j] - pts[i]), (pts[j] @ pts[j] - pts[i] @ pts[i]) / 2) for j in near]
         rows += [(s * np.eye(nx)[k], box[k]) for k in range(nx) for s in (1.0, -1.0)]
         A = np.array([r[0] / np.linalg.norm(r[0]) for r in rows])
         b = np.array([r[1] / np.linalg.norm(r[0]) for r in rows])

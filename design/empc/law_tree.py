@@ -32,7 +32,6 @@ from scipy import sparse
 
 from design.empc.pieces import canonical, clip_points, clip_polygon, region_vertices
 from design.errors import DesignError
-from design.geometry.polyhedra import hull_hrep
 
 CHUNK = 128           # candidate planes scored per numpy block
 MAX_CANDIDATES = 384  # at large nodes an evenly spaced subset (in canonical order) is scored
@@ -46,8 +45,19 @@ def _plane_key(a, d, scale):
     return tuple(np.round(np.append(a, d / scale), PLANE_DIGITS) + 0.0)
 
 
+def _box(lo, hi):
+    """Root box: [lo, hi] widened by BOX_MARGIN and rounded outward to a grid of 1/100 of the
+    extent's decade (not on rounding noise of the vertices)."""
+    ext = float(np.max(hi - lo))
+    grid = 10.0 ** (np.floor(np.log10(ext)) - 2)
+    lo = np.floor((lo - BOX_MARGIN * (hi - lo)) / grid) * grid
+    hi = np.ceil((hi + BOX_MARGIN * (hi - lo)) / grid) * grid
+    return lo + 0.0, hi + 0.0
+
+
 def _outside_pieces(hull_A, hull_b, lo, hi, scale):
-    """Convex pieces tiling box [lo, hi] minus the feasible set {hull_A x <= hull_b}."""
+    """Convex pieces tiling box [lo, hi] minus the feasible set {hull_A x <= hull_b}:
+    [(rows of hull_A bounding the piece, vertices)]."""
     n = len(lo)
     box_A = np.vstack([np.eye(n), -np.eye(n)])
     box_b = np.concatenate([hi, -lo])
@@ -59,7 +69,7 @@ def _outside_pieces(hull_A, hull_b, lo, hi, scale):
             V = region_vertices(A, b, scale)
         except DesignError:          # empty or flat piece
             continue
-        out.append((A[2 * n:], b[2 * n:], V))
+        out.append((list(range(i + 1)), V))
     return out
 
 
@@ -67,16 +77,32 @@ class _Planes:
     """Canonical, deduplicated planes; indices in canonical (sorted key) order once frozen."""
 
     def __init__(self, scale):
-        self.scale, self.rows = scale, {}
+        self.scale, self.rows, self.sides = scale, {}, {}
 
     def add(self, A, b):
+        """Keys of the rows of {A x <= b}; records on which side(s) of each plane regions lie."""
         keys = []
         for a_row, b_row in zip(np.asarray(A, float), np.asarray(b, float)):
             a, d = canonical(a_row, b_row)
             k = _plane_key(a, d, self.scale)
             self.rows.setdefault(k, (a, d))
+            self.sides.setdefault(k, set()).add(1 if np.dot(a, a_row) > 0 else -1)
             keys.append(k)
         return keys
+
+    def boundary(self, V, eps):
+        """The feasible set (the convex union of the regions) as {A x <= b} and the plane indices
+        of its rows: the canonical planes with regions on one side only that no region vertex (V)
+        violates by more than eps; each is a supporting line of the union, and every facet of the
+        union lies on one (stored values, canonical order: reproducible)."""
+        rows = []
+        for k in sorted(self.rows):
+            if len(self.sides[k]) == 1:
+                j, sg = self.index[k], next(iter(self.sides[k]))
+                if np.max(sg * (V @ self.H[j] - self.d[j])) <= eps:
+                    rows.append((j, sg))
+        return (np.array([sg * self.H[j] for j, sg in rows]), np.array([sg * self.d[j] for j, sg in rows]),
+                [j for j, _ in rows])
 
     def freeze(self):
         order = sorted(self.rows)
@@ -101,16 +127,15 @@ def build_law_tree(regions, labels, scale):
         keys.append(planes.add(A, b))
         verts.append(region_vertices(A, b, scale))
     allv = np.vstack(verts)
-    hull_A, hull_b = hull_hrep(allv)
-    lo, hi = allv.min(axis=0), allv.max(axis=0)
-    lo, hi = lo - BOX_MARGIN * (hi - lo) - eps, hi + BOX_MARGIN * (hi - lo) + eps
+    lo, hi = _box(allv.min(axis=0), allv.max(axis=0))
+    planes.freeze()
+    hull_A, hull_b, hull_planes = planes.boundary(allv, eps)
+    piece_planes = [np.array(sorted({planes.index[k] for k in ks}), dtype=np.int64) for ks in keys]
     pieces_lab = list(labels)
-    for A, b, V in _outside_pieces(hull_A, hull_b, lo, hi, scale):
-        keys.append(planes.add(A, b))
+    for rows, V in _outside_pieces(hull_A, hull_b, lo, hi, scale):
+        piece_planes.append(np.array(sorted({hull_planes[i] for i in rows}), dtype=np.int64))
         verts.append(V)
         pieces_lab.append(OUTSIDE)
-    planes.freeze()
-    piece_planes = [np.array(sorted({planes.index[k] for k in ks}), dtype=np.int64) for ks in keys]
     lab = np.array(pieces_lab)
     n_labels = int(max(labels)) + 1
     leaf_code = np.where(lab == OUTSIDE, n_labels, lab)

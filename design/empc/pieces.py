@@ -85,9 +85,17 @@ def clip_points(V, h, d, eps):
     cross = V[neg][:, None, :] + t[..., None] * (V[pos][None, :, :] - V[neg][:, None, :])
     P = np.vstack([inside, cross.reshape(-1, V.shape[1])])
     n = V.shape[1]
+    # crossings of many segments through one vertex coincide to rounding: merge them (they make
+    # Qhull's "dupridge" topology errors), keeping the first of each (sorted keys: deterministic)
+    _, first = np.unique(np.round(P / max(eps, 1e-300) / 10.0), axis=0, return_index=True)
+    P = P[np.sort(first)]
     if len(P) <= n:
         return None
-    try:
-        return P[np.sort(ConvexHull(P).vertices)]
-    except QhullError:            # flat piece (measure zero): drop it
-        return None
+    for opts in ("", "Q12"):
+        try:
+            return P[np.sort(ConvexHull(P, qhull_options=opts or None).vertices)]
+        except QhullError:
+            continue
+    if np.linalg.matrix_rank(P - P.mean(axis=0), tol=eps) < n:
+        return None               # flat piece (measure zero): drop it
+    raise DesignError(f"law tree: Qhull cannot take the hull of a clipped piece ({len(P)} points in R^{n})")

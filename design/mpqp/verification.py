@@ -153,7 +153,7 @@ def _point_on_facet(reg, k, rng, box):
 
 
 def verify_partition(problem, partition, samples=10000, seed=0, raise_on_failure=False,
-                     max_pairs=20000):
+                     max_pairs=20000, c_evaluate=None):
     """Compare the explicit law and cost with direct QP solves at `samples` states (Req. 3).
 
     Checks: |u_0 - u_0*| <= 1e-7 and |V - V*| <= 1e-7 (1 + |V*|) at feasible samples; every
@@ -161,6 +161,9 @@ def verify_partition(problem, partition, samples=10000, seed=0, raise_on_failure
     no sample lies in the interior of two regions; no pair of regions with overlapping bounding boxes
     has an intersection with a ball of radius > 1e-7 (one LP per pair, at most `max_pairs`);
     the origin, when in the interior of the feasible set, lies in the unconstrained region.
+    With ``c_evaluate`` (design/empc/c_check.py: the compiled generated C) the C law is compared
+    too (issue 14 item 4): |u_0^C - u_0*| <= 1e-7 at feasible samples, no feasible sample outside
+    in C, no infeasible sample (by more than 1e-7 scale) inside in C.
     """
     ref = ReferenceQP(problem)
     pts = sample_points(problem, partition, samples, seed)
@@ -168,21 +171,30 @@ def verify_partition(problem, partition, samples=10000, seed=0, raise_on_failure
     out = {"samples": len(pts), "feasible": 0, "infeasible": 0, "holes": 0,
            "infeasible_in_region": 0, "interior_overlaps": 0, "law_err_max": 0.0,
            "cost_rel_err_max": 0.0, "law_failures": 0, "cost_failures": 0}
-    for x in pts:
-        _check_sample(problem, partition, ref, x, scale, out)
+    c_res = None
+    if c_evaluate is not None:
+        c_res = c_evaluate(pts, problem.m)
+        out.update({"max_law_error_c": 0.0, "c_law_failures": 0, "c_outside_when_feasible": 0,
+                    "c_inside_when_infeasible": 0})
+    for k, x in enumerate(pts):
+        _check_sample(problem, partition, ref, x, scale, out,
+                      None if c_res is None else (c_res[0][k], c_res[1][k]))
+    out["max_law_error"] = out["law_err_max"]
     lo, hi = state_box(problem)
     out.update(_pairwise_overlap(partition, max_pairs, (lo - 1.0, hi + 1.0)))
     out["origin_unconstrained"] = _origin_check(partition, ref)
     out["ok"] = bool(out["holes"] == 0 and out["infeasible_in_region"] == 0
                      and out["interior_overlaps"] == 0 and out["law_failures"] == 0
                      and out["cost_failures"] == 0 and out["overlapping_pairs"] == 0
-                     and out["origin_unconstrained"] is not False)
+                     and out["origin_unconstrained"] is not False
+                     and out.get("c_law_failures", 0) == 0 and out.get("c_outside_when_feasible", 0) == 0
+                     and out.get("c_inside_when_infeasible", 0) == 0)
     if raise_on_failure and not out["ok"]:
         raise AssertionError(f"mpQP partition failed verification: {out}")
     return out
 
 
-def _check_sample(problem, partition, ref, x, scale, out):
+def _check_sample(problem, partition, ref, x, scale, out, c=None):
     margins = partition.margins(x)
     out["interior_overlaps"] += int(np.sum(margins < -1e-9 * scale) > 1)
     sol = ref.solve(x)
@@ -190,8 +202,12 @@ def _check_sample(problem, partition, ref, x, scale, out):
         out["infeasible"] += 1
         if margins.min() < -1e-7 * scale and feasible_margin(problem, partition.qp, x) < 0:
             out["infeasible_in_region"] += 1
+        if c is not None and c[0] == 0 and feasible_margin(problem, partition.qp, x) < -1e-7 * scale:
+            out["c_inside_when_infeasible"] += 1
         return
     out["feasible"] += 1
+    if c is not None:
+        _check_c(x, sol, c, out, lambda: ref.solve(x, polish=True))
     i = locate(partition, x, tol=1e-7 * scale)
     if i < 0:
         out["holes"] += int(feasible_margin(problem, partition.qp, x) > 1e-9)
@@ -204,6 +220,19 @@ def _check_sample(problem, partition, ref, x, scale, out):
     out["cost_rel_err_max"] = max(out["cost_rel_err_max"], cost_err)
     out["law_failures"] += int(law_err > LAW_TOL)
     out["cost_failures"] += int(cost_err > COST_TOL)
+
+
+def _check_c(x, sol, c, out, polished):
+    """The compiled C's law at a feasible sample vs the direct QP (polished if it looks off)."""
+    status, u = c
+    if status != 0:
+        out["c_outside_when_feasible"] += 1
+        return
+    err = float(np.max(np.abs(u - sol[0])))
+    if err > 0.1 * LAW_TOL:
+        err = float(np.max(np.abs(u - polished()[0])))
+    out["max_law_error_c"] = max(out["max_law_error_c"], err)
+    out["c_law_failures"] += int(err > LAW_TOL)
 
 
 def _errors(reg, x, sol):
