@@ -168,6 +168,13 @@ def _value_case():
     return py
 
 
+def _pieces(partition, regions):
+    """The C runtime's value pieces (the law table's, design/empc/laws.py) of Python's regions."""
+    from design.codegen.inputs import empc_context
+    rp = empc_context(partition, "double", True)["table"]["region_piece"]
+    return tuple(int(rp[r]) for r in regions)
+
+
 def test_value_terminal_cost_against_python():
     """The C terminal cost with the eMPC value term (READINGS N9): regions located by the runtime's
     point location equal the Python locator's, value equals l_N of the design (T(e5) + c sum V),
@@ -195,7 +202,7 @@ def test_value_terminal_cost_against_python():
         x = np.ascontiguousarray(e, dtype=float)
         P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
         assert locate(ctypes.byref(rt.data), P(x), P(reg)) == 0
-        assert tuple(int(r) for r in reg) == v.regions(e)
+        assert tuple(int(r) for r in reg) == _pieces(v.partition, v.regions(e))
         g, H = np.zeros(6), np.zeros(36)
         val = cost(ctypes.byref(rt.data), P(reg), P(x), P(g), P(H))
         ref = l_py(e, v.regions(e))
@@ -221,7 +228,8 @@ def test_region_solve_bound_and_bad_value_data():
     rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
     st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
     assert st == 0 and info.solver == 0 and info.region_solves >= 1
-    assert tuple(info.region) == py.d.terminal_value.regions(rt.plan()[0][-1])
+    tv = py.d.terminal_value
+    assert tuple(info.region) == _pieces(tv.partition, tv.regions(rt.plan()[0][-1]))
     rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)   # fresh: regions unset
     rt.data.max_region_solves = 1
     st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
