@@ -103,7 +103,7 @@ bench-mpqp: $(STAMP)
 	$(PY) bench/bench_mpqp.py
 
 bench-pointloc: artifacts/appendix_b/empc_partition.json | $(STAMP)
-	$(PY) bench/bench_pointloc.py
+	$(PY) bench/bench_pointloc.py --package artifacts/appendix_b/c
 
 # issue 12: C NMPC vs Python + IPOPT on the states of the committed simulations (callgrind Ir/step)
 NMPC_BENCH_RUNS := appendix_b/k1_point_inside appendix_b/k1_circle appendix_b_long/k2_point \
