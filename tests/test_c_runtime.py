@@ -118,23 +118,23 @@ int main(void)
         fsmpc_real *rtabs[3];
         size_t rlens[3];
         int flips, f;
-        tabs[0] = heap_copy(m0->node_left, sizeof(int32_t) * (size_t)m0->n_nodes);
-        tabs[1] = heap_copy(m0->node_right, sizeof(int32_t) * (size_t)m0->n_nodes);
-        tabs[2] = heap_copy(m0->node_plane, sizeof(int32_t) * (size_t)m0->n_nodes);
-        tabs[3] = heap_copy(m0->label_law, sizeof(int32_t) * (size_t)m0->n_labels);
-        tabs[4] = heap_copy(m0->node_left, sizeof(int32_t) * (size_t)m0->n_nodes);   /* spare copy */
-        lens[0] = lens[1] = lens[2] = lens[4] = (size_t)m0->n_nodes;
-        lens[3] = (size_t)m0->n_labels;
-        rtabs[0] = heap_copy(m0->plane_h, sizeof(fsmpc_real) * (size_t)(m0->n_planes * m0->nx));
-        rtabs[1] = heap_copy(m0->plane_d, sizeof(fsmpc_real) * (size_t)m0->n_planes);
+        tabs[0] = heap_copy(m0->nodes, sizeof(int32_t) * (size_t)(3 * m0->n_nodes));
+        tabs[1] = heap_copy(m0->label_law, sizeof(int32_t) * (size_t)m0->n_labels);
+        tabs[2] = heap_copy(m0->nodes, sizeof(int32_t) * (size_t)(3 * m0->n_nodes));   /* spare copies */
+        tabs[3] = heap_copy(m0->nodes, sizeof(int32_t) * (size_t)(3 * m0->n_nodes));
+        tabs[4] = heap_copy(m0->nodes, sizeof(int32_t) * (size_t)(3 * m0->n_nodes));
+        lens[0] = lens[2] = lens[3] = lens[4] = (size_t)(3 * m0->n_nodes);
+        lens[1] = (size_t)m0->n_labels;
+        rtabs[0] = heap_copy(m0->planes, sizeof(fsmpc_real) * (size_t)(m0->n_planes * (m0->nx + 1)));
+        rtabs[1] = heap_copy(m0->law_g, sizeof(fsmpc_real) * (size_t)(m0->n_laws * m0->nu));
         rtabs[2] = heap_copy(m0->law_F, sizeof(fsmpc_real) * (size_t)(m0->n_laws * m0->nx * m0->nu));
-        rlens[0] = (size_t)(m0->n_planes * m0->nx);
-        rlens[1] = (size_t)m0->n_planes;
+        rlens[0] = (size_t)(m0->n_planes * (m0->nx + 1));
+        rlens[1] = (size_t)(m0->n_laws * m0->nu);
         rlens[2] = (size_t)(m0->n_laws * m0->nx * m0->nu);
         flips = 1 + (int)(next_random() % 4);
         for (f = 0; f < flips; ++f) {          /* flip one bit of one word of one table */
             if (next_random() % 4 != 0) {
-                int t = (int)(next_random() % 4);
+                int t = (int)(next_random() % 2);
                 size_t k = (size_t)(next_random() % lens[t]);
                 tabs[t][k] ^= (int32_t)(1u << (next_random() % 31));
             } else {
@@ -145,12 +145,10 @@ int main(void)
                 b[j] = (unsigned char)(b[j] ^ (1u << (next_random() % 8)));
             }
         }
-        m.node_left = tabs[0];
-        m.node_right = tabs[1];
-        m.node_plane = tabs[2];
-        m.label_law = tabs[3];
-        m.plane_h = rtabs[0];
-        m.plane_d = rtabs[1];
+        m.nodes = tabs[0];
+        m.label_law = tabs[1];
+        m.planes = rtabs[0];
+        m.law_g = rtabs[1];
         m.law_F = rtabs[2];
         for (q = 0; q < 20; ++q) {
             fsmpc_real x[2], u[1];

@@ -230,8 +230,9 @@ def empc_context(d, precision, with_value=False):
             "n_pieces": len(t.get("piece_c", ())), "piece_H": t.get("piece_H"), "piece_f": t.get("piece_f"),
             "piece_c": t.get("piece_c"), "u_rows": len(u_b), "u_A": u_A, "u_b": u_b,
             "tol": TOLERANCES[precision]["empc"] * t["scale"], "eps": tree["eps"],
-            "plane_h": tree["planes_h"], "plane_d": tree["planes_d"], "n_planes": len(tree["planes_d"]),
-            "node_plane": tree["node_plane"], "node_left": tree["node_left"], "node_right": tree["node_right"],
+            "planes": np.column_stack([tree["planes_d"], tree["planes_h"]]).reshape(-1, nx + 1),
+            "n_planes": len(tree["planes_d"]),
+            "nodes": np.column_stack([tree["node_plane"], tree["node_left"], tree["node_right"]]).reshape(-1),
             "n_nodes": len(tree["node_plane"]), "box_lo": tree["box_lo"], "box_hi": tree["box_hi"]}
 
 

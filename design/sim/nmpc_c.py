@@ -48,9 +48,8 @@ EMPC_FIELDS = (("nx", "i"), ("nu", "i"), ("separable", "i"), ("n_laws", "i"), ("
                ("law_g", "r*"), ("n_labels", "i"), ("label_law", "i*"), ("label_piece", "i*"),
                ("n_pieces", "i"), ("piece_H", "r*"), ("piece_f", "r*"), ("piece_c", "r*"),
                ("u_rows", "i"), ("u_A", "r*"), ("u_b", "r*"), ("box_lo", "r*"), ("box_hi", "r*"),
-               ("n_planes", "i"), ("plane_h", "r*"), ("plane_d", "r*"), ("n_nodes", "i"),
-               ("max_depth", "i"), ("root", "i"), ("node_plane", "i*"), ("node_left", "i*"),
-               ("node_right", "i*"))
+               ("n_planes", "i"), ("planes", "r*"), ("n_nodes", "i"), ("max_depth", "i"), ("root", "i"),
+               ("nodes", "i*"))
 
 
 def empc_struct(partition, precision, keep, with_value=True):

@@ -14,18 +14,17 @@
  */
 #include "fsmpc_rt_util.h"
 
-/* the sizes the runtime's local buffers rely on (every table index is checked where it is used) */
-static int fsmpc_rt_empc_sizes_ok(const fsmpc_empc *m)
+/* The sizes the runtime's local buffers rely on. Every table index and count is checked where it
+ * is used; the pointers of the const description are trusted like the description itself (the
+ * node and plane tables exist when there are nodes). */
+static inline int fsmpc_rt_empc_sizes_ok(const fsmpc_empc *m)
 {
     return (uint32_t)(m->nx - 1) < (uint32_t)FSMPC_EMPC_MAX_NX && (uint32_t)(m->nu - 1) < (uint32_t)FSMPC_EMPC_MAX_NU &&
-           m->n_laws > 0 && m->n_labels > 0 && m->n_nodes >= 0 && m->n_planes >= 0 && m->max_depth >= 0 &&
-           m->label_law != NULL && m->law_F != NULL && m->law_g != NULL && m->box_lo != NULL && m->box_hi != NULL &&
-           (m->n_nodes == 0 || (m->node_plane != NULL && m->node_left != NULL && m->node_right != NULL &&
-                                m->plane_h != NULL && m->plane_d != NULL));
+           (m->n_nodes <= 0 || (m->nodes != NULL && m->planes != NULL));
 }
 
-/* arguments and sizes of a point location */
-static fsmpc_status fsmpc_rt_empc_check(const fsmpc_empc *m, const fsmpc_real *x, const void *out)
+/* arguments and sizes of a point location (finiteness of x: fsmpc_rt_empc_find) */
+static inline fsmpc_status fsmpc_rt_empc_check(const fsmpc_empc *m, const fsmpc_real *x, const void *out)
 {
     if (m == NULL || x == NULL || out == NULL) {
         return FSMPC_NULL_ARGUMENT;
@@ -33,52 +32,62 @@ static fsmpc_status fsmpc_rt_empc_check(const fsmpc_empc *m, const fsmpc_real *x
     if (!fsmpc_rt_empc_sizes_ok(m)) {
         return FSMPC_CORRUPT_TABLE;
     }
-    if (m->nx == 2 ? !(isfinite(x[0]) && isfinite(x[1])) : !fsmpc_rt_finite(x, m->nx)) {
-        return FSMPC_NONFINITE_INPUT;
-    }
     return FSMPC_OK;
 }
 
-/* Label of x (-1 outside the root box), -2 on a corrupt tree. The hot loop of point location:
- * from the root, s = plane_h[p] . x - plane_d[p] (s = -d, then += h_j x_j in order) of the node's
- * plane p; s <= 0 goes to node_left, else node_right; a child < 0 is label -child - 1. Every index
- * is checked by one unsigned comparison before use; a valid tree reaches its leaf within
- * max_depth nodes, so a node left after the bound means a cycle (corrupt). */
-static int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real *x)
+/* One level in 2-D: the child of node ref (< n_nodes), or INT32_MIN for a plane index out of
+ * range (then the walk ends and the final check reports the table corrupt). */
+static inline int32_t fsmpc_rt_empc_child2(const fsmpc_empc *m, int32_t ref, fsmpc_real x0, fsmpc_real x1)
 {
-    const uint32_t n_nodes = (uint32_t)m->n_nodes, n_planes = (uint32_t)m->n_planes;
-    const fsmpc_real *h = m->plane_h, *d = m->plane_d;
+    const int32_t *nd = &m->nodes[3 * ref];
+    const uint32_t p = (uint32_t)nd[0];
+    const fsmpc_real *pl = &m->planes[3 * p];
+    fsmpc_real s;
+    if (p >= (uint32_t)m->n_planes) {
+        return INT32_MIN;
+    }
+    s = -pl[0];
+    s += pl[1] * x0;
+    s += pl[2] * x1;
+    return (s <= (fsmpc_real)0) ? nd[1] : nd[2];
+}
+
+static inline int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real *x)
+{
+    const uint32_t n_nodes = (uint32_t)m->n_nodes;
     int32_t ref = m->root, depth, j;
-    for (j = 0; j < m->nx; ++j) {
-        if (!(x[j] >= m->box_lo[j] && x[j] <= m->box_hi[j])) {
+    if (m->nx == 2) {                          /* unrolled (by 2): the separable partition */
+        const fsmpc_real x0 = x[0], x1 = x[1];
+        if (!(x0 >= m->box_lo[0] && x0 <= m->box_hi[0] && x1 >= m->box_lo[1] && x1 <= m->box_hi[1])) {
             return -1;
         }
-    }
-    if (m->nx == 2) {                          /* unrolled: the separable partition */
-        const fsmpc_real x0 = x[0], x1 = x[1];
-        for (depth = m->max_depth; depth > 0 && (uint32_t)ref < n_nodes; --depth) {
-            const uint32_t p = (uint32_t)m->node_plane[ref];
-            fsmpc_real s;
-            if (p >= n_planes) {
-                return -2;
+        for (depth = m->max_depth; depth > 0 && (uint32_t)ref < n_nodes; depth -= 2) {
+            ref = fsmpc_rt_empc_child2(m, ref, x0, x1);
+            if ((uint32_t)ref >= n_nodes) {
+                break;
             }
-            s = -d[p];
-            s += h[2 * p] * x0;
-            s += h[2 * p + 1] * x1;
-            ref = (s <= (fsmpc_real)0) ? m->node_left[ref] : m->node_right[ref];
+            ref = fsmpc_rt_empc_child2(m, ref, x0, x1);   /* (odd max_depth: one level more is allowed) */
         }
     } else {
+        for (j = 0; j < m->nx; ++j) {
+            if (!(x[j] >= m->box_lo[j] && x[j] <= m->box_hi[j])) {
+                return -1;
+            }
+        }
         for (depth = m->max_depth; depth > 0 && (uint32_t)ref < n_nodes; --depth) {
-            const uint32_t p = (uint32_t)m->node_plane[ref];
+            const int32_t *nd = &m->nodes[3 * ref];
+            const uint32_t p = (uint32_t)nd[0];
+            const fsmpc_real *pl;
             fsmpc_real s;
-            if (p >= n_planes) {
+            if (p >= (uint32_t)m->n_planes) {
                 return -2;
             }
-            s = -d[p];
+            pl = &m->planes[p * (uint32_t)(m->nx + 1)];
+            s = -pl[0];
             for (j = 0; j < m->nx; ++j) {
-                s += h[p * (uint32_t)m->nx + (uint32_t)j] * x[j];
+                s += pl[j + 1] * x[j];
             }
-            ref = (s <= (fsmpc_real)0) ? m->node_left[ref] : m->node_right[ref];
+            ref = (s <= (fsmpc_real)0) ? nd[1] : nd[2];
         }
     }
     if (ref >= 0 || ref < -m->n_labels) {      /* beyond the depth bound, a corrupt index, or no such label */
@@ -88,12 +97,15 @@ static int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real *x)
 }
 
 /* law (>= 0, or -1 outside) and value piece (>= 0, or -1) of label l; 0 ok, -1 corrupt */
-static int fsmpc_rt_empc_label_data(const fsmpc_empc *m, int32_t l, int32_t *law, int32_t *piece)
+static inline int fsmpc_rt_empc_label_data(const fsmpc_empc *m, int32_t l, int32_t *law, int32_t *piece)
 {
     *law = -1;
     *piece = -1;
     if (l < 0) {
         return 0;                              /* outside the box */
+    }
+    if (m->label_law == NULL) {
+        return -1;
     }
     *law = m->label_law[l];
     if (*law < -1 || *law >= m->n_laws) {
@@ -112,7 +124,7 @@ static int fsmpc_rt_empc_label_data(const fsmpc_empc *m, int32_t l, int32_t *law
 }
 
 /* law and value piece of x; FSMPC_OK with *law = -1 outside the feasible set */
-static fsmpc_status fsmpc_rt_empc_find(const fsmpc_empc *m, const fsmpc_real *x, int32_t *law, int32_t *piece)
+static inline fsmpc_status fsmpc_rt_empc_find(const fsmpc_empc *m, const fsmpc_real *x, int32_t *law, int32_t *piece)
 {
     int32_t l;
     const fsmpc_status st = fsmpc_rt_empc_check(m, x, law);
@@ -120,6 +132,9 @@ static fsmpc_status fsmpc_rt_empc_find(const fsmpc_empc *m, const fsmpc_real *x,
         return st;
     }
     l = fsmpc_rt_empc_label(m, x);
+    if (l == -1 && !fsmpc_rt_finite(x, m->nx)) {   /* a state inside the root box is finite */
+        return FSMPC_NONFINITE_INPUT;
+    }
     if (l < -1 || fsmpc_rt_empc_label_data(m, l, law, piece) != 0) {
         return FSMPC_CORRUPT_TABLE;
     }

@@ -70,8 +70,9 @@ typedef struct {
 #endif
 
 /** Explicit MPC law table (issue 14; point location: fsmpc_empc.c, builder design/empc/).
- *  Tree: node k tests s = plane_h[p] . x - plane_d[p] of its plane p = node_plane[k]; s <= 0 goes
- *  to node_left[k], else node_right[k]; a child >= 0 is a node, a child < 0 is label -child - 1.
+ *  Tree: node k = nodes[3k .. 3k + 2] = (p, left, right) tests s = h_p . x - d_p of its plane p
+ *  (planes[p (nx + 1) ..] = d_p, h_p); s <= 0 goes to left, else right; a child >= 0 is a node, a
+ *  child < 0 is label -child - 1.
  *  Label l names law label_law[l] (-1: outside the feasible set) and, where the table stores the
  *  value function, value piece label_piece[l]. States outside [box_lo, box_hi] are outside. */
 typedef struct {
@@ -94,14 +95,11 @@ typedef struct {
     const fsmpc_real *box_lo;     /**< [nx] root box of the tree */
     const fsmpc_real *box_hi;     /**< [nx] */
     int32_t n_planes;
-    const fsmpc_real *plane_h;    /**< [n_planes x nx] unit rows, each plane stored once */
-    const fsmpc_real *plane_d;    /**< [n_planes] */
+    const fsmpc_real *planes;     /**< [n_planes x (nx + 1)] (d, h) of unit rows h, each plane stored once */
     int32_t n_nodes;              /**< internal nodes (0: the root is a label) */
     int32_t max_depth;            /**< internal nodes on the longest root-to-leaf path */
     int32_t root;                 /**< 0, or -label - 1 when n_nodes = 0 */
-    const int32_t *node_plane;    /**< [n_nodes] */
-    const int32_t *node_left;     /**< [n_nodes] */
-    const int32_t *node_right;    /**< [n_nodes] */
+    const int32_t *nodes;         /**< [n_nodes x 3] (plane, left, right) */
 } fsmpc_empc;
 
 /** Terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (5.23, 5.48). */
