@@ -781,7 +781,7 @@ def test_runtime_identical_and_deterministic(cases):
     assert all(sorted(g.meta["runtime"]["files"]) == runtime for g in cases.values())
     for g in cases.values():
         # rebuild the search tree too, except for a real partition of more than 2000 regions (its
-        # construction is deterministic by design and is rebuilt twice in test_search_tree_...)
+        # construction is deterministic by design and is rebuilt twice in test_law_tree_...)
         if len(g.upstream.get("empc", {}).get("regions", ())) <= 2000:
             clear_cache()
         again = codegen_stage(g.case, g.upstream)

@@ -39,7 +39,7 @@ def _nmpc(case_name, kind):
                 ids=lambda p: f"{p[0]}-{p[1]}")
 def pair(request):
     py = _nmpc(*request.param)
-    return request.param, py, CNMPC(py.d, search_tree=False)   # linear point location: no tree build
+    return request.param, py, CNMPC(py.d)
 
 
 def _input_bound(d):
@@ -180,7 +180,7 @@ def test_value_terminal_cost_against_python():
     point location equal the Python locator's, value equals l_N of the design (T(e5) + c sum V),
     gradient equals central differences, Hessian equals the regions' (H + H') scaled, on 300 points."""
     py = _value_case()
-    c = CNMPC(py.d, search_tree=False)
+    c = CNMPC(py.d)
     rt, R = c.rt, c.rt.real
     v, tc = py.d.terminal_value, py.d.terminal_cost
     scale, W, a = float(tc["empc_value_scale"]), np.asarray(tc["W"], float), tc["e5_poly"]
@@ -225,18 +225,18 @@ def test_region_solve_bound_and_bad_value_data():
     py = _value_case()
     t = nmpc_table(py.d)
     e, accs = np.array([2.0, -1.5, 0.1, 0.05, 0.02, 0.4]), np.zeros((py.d.horizon, 2))
-    rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
+    rt = CRuntime(t, partition=py.d.terminal_value.partition)
     st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
     assert st == 0 and info.solver == 0 and info.region_solves >= 1
     tv = py.d.terminal_value
     assert tuple(info.region) == _pieces(tv.partition, tv.regions(rt.plan()[0][-1]))
-    rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)   # fresh: regions unset
+    rt = CRuntime(t, partition=py.d.terminal_value.partition)   # fresh: regions unset
     rt.data.max_region_solves = 1
     st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
     assert st == 0 and info.solver == 1 and info.region_solves == 0
     for field, value in (("max_region_solves", 0), ("max_region_solves", 65), ("value_scale", -1.0),
                          ("value_scale", float("inf"))):
-        rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
+        rt = CRuntime(t, partition=py.d.terminal_value.partition)
         setattr(rt.data, field, value)
         assert rt.call("fsmpc_nmpc_step", e, accs)[0] == BAD_DATA, field
 
@@ -246,7 +246,7 @@ def test_work_len_and_bad_data(pair):
     t = nmpc_table(py.d)
     tv = py.d.terminal_value
     def make_rt(t):
-        return CRuntime(t, partition=None if tv is None else tv.partition, search_tree=False)
+        return CRuntime(t, partition=None if tv is None else tv.partition)
     assert c.rt.n_work == work_len(t)
     e, accs = np.zeros(6), np.zeros((py.d.horizon, 2))
     e_bad = e.copy()

@@ -134,7 +134,7 @@ def runtime_library(precision="double", extra_flags=tuple(os.environ.get("FSMPC_
 class CRuntime:
     """One NMPC's data, memory and work array in the compiled runtime."""
 
-    def __init__(self, table, precision="double", partition=None, search_tree=True):
+    def __init__(self, table, precision="double", partition=None):
         self.precision = precision
         self.real = ctypes.c_float if precision == "float" else ctypes.c_double
         self.np_real = np.float32 if precision == "float" else np.float64
@@ -219,11 +219,10 @@ class CRuntime:
 class CNMPC:
     """``nmpc.NMPC``'s interface on the C runtime (the fallback chain runs in C)."""
 
-    def __init__(self, data, precision="double", search_tree=True):
+    def __init__(self, data, precision="double"):
         self.d = data
         tv = data.terminal_value
-        self.rt = CRuntime(nmpc_table(data, precision), precision, None if tv is None else tv.partition,
-                           search_tree)
+        self.rt = CRuntime(nmpc_table(data, precision), precision, None if tv is None else tv.partition)
         self.region_resolves = 0  # extra solves for the eMPC value's region (READINGS K2.11, N9)
         self.fallback_steps = 0
         self.phase1_result = None
