@@ -191,6 +191,11 @@ def test_value_terminal_cost_against_python():
         out = float(e[:5] @ W @ e[:5]) + a[0] * e[4] ** 2 + a[1] * e[4] ** 3 + a[2] * e[4] ** 4
         return out + scale * sum(v.rs.value(i, e[list(b)]) for i, b in zip(reg, v.blocks))
 
+    # the runtime's pieces are stored to 13 digits and merged to VALUE_TOL scale^2 per coefficient
+    # (design/empc/laws.py, READINGS L14.2): the tolerances below allow exactly that
+    from design.codegen.inputs import empc_context
+    from design.empc.laws import VALUE_TOL
+    merge = VALUE_TOL * empc_context(v.partition, "double", True)["table"]["scale"] ** 2
     rng = np.random.default_rng(9)
     n = 0
     while n < 300:
@@ -206,7 +211,7 @@ def test_value_terminal_cost_against_python():
         g, H = np.zeros(6), np.zeros(36)
         val = cost(ctypes.byref(rt.data), P(reg), P(x), P(g), P(H))
         ref = l_py(e, v.regions(e))
-        assert abs(val - ref) <= 1e-12 * max(1.0, abs(ref))
+        assert abs(val - ref) <= 1e-12 * max(1.0, abs(ref)) + 2 * scale * merge * (1 + np.abs(e[:4]).sum()) ** 2
         h = 1e-6
         fd = [(l_py(e + h * np.eye(6)[i], v.regions(e)) - l_py(e - h * np.eye(6)[i], v.regions(e))) / (2 * h)
               for i in range(6)]
@@ -216,7 +221,7 @@ def test_value_terminal_cost_against_python():
         Href[4, 4] += 2 * a[0] + 6 * a[1] * e[4] + 12 * a[2] * e[4] ** 2
         for i, b in zip(v.regions(e), v.blocks):
             Href[np.ix_(b, b)] += scale * (v.rs.H[i] + v.rs.H[i].T)
-        np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-12, atol=1e-12 + 4 * scale * merge)
 
 
 def test_region_solve_bound_and_bad_value_data():
