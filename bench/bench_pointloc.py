@@ -69,16 +69,25 @@ def callgrind(vg, exe, mode, func, workdir):
     return int(m.group(1))
 
 
-def sizes(cc, pkg, case, work):
+def sizes(cc, pkg, case, work, render_float=None):
     """`size` text+data+bss (bytes) of the case data object and of the runtime's eMPC object (the
-    baseline has no runtime: its one case file holds everything), gcc -O2, both precisions."""
+    baseline has no runtime: its one case file holds everything), gcc -O2; the float package is
+    rendered from the same JSON by ``render_float`` (the baseline: double only)."""
     out = {}
     for prec in ("double", "float"):
+        src_dir = pkg
+        if prec == "float":
+            if render_float is None:
+                continue
+            src_dir = work / "float_pkg"
+            src_dir.mkdir(parents=True, exist_ok=True)
+            for rel, text in render_float().items():
+                (src_dir / Path(rel).name).write_text(text)
         objs = {}
-        for src in [f for f in (f"fsmpc_{case}.c", "fsmpc_empc.c") if (pkg / f).exists()]:
+        for src in [f for f in (f"fsmpc_{case}.c", "fsmpc_empc.c") if (src_dir / f).exists()]:
             o = work / f"{prec}_{src}.o"
             subprocess.run([cc, "-std=c99", "-O2", f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}",
-                            "-I", str(pkg), "-c", "-o", str(o), str(pkg / src)], check=True)
+                            "-I", str(src_dir), "-c", "-o", str(o), str(src_dir / src)], check=True)
             line = subprocess.run(["size", str(o)], check=True, capture_output=True, text=True).stdout.splitlines()[1]
             text, data, bss = (int(v) for v in line.split()[:3])
             objs[src] = text + data + bss
@@ -136,6 +145,15 @@ def deepest(pkg_json, X):
     return int(np.argmax(depth)), int(depth.max()), float(depth.mean())
 
 
+def render_float(folder, case):
+    """The case package rendered in float from the JSON of ``folder`` (design/codegen/stage.py)."""
+    from design.codegen.stage import render
+    up = {k: json.loads((folder / f).read_text()) for k, f in
+          (("orbit", "virtual_fault.json"), ("kappa1", "kappa1.json"), ("kappa2", "kappa2.json"),
+           ("empc", "empc_partition.json"))}
+    return render(case, "float", up)[0]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--package", required=True, help="generated C package (OUT/<case>/c)")
@@ -171,7 +189,8 @@ def main(argv=None):
             r = {"inside_partition": measure(vg, cc, p, args.case, inside, tmp / name / "in", cost),
                  "bounding_box": measure(vg, cc, p, args.case, raw, tmp / name / "box", cost),
                  "deepest_query": measure(vg, cc, p, args.case, inside[k:k + 1], tmp / name / "deep", cost),
-                 "size_bytes": sizes(cc, p, args.case, tmp / name)}
+                 "size_bytes": sizes(cc, p, args.case, tmp / name,
+                                     (lambda: render_float(pkg.parent, args.case)) if name == "law_table" else None)}
             result[name] = r
         if args.baseline:
             b, n = result[f"baseline_{args.baseline}"], result["law_table"]
