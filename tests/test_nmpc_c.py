@@ -43,17 +43,18 @@ def _nmpc(case_name, kind):
 
 @pytest.fixture(scope="module", autouse=True)
 def _one_empc_struct():
-    """CRuntime's fsmpc_empc of a value partition built once per (partition, precision, tree) in this
-    module (~3 CPU s each; the bad-data tests make a dozen runtimes on the same partition). The
-    struct is const data for the runtime and no test writes to it; the arrays stay alive here."""
+    """CRuntime's fsmpc_empc of a value partition built once per (partition, precision, value) in
+    this module (~3 CPU s each; the bad-data tests make a dozen runtimes on the same partition). The
+    struct is const data for the runtime; the one test that corrupts it restores it; the arrays stay
+    alive here."""
     import design.sim.nmpc_c as nc
     memo, build = {}, nc.empc_struct
 
-    def shared(partition, precision, keep, search_tree=True):
-        key = (id(partition), precision, search_tree)
+    def shared(partition, precision, keep, with_value=True):
+        key = (id(partition), precision, with_value)
         if key not in memo:
             arrays = []
-            memo[key] = (partition, arrays, build(partition, precision, arrays, search_tree))
+            memo[key] = (partition, arrays, build(partition, precision, arrays, with_value))
         keep.extend(memo[key][1])
         return memo[key][2]
     mp = pytest.MonkeyPatch()
@@ -66,7 +67,7 @@ def _one_empc_struct():
                 ids=lambda p: f"{p[0]}-{p[1]}")
 def pair(request):
     py = _nmpc(*request.param)
-    return request.param, py, CNMPC(py.d, search_tree=False)   # linear point location: no tree build
+    return request.param, py, CNMPC(py.d)
 
 
 def _input_bound(d):
@@ -195,12 +196,19 @@ def _value_case():
     return py
 
 
+def _pieces(partition, regions):
+    """The C runtime's value pieces (the law table's, design/empc/laws.py) of Python's regions."""
+    from design.codegen.inputs import empc_context
+    rp = empc_context(partition, "double", True)["table"]["region_piece"]
+    return tuple(int(rp[r]) for r in regions)
+
+
 def test_value_terminal_cost_against_python():
     """The C terminal cost with the eMPC value term (READINGS N9): regions located by the runtime's
     point location equal the Python locator's, value equals l_N of the design (T(e5) + c sum V),
     gradient equals central differences, Hessian equals the regions' (H + H') scaled, on 300 points."""
     py = _value_case()
-    c = CNMPC(py.d, search_tree=False)
+    c = CNMPC(py.d)
     rt, R = c.rt, c.rt.real
     v, tc = py.d.terminal_value, py.d.terminal_cost
     scale, W, a = float(tc["empc_value_scale"]), np.asarray(tc["W"], float), tc["e5_poly"]
@@ -211,6 +219,11 @@ def test_value_terminal_cost_against_python():
         out = float(e[:5] @ W @ e[:5]) + a[0] * e[4] ** 2 + a[1] * e[4] ** 3 + a[2] * e[4] ** 4
         return out + scale * sum(v.rs.value(i, e[list(b)]) for i, b in zip(reg, v.blocks))
 
+    # the runtime's pieces are stored to 13 digits and merged to VALUE_TOL scale^2 per coefficient
+    # (design/empc/laws.py, READINGS L14.2): the tolerances below allow exactly that
+    from design.codegen.inputs import empc_context
+    from design.empc.laws import VALUE_TOL
+    merge = VALUE_TOL * empc_context(v.partition, "double", True)["table"]["scale"] ** 2
     rng = np.random.default_rng(9)
     n = 0
     while n < 300:
@@ -222,11 +235,11 @@ def test_value_terminal_cost_against_python():
         x = np.ascontiguousarray(e, dtype=float)
         P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
         assert locate(ctypes.byref(rt.data), P(x), P(reg)) == 0
-        assert tuple(int(r) for r in reg) == v.regions(e)
+        assert tuple(int(r) for r in reg) == _pieces(v.partition, v.regions(e))
         g, H = np.zeros(6), np.zeros(36)
         val = cost(ctypes.byref(rt.data), P(reg), P(x), P(g), P(H))
         ref = l_py(e, v.regions(e))
-        assert abs(val - ref) <= 1e-12 * max(1.0, abs(ref))
+        assert abs(val - ref) <= 1e-12 * max(1.0, abs(ref)) + 2 * scale * merge * (1 + np.abs(e[:4]).sum()) ** 2
         h = 1e-6
         fd = [(l_py(e + h * np.eye(6)[i], v.regions(e)) - l_py(e - h * np.eye(6)[i], v.regions(e))) / (2 * h)
               for i in range(6)]
@@ -236,7 +249,7 @@ def test_value_terminal_cost_against_python():
         Href[4, 4] += 2 * a[0] + 6 * a[1] * e[4] + 12 * a[2] * e[4] ** 2
         for i, b in zip(v.regions(e), v.blocks):
             Href[np.ix_(b, b)] += scale * (v.rs.H[i] + v.rs.H[i].T)
-        np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-12, atol=1e-12 + 4 * scale * merge)
 
 
 def test_region_solve_bound_and_bad_value_data():
@@ -245,31 +258,37 @@ def test_region_solve_bound_and_bad_value_data():
     py = _value_case()
     t = nmpc_table(py.d)
     e, accs = np.array([2.0, -1.5, 0.1, 0.05, 0.02, 0.4]), np.zeros((py.d.horizon, 2))
-    rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
+    rt = CRuntime(t, partition=py.d.terminal_value.partition)
     st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
     assert st == 0 and info.solver == 0 and info.region_solves >= 1
-    assert tuple(info.region) == py.d.terminal_value.regions(rt.plan()[0][-1])
-    rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)   # fresh: regions unset
+    tv = py.d.terminal_value
+    assert tuple(info.region) == _pieces(tv.partition, tv.regions(rt.plan()[0][-1]))
+    rt = CRuntime(t, partition=py.d.terminal_value.partition)   # fresh: regions unset
     rt.data.max_region_solves = 1
     st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
     assert st == 0 and info.solver == 1 and info.region_solves == 0
     for field, value in (("max_region_solves", 0), ("max_region_solves", 65), ("value_scale", -1.0),
                          ("value_scale", float("inf"))):
-        rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
+        rt = CRuntime(t, partition=py.d.terminal_value.partition)
         setattr(rt.data, field, value)
         assert rt.call("fsmpc_nmpc_step", e, accs)[0] == BAD_DATA, field
     # a non-finite value entry is found where the regions' data are read (not by a scan of the
     # whole table at every step): refused as corrupted, nothing applied; the plan is kept
-    for field, stride in (("H", 4), ("f", 2), ("c", 1)):
-        rt = CRuntime(t, partition=py.d.terminal_value.partition, search_tree=False)
+    for field, stride in (("piece_H", 3), ("piece_f", 2), ("piece_c", 1)):
+        rt = CRuntime(t, partition=py.d.terminal_value.partition)
         assert rt.call("fsmpc_nmpc_step", e, accs)[0] == 0
         plan = rt.plan_arrays()
-        arr = getattr(rt._empc, field)
-        for r in range(rt._empc.n_regions):
-            arr[stride * r] = float("nan")
-        st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
-        assert st == BAD_DATA and info.source == 3 and not F.any(), field
-        assert rt.mem.has_plan == 1 and all(np.array_equal(v, rt.plan_arrays()[k]) for k, v in plan.items())
+        arr, n = getattr(rt._empc, field), rt._empc.n_pieces
+        saved = [arr[stride * r] for r in range(n)]      # the struct is shared in this module: restore
+        try:
+            for r in range(n):
+                arr[stride * r] = float("nan")
+            st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
+            assert st == BAD_DATA and info.source == 3 and not F.any(), field
+            assert rt.mem.has_plan == 1 and all(np.array_equal(v, rt.plan_arrays()[k]) for k, v in plan.items())
+        finally:
+            for r, v in enumerate(saved):
+                arr[stride * r] = v
 
 
 def test_work_len_and_bad_data(pair):
@@ -277,7 +296,7 @@ def test_work_len_and_bad_data(pair):
     t = nmpc_table(py.d)
     tv = py.d.terminal_value
     def make_rt(t):
-        return CRuntime(t, partition=None if tv is None else tv.partition, search_tree=False)
+        return CRuntime(t, partition=None if tv is None else tv.partition)
     assert c.rt.n_work == work_len(t)
     e, accs = np.zeros(6), np.zeros((py.d.horizon, 2))
     e_bad = e.copy()
