@@ -95,13 +95,14 @@ def remove_redundant_lp(A, b, tol=1e-9):
     return np.array(keep, dtype=int)
 
 
-def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True, normalized=False):
+def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True, normalized=False, start=None):
     """Non-redundant representation, vertices and Chebyshev ball of a bounded H-polytope.
 
     Returns None when the polytope is empty or lower-dimensional (Chebyshev radius <= radius_tol).
     `exact_ball=False` (2-D): centre and radius may be any inscribed ball of radius > radius_tol.
     In 2-D the polygon is clipped exactly from `box` (lo, hi), a box known to contain it with a
-    margin (found by LP and padded when not given). In n >= 3 redundancy is decided by Qhull on the dual (polar) point set
+    margin (found by LP and padded when not given), or from the convex polygon `start` (vertices
+    counter-clockwise, inside `box`, known to contain the polytope with a margin). In n >= 3 redundancy is decided by Qhull on the dual (polar) point set
     about the Chebyshev centre: a halfspace is non-redundant exactly when its dual point is a
     vertex of the dual hull.
     """
@@ -118,7 +119,7 @@ def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True, normalize
             lo, hi = bounding_box(A, b)
             pad = 1e-3 * (hi - lo) + 1e-9
             box = (lo - pad, hi + pad)
-        return _polygon(A, b, box, radius_tol, source, exact_ball)
+        return _polygon(A, b, box, radius_tol, source, exact_ball, start)
     center, radius = chebyshev_ball(A, b)
     if center is None or radius <= max(radius_tol, 0.0):
         return None
@@ -155,13 +156,13 @@ def _facet_rows(verts, tight, n):
     return np.array(sorted(facets), dtype=int)
 
 
-def _polygon(A, b, box, radius_tol, source, exact_ball=True):
+def _polygon(A, b, box, radius_tol, source, exact_ball=True, start=None):
     """2-D case of minimal_polytope: clip the box by the rows that cut the current polygon, the
     most violated row first (the clipping itself is plain float arithmetic: a polygon has a few
     vertices, for which numpy's per-call overhead dominates)."""
     (x0, y0), (x1, y1) = (tuple(float(v) for v in corner) for corner in box)
-    V = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-    edge = [-1] * 4                       # edge i joins V[i] and V[i+1]; -1 = box side
+    V = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)] if start is None else [tuple(v) for v in start]
+    edge = [-1] * len(V)                  # edge i joins V[i] and V[i+1]; -1 = side of box or start
     live = np.arange(len(b))
     tol = 1e-13 * max(1.0, abs(x0), abs(y0), abs(x1), abs(y1))
     while live.size:

@@ -62,6 +62,7 @@ import numpy as np
 
 from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, minimal_polytope,
                                        normalize_rows)
+from design.mpqp.facets import facet_labels, facet_piece, facet_vertex_lists
 from design.mpqp.kkt import BasisLaw, PointQP, SupportLP, basis_law, condense, region_rows, value_function
 # the problem and partition types live in design/mpqp/partition.py; re-exported for the callers
 from design.mpqp.partition import (CriticalRegion, MPQPProblem, Partition, feasible_set,  # noqa: F401
@@ -75,9 +76,10 @@ LAW_CACHE = 256
 
 @dataclass(eq=False)
 class _Region:
-    law: BasisLaw
+    law: BasisLaw         # without its Cholesky factor
     poly: Polytope
     labels: list
+    facet_verts: list     # per facet, the indices of its vertices in poly.vertices
 
     def on_boundary(self, k):
         """Facet k lies on a parameter-only row (boundary of the parameter set)."""
@@ -99,11 +101,25 @@ class _Explorer:
         self.scale = float(np.max(self.hi - self.lo)) / 2.0
         self.tol = 1e-10 * self.scale
         self.regions, self.by_basis, self.done = [], {}, set()
+        self.dependent = set()             # bases whose rows G_S are linearly dependent
         self.laws = OrderedDict()          # LRU cache of basis_law (a basis is often asked twice)
         self.support = SupportLP(qp)
+        self.outer = self.outer_polygon() if qp.n_params == 2 else None
         self.queue = deque()
         self.stats = Counter()
         self.progress, self.t0, self.t_last = progress, time.perf_counter(), 0.0
+
+    def outer_polygon(self, directions=8):
+        """Vertices (counter-clockwise) of a polygon that contains the feasible set with a margin
+        (its support halfplanes in `directions` directions, pushed out by 1e-3 x scale): every
+        critical region lies in the feasible set, so its polygon is clipped from this one."""
+        ang = 2 * np.pi * np.arange(directions) / directions
+        A = np.column_stack([np.cos(ang), np.sin(ang)])
+        h = np.array([min(self.support.max(a), 1e300) for a in A]) + 1e-3 * self.scale
+        poly = minimal_polytope(A, h, radius_tol=-1.0, box=self.box, normalized=True)
+        if poly is None:
+            raise ValueError("the mpQP has an empty or lower-dimensional feasible set")
+        return poly.vertices
 
     def run(self):
         start = self.start_point()
@@ -142,9 +158,17 @@ class _Explorer:
             self.laws.move_to_end(S)
             return self.laws[S]
         law = self.laws[S] = basis_law(self.qp, S)
+        if law is None:
+            self.dependent.add(S)
         if len(self.laws) > LAW_CACHE:
             self.laws.popitem(last=False)
         return law
+
+    def independent(self, S):
+        """G_S has linearly independent rows (known without a factorisation when S has a region)."""
+        if S in self.dependent:
+            return False
+        return self.by_basis.get(S, -1) >= 0 or self.law(S) is not None
 
     def region_of(self, S):
         """Index of the region of basis S (building it on first use), or -1 if it has none."""
@@ -155,37 +179,27 @@ class _Explorer:
         law = self.law(S)
         rows = None if law is None else region_rows(self.qp, law)
         if rows is not None:
-            A, b, nz, empty = normalize_rows(rows[0], rows[1])
-            kind, index = rows[2][nz], rows[3][nz]
-            keep = self.prefilter(A, b, kind)
-            poly = None if empty else minimal_polytope(A[keep], b[keep], radius_tol=self.tol,
-                                                       box=self.box, exact_ball=False, normalized=True)
+            A, b, kind, index = rows
+            if self.outer is None:
+                keep = self.prefilter(A, b, kind)
+                A, b, kind, index = A[keep], b[keep], kind[keep], index[keep]
+            poly = minimal_polytope(A, b, radius_tol=self.tol, box=self.box, exact_ball=False,
+                                    normalized=True, start=self.outer)
             if poly is not None:
-                idx = self.add(law, poly, self.facet_labels(A[keep], b[keep], kind[keep], index[keep], poly))
+                idx = self.add(law.without_factor(), poly, facet_labels(A, b, kind, index, poly))
         self.by_basis[S] = idx
         return idx
 
     def prefilter(self, A, b, kind):
         """Rows (unit norm) that can bind inside the parameter bounding box (all parameter rows
-        included)."""
+        included; n != 2: in 2-D the polygon clipping from `outer` drops the others itself)."""
         centre, half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
         reach = A @ centre + np.abs(A) @ half
         return np.flatnonzero((reach >= b - 1e-12) | (kind == 0))
 
-    @staticmethod
-    def facet_labels(A, b, kind, index, poly):
-        """Per facet, the labels (kind, index) of all region rows (unit norm) on the facet's
-        hyperplane (a multiplier and a slack can vanish on the same hyperplane; the neighbour
-        toggles both)."""
-        labels = []
-        for a_k, b_k in zip(poly.A, poly.b):
-            on = (np.abs(A - a_k).max(axis=1) < 1e-9) & (np.abs(b - b_k) < 1e-9 * max(1, abs(b_k)))
-            labels.append(tuple(zip(kind[on].tolist(), index[on].tolist())))
-        return labels
-
     def add(self, law, poly, labels):
         idx = len(self.regions)
-        self.regions.append(_Region(law, poly, labels))
+        self.regions.append(_Region(law, poly, labels, facet_vertex_lists(poly)))
         self.queue.extend((idx, k, None, 0) for k, lab in enumerate(labels)
                           if all(kind != 0 for kind, _ in lab))
         return idx
@@ -251,17 +265,16 @@ class _Explorer:
         verts = self.facet_vertices(ri, k, extra)
         if verts is None:
             return
-        a = self.regions[ri].poly.A[k]
-        size = float(np.max(np.ptp(verts, axis=0))) if len(verts) > 1 else self.scale
-        step = max(min(1e-6 * self.scale, 1e-2 * size), 1e-11 * self.scale)
-        j = self.neighbour(ri, k, verts.mean(axis=0), a, (step, 1e-2 * step), hint)
+        j = self.neighbour(ri, k, verts, hint)
         if j >= 0:
             self.cover(ri, k, extra, depth, verts, j)
 
-    def neighbour(self, ri, k, c, a, steps, hint=None):
-        """Region across facet k of ri at facet point c (stepping `steps` along the outer normal
-        a), or -1 (boundary of the feasible set, or unresolved)."""
-        b_k = self.regions[ri].poly.b[k]
+    def neighbour(self, ri, k, verts, hint=None):
+        """Region across facet k of ri at its facet point c (the centroid of the facet vertices
+        `verts`; stepping along the outer normal a when no guess is accepted), or -1 (boundary of
+        the feasible set, or unresolved)."""
+        c = verts.sum(axis=0) / len(verts)
+        a, b_k = self.regions[ri].poly.A[k], self.regions[ri].poly.b[k]
         guessed, tried = [-1], set()
         for stage in self.candidate_stages(ri, k, c, hint):
             for g in stage():
@@ -279,6 +292,9 @@ class _Explorer:
             return -1
         no_candidate = max(guessed) < 0     # then one infeasible step decides "boundary"
         infeasible = 0
+        size = float(np.max(np.ptp(verts, axis=0))) if len(verts) > 1 else self.scale
+        step = max(min(1e-6 * self.scale, 1e-2 * size), 1e-11 * self.scale)
+        steps = (step, 1e-2 * step)
         for eps in steps:
             x = c + eps * a
             j = self.region_at_point(x)
@@ -343,7 +359,7 @@ class _Explorer:
         drop = {i for kind, i in reg.labels[k] if kind == 1}
         add = {i for kind, i in reg.labels[k] if kind == 2}
         base = tuple(sorted((set(reg.law.S) - drop) | add))
-        if len(add) != 1 or drop or self.law(base) is not None:
+        if len(add) != 1 or drop or self.independent(base):
             return [base]
         return [base] + self.pivots(reg.law, add.pop(), c)
 
@@ -363,18 +379,9 @@ class _Explorer:
 
     def facet_vertices(self, ri, k, extra):
         """Vertices of facet k of region ri, intersected with the halfspaces `extra`."""
-        poly = self.regions[ri].poly
-        if extra is None:
-            return poly.vertices[[v for v, rows in enumerate(poly.vertex_rows) if k in rows]]
-        a, bk = poly.A[k], poly.b[k]
-        A = np.vstack([np.delete(poly.A, k, axis=0)] + [e[0][None] for e in extra])
-        b = np.concatenate([np.delete(poly.b, k)] + [[e[1]] for e in extra])
-        origin = a * bk
-        if poly.A.shape[1] == 1:
-            return origin[None] if np.all(A @ origin <= b + self.tol) else None
-        Z = np.linalg.svd(a[None])[2][1:].T
-        piece = minimal_polytope(A @ Z, b - A @ origin, radius_tol=self.tol)
-        return None if piece is None else origin + piece.vertices @ Z.T
+        reg = self.regions[ri]
+        verts = reg.poly.vertices[reg.facet_verts[k]]
+        return verts if extra is None else facet_piece(reg.poly, k, verts, extra, self.tol)
 
     def cover(self, ri, k, extra, depth, verts, j):
         """Queue the pieces of the facet that neighbour j does not contain (step 4)."""

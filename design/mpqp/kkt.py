@@ -31,15 +31,17 @@ overlap, while the law and cost, being those of the unique primal optimum, are u
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import clarabel
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotrs
 from scipy.optimize import linprog
 
-from design.geometry.polyhedra import LP_OPTIONS
+from design.geometry.polyhedra import LP_OPTIONS, ZERO_ROW
 
 ROW_ZERO = 1e-10   # |G_i| below this (relative) makes a row a parameter-only constraint
 AFFINE_ZERO = 1e-9  # relative size below which a region row's x-dependence counts as zero
@@ -68,6 +70,9 @@ class CondensedQP:
     M: np.ndarray
     T: np.ndarray
     T_norm: np.ndarray = None    # row norms of T (the magnitudes of region_rows' tolerance tests)
+    Tw: np.ndarray = None        # [T | w], the right-hand sides of the multipliers (basis_law)
+    MT: np.ndarray = None        # M', C-contiguous: the columns M_:S of a basis as rows (region_rows)
+    Cz: np.ndarray = None        # [C | 0] (basis_law)
 
     @property
     def n_params(self):
@@ -132,8 +137,11 @@ def condense(problem):
     Hinv = cho_solve(cho_factor(H), np.eye(H.shape[0]))
     GHi = G @ Hinv
     T = E + GHi @ C
+    M = GHi @ G.T
     return CondensedQP(H=H, C=C, Y=Y, G=G, w=w, E=E, rows=idx, par_A=par_A, par_b=par_b,
-                       n_inputs=m, Hinv=Hinv, M=GHi @ G.T, T=T, T_norm=np.linalg.norm(T, axis=1))
+                       n_inputs=m, Hinv=Hinv, M=M, T=T, T_norm=np.linalg.norm(T, axis=1),
+                       Tw=np.hstack([T, w[:, None]]), MT=np.ascontiguousarray(M.T),
+                       Cz=np.hstack([C, np.zeros((C.shape[0], 1))]))
 
 
 def _tightest_of_duplicates(G, E, w, tol=1e-12):
@@ -149,47 +157,61 @@ def _tightest_of_duplicates(G, E, w, tol=1e-12):
 
 @dataclass(frozen=True, eq=False)
 class BasisLaw:
-    """Affine optimiser of active set S: mu_S = Lmu x + lmu, U = FU x + gU.
+    """Affine optimiser of active set S: mu_S = Lmu x + lmu (`mu` = [Lmu | lmu]), U = FU x + gU.
 
-    `factor` is the Cholesky factor of M_SS; the eps-coefficients of mu_S (lexicographic
-    perturbation) are -M_SS^-1, obtained from it column by column only when needed.
+    `factor` is the lower Cholesky factor of M_SS (LAPACK dpotrf); the eps-coefficients of mu_S
+    (lexicographic perturbation) are -M_SS^-1, obtained from it column by column only when
+    needed. The explorer keeps the factor only while a basis is in its cache (`without_factor`
+    for the regions it stores: |S|^2 floats per region would dominate the memory at long
+    horizons).
     """
 
     S: tuple
-    Lmu: np.ndarray
-    lmu: np.ndarray
+    mu: np.ndarray
     FU: np.ndarray
     gU: np.ndarray
-    factor: tuple
+    factor: np.ndarray
     inv_norm: float
+
+    @property
+    def Lmu(self):
+        return self.mu[:, :-1]
+
+    @property
+    def lmu(self):
+        return self.mu[:, -1]
+
+    def solve(self, rhs):
+        """M_SS^-1 rhs by the Cholesky factor (LAPACK dpotrs)."""
+        return dpotrs(self.factor, rhs, lower=1)[0]
 
     def eps_coef(self, i):
         """eps-coefficients of mu_S[i] (coordinates S, i.e. ordered by row index)."""
         e = np.zeros(len(self.S))
         e[i] = 1.0
-        return -cho_solve(self.factor, e, check_finite=False)
+        return -self.solve(e)
+
+    def without_factor(self):
+        return replace(self, factor=None)
 
 
 def basis_law(qp, S):
     """Exact KKT solution of active set S (a sorted tuple of QP rows); None if G_S is rank-deficient."""
     S = tuple(S)
     if not S:
-        return BasisLaw(S, np.zeros((0, qp.n_params)), np.zeros(0), -qp.Hinv @ qp.C,
+        return BasisLaw(S, np.zeros((0, qp.n_params + 1)), -qp.Hinv @ qp.C,
                         np.zeros(qp.H.shape[0]), None, 0.0)
     s = np.array(S)
     Mss = qp.M[np.ix_(s, s)]
-    try:
-        fac = cho_factor(Mss, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
+    fac, info = dpotrf(Mss, lower=1, clean=0)
+    if info != 0:
         return None
-    diag = np.abs(np.diag(fac[0]))
+    diag = np.abs(np.diag(fac))
     if diag.min() <= LI_TOL * np.sqrt(np.max(np.diag(Mss))):
         return None
-    rhs = -cho_solve(fac, np.hstack([qp.T[s], qp.w[s, None]]), check_finite=False)
-    Lmu, lmu = rhs[:, :-1], rhs[:, -1]
-    GtL = qp.G[s].T @ rhs
-    FgU = -qp.Hinv @ (np.hstack([qp.C, np.zeros((qp.C.shape[0], 1))]) + GtL)
-    return BasisLaw(S, Lmu, lmu, FgU[:, :-1], FgU[:, -1], fac, float(diag.min() ** -2))
+    mu = -dpotrs(fac, qp.Tw[s], lower=1)[0]
+    FgU = -qp.Hinv @ (qp.Cz + qp.G[s].T @ mu)
+    return BasisLaw(S, mu, FgU[:, :-1], FgU[:, -1], fac, float(diag.min() ** -2))
 
 
 def lex_positive(coef, tol=1e-9):
@@ -200,58 +222,61 @@ def lex_positive(coef, tol=1e-9):
 
 
 def region_rows(qp, law):
-    """Inequalities (A, b) of the critical region of `law` with row labels, or None if empty.
+    """Inequalities (A, b) of the critical region of `law`, rows scaled to unit norm, with row
+    labels; None when the region is (lexicographically) empty.
 
     Labels: kind 0 = parameter row (index into par_A), 1 = multiplier of QP row, 2 = slack of QP
-    row. Rows that do not depend on x are resolved here: kept out when satisfied, and when they
-    read 0 <= 0 decided by the lexicographic rule (module docstring).
+    row. All slack rows come from one product M_:S [Lmu | lmu]. Rows that do not depend on x are
+    resolved here: kept out when satisfied, and when they read 0 <= 0 decided by the
+    lexicographic rule (module docstring). Rows are then scaled as by
+    design.geometry.polyhedra.normalize_rows (near-zero rows dropped, None if one reads 0 <= b < 0).
     """
-    s = np.array(law.S, dtype=int)
+    s = np.asarray(law.S, dtype=int)
+    n, ns = qp.n_params, s.size
     out = np.ones(qp.G.shape[0], bool)
     out[s] = False
     out = np.flatnonzero(out)
-    M_s = qp.M[:, s]                       # all rows at once; the rows of S are dropped after
-    A_mu, b_mu = -law.Lmu, law.lmu
-    A_sl = -(qp.T + M_s @ law.Lmu)[out]
-    b_sl = (qp.w + M_s @ law.lmu)[out]
-    data = np.linalg.norm(qp.T[s]) + np.linalg.norm(qp.w[s]) if s.size else 0.0
-    mag_mu = np.full(s.size, law.inv_norm * data)
-    T_norm = qp.T_norm if qp.T_norm is not None else np.linalg.norm(qp.T, axis=1)
-    mag_sl = (T_norm + np.abs(qp.w) + np.sqrt(np.einsum("ij,ij->i", M_s, M_s))
-              * (np.linalg.norm(law.Lmu) + np.linalg.norm(law.lmu)))[out]
-    keep_mu = _resolve_constant_rows(A_mu, b_mu, mag_mu, law.eps_coef)
-    keep_sl = _resolve_constant_rows(
-        A_sl, b_sl, mag_sl, lambda i: _slack_lex_coef(M_s[out[i]], law, s, out[i]))
-    if keep_mu is None or keep_sl is None:
-        return None
-    A = np.vstack([qp.par_A, A_mu[keep_mu], A_sl[keep_sl]])
-    b = np.concatenate([qp.par_b, b_mu[keep_mu], b_sl[keep_sl]])
-    kind = np.concatenate([np.zeros(len(qp.par_b), int), np.ones(keep_mu.size, int),
-                           np.full(keep_sl.size, 2)])
-    index = np.concatenate([np.arange(len(qp.par_b)), s[keep_mu], out[keep_sl]])
-    return A, b, kind, index
+    if ns:
+        Ms = qp.MT[s]                      # M_:S as rows
+        R = (qp.Tw + Ms.T @ law.mu)[out]   # [T_j + M_jS Lmu | w_j + M_jS lmu], j not in S
+        sq = np.einsum("ij,ij->j", law.mu, law.mu)
+        data = math.sqrt(qp.T_norm[s] @ qp.T_norm[s]) + math.sqrt(qp.w[s] @ qp.w[s])
+        grow = np.sqrt(np.einsum("ij,ij->j", Ms, Ms)[out]) * (math.sqrt(sq[:n].sum()) + math.sqrt(sq[n]))
+        mag = np.concatenate([np.full(ns, law.inv_norm * data), qp.T_norm[out] + np.abs(qp.w[out]) + grow])
+        X = np.vstack([law.mu, R])         # multiplier rows (mu >= 0), then slack rows
+    else:
+        X, mag = qp.Tw, qp.T_norm + np.abs(qp.w)
+    anorm = np.sqrt(np.einsum("ij,ij->i", X[:, :n], X[:, :n]))
+    const = anorm <= AFFINE_ZERO * np.maximum(mag, 1e-300)
+    ci = np.flatnonzero(const)             # rows a'x <= b read -X_i,:n x <= X_i,n
+    if ci.size:
+        bc, thr = X[ci, n], AFFINE_ZERO * np.maximum(mag[ci], 1.0)
+        if np.any(bc < -thr):
+            return None
+        for i in ci[np.abs(bc) <= thr].tolist():
+            if not lex_positive(law.eps_coef(i) if i < ns
+                                else _slack_lex_coef(Ms[:, out[i - ns]], law, s, out[i - ns])):
+                return None
+    keep = np.flatnonzero(~const)
+    A = np.vstack([qp.par_A, -X[keep, :n]])
+    b = np.concatenate([qp.par_b, X[keep, n]])
+    nrm = np.concatenate([np.sqrt(np.einsum("ij,ij->i", qp.par_A, qp.par_A)), anorm[keep]])
+    ok = nrm > ZERO_ROW * max(1.0, np.abs(b).max(initial=0.0))
+    if not ok.all():
+        if np.any(b[~ok] < -1e-9):
+            return None
+        A, b, nrm, keep = A[ok], b[ok], nrm[ok], keep[ok[len(qp.par_b):]]
+    npar = len(b) - keep.size
+    kind = np.concatenate([np.zeros(npar, int), np.where(keep < ns, 1, 2)])
+    index = np.concatenate([np.flatnonzero(ok[:len(qp.par_b)]), np.concatenate([s, out])[keep]])
+    return A / nrm[:, None], b / nrm, kind, index
 
 
 def _slack_lex_coef(M_js, law, s, j):
     """eps-coefficients of slack_j = eps_j + M_jS mu_S(eps), ordered by row index."""
     coords = np.concatenate([s, [j]])
-    vals = np.concatenate([-cho_solve(law.factor, M_js, check_finite=False) if s.size else [], [1.0]])
+    vals = np.concatenate([-law.solve(M_js) if s.size else [], [1.0]])
     return vals[np.argsort(coords)]
-
-
-def _resolve_constant_rows(A, b, mag, lex_coef):
-    """Indices of rows to keep; None when a constant row makes the region (lexicographically) empty.
-
-    `lex_coef(i)` gives the eps-coefficients of row i in the >= 0 orientation, in row order.
-    """
-    anorm = np.sqrt(np.einsum("ij,ij->i", A, A))
-    const = anorm <= AFFINE_ZERO * np.maximum(mag, 1e-300)
-    for i in np.flatnonzero(const):
-        if b[i] < -AFFINE_ZERO * max(mag[i], 1.0):
-            return None
-        if abs(b[i]) <= AFFINE_ZERO * max(mag[i], 1.0) and not lex_positive(lex_coef(i)):
-            return None
-    return np.flatnonzero(~const)
 
 
 def value_function(qp, law):

@@ -1,0 +1,75 @@
+"""Facets of the explorer's critical regions (design/mpqp/explorer.py): their labels, vertices and,
+in the 2-D parameter space of the eMPC, the exact pieces of a facet segment cut out by
+halfplanes (no LP: a facet is a segment and a piece is a sub-interval of it).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from design.geometry.polyhedra import ZERO_ROW, minimal_polytope
+
+SAME_ROW = 1e-9     # two unit-norm rows (a, b) on the same hyperplane: |a - a'| and |b - b'| below this
+
+
+def facet_labels(A, b, kind, index, poly):
+    """Per facet of `poly`, the labels (kind, index) of all region rows (unit norm) on the facet's
+    hyperplane (a multiplier and a slack can vanish on the same hyperplane; the neighbour toggles
+    both), in row order."""
+    f, r = np.nonzero(np.abs(b[None, :] - poly.b[:, None])
+                      < SAME_ROW * np.maximum(1.0, np.abs(poly.b))[:, None])
+    on = np.abs(A[r] - poly.A[f]).max(axis=1) < SAME_ROW
+    f, r = f[on], r[on]
+    labels = [[] for _ in range(len(poly.b))]
+    for fi, ki, ii in zip(f.tolist(), kind[r].tolist(), index[r].tolist()):
+        labels[fi].append((ki, ii))
+    return [tuple(lab) for lab in labels]
+
+
+def facet_vertex_lists(poly):
+    """Per facet, the indices (increasing) of the vertices of `poly` that lie on it."""
+    out = [[] for _ in range(len(poly.b))]
+    for v, rows in enumerate(poly.vertex_rows):
+        for r in dict.fromkeys(rows):
+            out[r].append(v)
+    return out
+
+
+def facet_piece(poly, k, verts, extra, tol):
+    """Vertices of facet k of `poly` (vertices `verts`) intersected with the halfspaces `extra`
+    ((a, b) pairs, a x <= b); None when the piece is empty or has Chebyshev radius <= tol (its
+    half-length in 2-D)."""
+    if poly.A.shape[1] == 2 and len(verts) == 2:
+        return _segment_piece(verts, extra, tol)
+    a, bk = poly.A[k], poly.b[k]
+    A = np.vstack([np.delete(poly.A, k, axis=0)] + [e[0][None] for e in extra])
+    b = np.concatenate([np.delete(poly.b, k)] + [[e[1]] for e in extra])
+    origin = a * bk
+    if poly.A.shape[1] == 1:
+        return origin[None] if np.all(A @ origin <= b + tol) else None
+    Z = np.linalg.svd(a[None])[2][1:].T
+    piece = minimal_polytope(A @ Z, b - A @ origin, radius_tol=tol)
+    return None if piece is None else origin + piece.vertices @ Z.T
+
+
+def _segment_piece(verts, extra, tol):
+    """{P0 + t (P1 - P0) : 0 <= t <= 1, a x <= b for (a, b) in extra} (a 1-D polytope in the facet
+    coordinate t; rows almost parallel to the segment are handled as normalize_rows does)."""
+    P0, P1 = verts
+    d = P1 - P0
+    length = float(np.hypot(d[0], d[1]))
+    lo, hi = 0.0, 1.0
+    for a, b in extra:
+        f0 = float(a @ P0 - b)
+        rate = float(a @ d)
+        if abs(rate) <= ZERO_ROW * length * max(1.0, abs(f0)):
+            if f0 > 1e-9:
+                return None
+            continue
+        t = -f0 / rate
+        if rate > 0:
+            hi = min(hi, t)
+        else:
+            lo = max(lo, t)
+    if 0.5 * (hi - lo) * length <= tol:
+        return None
+    return np.vstack([P0 + lo * d, P0 + hi * d])
