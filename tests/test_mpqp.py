@@ -251,3 +251,33 @@ def test_progress_callback():
     calls = []
     solve_mpqp(one_axis_problem(4), progress=lambda *a: calls.append(a))
     assert calls and all(len(c) == 3 for c in calls) and calls[-1][1] == 0
+
+
+def test_terminal_maps_match_direct_solves(appendix_b_10):
+    """The solver's terminal maps x_N = Phi_i x + phi_i (used by the value-cost certificate) equal
+    those rebuilt from each active set and the terminal state of a direct QP solve."""
+    from dataclasses import replace
+    from design.kappa2.value_cost import terminal_maps
+    problem, partition = appendix_b_10
+    Phi, phi = partition.terminal
+    assert Phi.shape == (len(partition.regions), 2, 2)
+    rebuilt = terminal_maps(replace(partition, terminal=None), problem)
+    np.testing.assert_array_equal(Phi, rebuilt[0])
+    np.testing.assert_array_equal(phi, rebuilt[1])
+    Sx, Su = prediction_matrices(problem.A, problem.B, problem.N)
+    rng = np.random.default_rng(4)
+    for i in rng.choice(len(partition.regions), 12, replace=False):
+        reg = partition.regions[i]
+        centre, _ = chebyshev_ball(reg.A, reg.b)
+        xN = Sx[-2:] @ centre + Su[-2:] @ _direct_sequence(problem, centre)
+        np.testing.assert_allclose(Phi[i] @ centre + phi[i], xN, atol=1e-4)   # x_N is ~1e-5 accurate
+
+
+def _direct_sequence(problem, x):
+    """Optimal input sequence at x by cvxpy (default solver and tolerances)."""
+    import cvxpy as cp
+    H, C = condensed_cost(problem)
+    G, w, E = raw_constraints(problem)
+    U = cp.Variable(H.shape[0])
+    cp.Problem(cp.Minimize(cp.quad_form(U, H) + 2 * (C @ x) @ U), [G @ U <= w + E @ x]).solve()
+    return U.value

@@ -69,7 +69,10 @@ def terminal_set_margins(prob, K):
 
 
 def terminal_maps(part, prob):
-    """Per region (the partition's order) Phi_i (n x n) and phi_i (n,) with x_N = Phi_i x + phi_i."""
+    """Per region (the partition's order) Phi_i (n x n) and phi_i (n,) with x_N = Phi_i x + phi_i:
+    the solver's own (`part.terminal`, the same basis_law algebra), else from each active set."""
+    if getattr(part, "terminal", None) is not None:
+        return part.terminal
     from design.mpqp.kkt import basis_law, prediction_matrices
     qp, N, n = part.qp, prob.N, prob.n
     Sx, Su = prediction_matrices(prob.A, prob.B, N)

@@ -63,7 +63,8 @@ import numpy as np
 from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, minimal_polytope,
                                        normalize_rows)
 from design.mpqp.facets import facet_labels, facet_piece, facet_vertex_lists
-from design.mpqp.kkt import BasisLaw, PointQP, SupportLP, basis_law, condense, region_rows, value_function
+from design.mpqp.kkt import (BasisLaw, PointQP, SupportLP, basis_law, condense, prediction_matrices,
+                             region_rows, value_function)
 # the problem and partition types live in design/mpqp/partition.py; re-exported for the callers
 from design.mpqp.partition import (CriticalRegion, MPQPProblem, Partition, feasible_set,  # noqa: F401
                                    locate)
@@ -420,14 +421,30 @@ def solve_mpqp(problem, progress=None):
     qp = condense(problem)
     explorer = _Explorer(qp, progress)
     found = explorer.run()
-    regions = sorted((_critical_region(qp, r) for r in found),
-                     key=lambda r: (len(r.active_set), r.active_set))
+    order = sorted(range(len(found)), key=lambda i: _sort_key(qp, found[i]))
+    regions = tuple(_critical_region(qp, found[i]) for i in order)
     stats = dict(explorer.stats)
     stats.update(regions=len(regions), elapsed_s=time.perf_counter() - t0,
                  qp_solves=explorer.point_qp.solves,
                  support_lps=explorer.support.solves, qp_rows=int(qp.G.shape[0]),
                  parameter_rows=int(len(qp.par_b)))
-    return Partition(problem, qp, tuple(regions), stats)
+    return Partition(problem, qp, regions, stats, _terminal_maps(problem, [found[i].law for i in order]))
+
+
+def _sort_key(qp, reg):
+    active = tuple(sorted(int(qp.rows[i]) for i in reg.law.S))
+    return len(active), active
+
+
+def _terminal_maps(problem, laws):
+    """(Phi, phi), x_N = Phi[i] x + phi[i] on region i (eq. (2.19): x_N = S_x,N x + S_u,N U)."""
+    n, N = problem.n, problem.N
+    Sx, Su = prediction_matrices(problem.A, problem.B, N)
+    SxN, SuN = Sx[N * n:], Su[N * n:]
+    Phi, phi = np.empty((len(laws), n, n)), np.empty((len(laws), n))
+    for k, law in enumerate(laws):
+        Phi[k], phi[k] = SxN + SuN @ law.FU, SuN @ law.gU
+    return Phi, phi
 
 
 def _critical_region(qp, reg):

@@ -104,12 +104,18 @@ class CriticalRegion:
 
 @dataclass(frozen=True, eq=False)
 class Partition:
-    """Critical regions (sorted by active set), the condensed QP and solver statistics."""
+    """Critical regions (sorted by active set), the condensed QP and solver statistics.
+
+    `terminal`, when the solver provides it: (Phi, phi) with the predicted terminal state
+    x_N = Phi[i] x + phi[i] on region i (the optimal sequence is affine there), for the
+    value-cost certificate (design/kappa2/value_cost.py); None for a partition read from JSON.
+    """
 
     problem: MPQPProblem
     qp: CondensedQP
     regions: tuple
     stats: dict
+    terminal: tuple = None
     _stack: tuple = field(init=False, repr=False)
 
     def __post_init__(self):
