@@ -163,19 +163,20 @@ def _polygon(A, b, box, radius_tol, source, exact_ball=True, start=None):
     (x0, y0), (x1, y1) = (tuple(float(v) for v in corner) for corner in box)
     V = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)] if start is None else [tuple(v) for v in start]
     edge = [-1] * len(V)                  # edge i joins V[i] and V[i+1]; -1 = side of box or start
-    live = np.arange(len(b))
+    live, A_live, b_live = np.arange(len(b)), A, b      # the rows that still cut, and theirs
     tol = 1e-13 * max(1.0, abs(x0), abs(y0), abs(x1), abs(y1))
     while live.size:
-        worst = (A[live] @ np.array(V).T - b[live, None]).max(axis=1)
-        cut = worst > tol
-        if not cut.any():
+        worst = (A_live @ np.array(V).T).max(axis=1) - b_live     # = max over vertices of a v - b
+        cut = np.flatnonzero(worst > tol)
+        if not cut.size:
             break
-        live = live[cut]
-        i = int(live[np.argmax(worst[cut])])
+        j = cut[np.argmax(worst[cut])]
+        i = int(live[j])
         V, edge = _clip(V, edge, float(A[i, 0]), float(A[i, 1]), float(b[i]), i, tol)
         if len(V) < 3:
             return None
-        live = live[live != i]
+        cut = cut[cut != j]
+        live, A_live, b_live = live[cut], A_live[cut], b_live[cut]
     if min(edge) < 0:
         raise ValueError("polygon touches the bounding box: box too small or set unbounded")
     return _polygon_result(A, b, np.array(V), np.array(edge, dtype=int), radius_tol, source, exact_ball)

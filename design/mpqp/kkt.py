@@ -71,7 +71,8 @@ class CondensedQP:
     T: np.ndarray
     T_norm: np.ndarray = None    # row norms of T (the magnitudes of region_rows' tolerance tests)
     Tw: np.ndarray = None        # [T | w], the right-hand sides of the multipliers (basis_law)
-    MT: np.ndarray = None        # M', C-contiguous: the columns M_:S of a basis as rows (region_rows)
+    GHi: np.ndarray = None       # G H^-1: M_:S mu_S = G H^-1 (G_S' mu_S) without gathering M_:S
+    M_norm: np.ndarray = None    # row norms of M (bounds of the magnitudes in region_rows)
     Cz: np.ndarray = None        # [C | 0] (basis_law)
 
     @property
@@ -140,7 +141,7 @@ def condense(problem):
     M = GHi @ G.T
     return CondensedQP(H=H, C=C, Y=Y, G=G, w=w, E=E, rows=idx, par_A=par_A, par_b=par_b,
                        n_inputs=m, Hinv=Hinv, M=M, T=T, T_norm=np.linalg.norm(T, axis=1),
-                       Tw=np.hstack([T, w[:, None]]), MT=np.ascontiguousarray(M.T),
+                       Tw=np.hstack([T, w[:, None]]), GHi=GHi, M_norm=np.linalg.norm(M, axis=1),
                        Cz=np.hstack([C, np.zeros((C.shape[0], 1))]))
 
 
@@ -172,6 +173,7 @@ class BasisLaw:
     gU: np.ndarray
     factor: np.ndarray
     inv_norm: float
+    GtL: np.ndarray = None       # G_S' [Lmu | lmu] (region_rows)
 
     @property
     def Lmu(self):
@@ -192,7 +194,7 @@ class BasisLaw:
         return -self.solve(e)
 
     def without_factor(self):
-        return replace(self, factor=None)
+        return replace(self, factor=None, GtL=None)
 
 
 def basis_law(qp, S):
@@ -210,8 +212,9 @@ def basis_law(qp, S):
     if diag.min() <= LI_TOL * np.sqrt(np.max(np.diag(Mss))):
         return None
     mu = -dpotrs(fac, qp.Tw[s], lower=1)[0]
-    FgU = -qp.Hinv @ (qp.Cz + qp.G[s].T @ mu)
-    return BasisLaw(S, mu, FgU[:, :-1], FgU[:, -1], fac, float(diag.min() ** -2))
+    GtL = qp.G[s].T @ mu
+    FgU = -qp.Hinv @ (qp.Cz + GtL)
+    return BasisLaw(S, mu, FgU[:, :-1], FgU[:, -1], fac, float(diag.min() ** -2), GtL)
 
 
 def lex_positive(coef, tol=1e-9):
@@ -237,17 +240,24 @@ def region_rows(qp, law):
     out[s] = False
     out = np.flatnonzero(out)
     if ns:
-        Ms = qp.MT[s]                      # M_:S as rows
-        R = (qp.Tw + Ms.T @ law.mu)[out]   # [T_j + M_jS Lmu | w_j + M_jS lmu], j not in S
+        GtL = law.GtL if law.GtL is not None else qp.G[s].T @ law.mu
+        R = (qp.Tw + qp.GHi @ GtL)[out]    # [T_j + M_jS Lmu | w_j + M_jS lmu], j not in S
         sq = np.einsum("ij,ij->j", law.mu, law.mu)
         data = math.sqrt(qp.T_norm[s] @ qp.T_norm[s]) + math.sqrt(qp.w[s] @ qp.w[s])
-        grow = np.sqrt(np.einsum("ij,ij->j", Ms, Ms)[out]) * (math.sqrt(sq[:n].sum()) + math.sqrt(sq[n]))
-        mag = np.concatenate([np.full(ns, law.inv_norm * data), qp.T_norm[out] + np.abs(qp.w[out]) + grow])
+        n_mu = math.sqrt(sq[:n].sum()) + math.sqrt(sq[n])
+        base = qp.T_norm[out] + np.abs(qp.w[out])
+        # magnitudes with |M_jS| bounded by |M_j|; exact (|M_jS|) only where the bound cannot decide
+        mag = np.concatenate([np.full(ns, law.inv_norm * data), base + qp.M_norm[out] * n_mu])
         X = np.vstack([law.mu, R])         # multiplier rows (mu >= 0), then slack rows
     else:
         X, mag = qp.Tw, qp.T_norm + np.abs(qp.w)
     anorm = np.sqrt(np.einsum("ij,ij->i", X[:, :n], X[:, :n]))
     const = anorm <= AFFINE_ZERO * np.maximum(mag, 1e-300)
+    if ns and const[ns:].any():
+        c = np.flatnonzero(const[ns:])
+        Mc = qp.M[np.ix_(out[c], s)]
+        mag[ns + c] = base[c] + np.sqrt(np.einsum("ij,ij->i", Mc, Mc)) * n_mu
+        const[ns + c] = anorm[ns + c] <= AFFINE_ZERO * np.maximum(mag[ns + c], 1e-300)
     ci = np.flatnonzero(const)             # rows a'x <= b read -X_i,:n x <= X_i,n
     if ci.size:
         bc, thr = X[ci, n], AFFINE_ZERO * np.maximum(mag[ci], 1.0)
@@ -255,7 +265,7 @@ def region_rows(qp, law):
             return None
         for i in ci[np.abs(bc) <= thr].tolist():
             if not lex_positive(law.eps_coef(i) if i < ns
-                                else _slack_lex_coef(Ms[:, out[i - ns]], law, s, out[i - ns])):
+                                else _slack_lex_coef(qp.M[out[i - ns], s], law, s, out[i - ns])):
                 return None
     keep = np.flatnonzero(~const)
     A = np.vstack([qp.par_A, -X[keep, :n]])
