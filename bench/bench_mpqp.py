@@ -6,7 +6,8 @@ The baseline is the solver of git revision REV (default: 91f6cb4, the solver bef
 extracted with `git archive` into a temporary directory. Each solve runs in its own process
 (one BLAS thread), baseline and ours alternating per horizon, on Appendix B's one-axis eMPC
 (design.mpqp_problems.one_axis_problem) with the input bound of appendix_b_long's cylinder.
-Printed per horizon: wall and CPU seconds of both, the ratios, and the partition comparison:
+Printed per horizon: wall and CPU seconds of both, the ratios, the peak memory (max RSS) of both
+solving processes, and the partition comparison:
 region count, identical active sets, the largest difference of the region data (A, b, F, g, H, f,
 c) after matching regions by active set, and the largest |u0 - u0_base| at sampled states
 (env EMPC_BENCH_SAMPLES, default 2000). Exit status 1 when the partitions differ.
@@ -44,8 +45,10 @@ def worker(N, umax, out):
     w, c = time.perf_counter() - w, time.process_time() - c
     regions = [{k: np.asarray(getattr(r, k), float) for k in KEYS} | {"active": r.active_set}
                for r in part.regions]
+    import resource
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0      # kB on Linux
     with open(out, "wb") as fh:
-        pickle.dump({"regions": regions, "wall": w, "cpu": c, "stats": part.stats}, fh)
+        pickle.dump({"regions": regions, "wall": w, "cpu": c, "stats": part.stats, "rss_mb": rss}, fh)
 
 
 def run(src, N, umax, tmp, tag):
@@ -116,7 +119,8 @@ def main(argv=None):
             ok &= c["same_active_sets"] and c["data_diff"] <= 1e-9 * 1e3 and c["covered_same"]
             print(f"N = {N:3d}: baseline {b['wall']:7.2f} / {b['cpu']:7.2f}   ours {o['wall']:7.2f} / "
                   f"{o['cpu']:7.2f}   speed-up {b['wall'] / o['wall']:5.2f}x wall, "
-                  f"{b['cpu'] / o['cpu']:5.2f}x CPU", flush=True)
+                  f"{b['cpu'] / o['cpu']:5.2f}x CPU; max RSS {b.get('rss_mb', float('nan')):.0f} / "
+                  f"{o['rss_mb']:.0f} MB", flush=True)
             print(f"         regions {c['regions'][0]} / {c['regions'][1]}, same active sets: "
                   f"{c['same_active_sets']}, max region-data difference {c['data_diff']:.2e}, "
                   f"max |u0 - u0_base| at {args.samples} states {c['law_diff']:.2e}, "

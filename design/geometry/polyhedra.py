@@ -102,7 +102,8 @@ def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True, normalize
     `exact_ball=False` (2-D): centre and radius may be any inscribed ball of radius > radius_tol.
     In 2-D the polygon is clipped exactly from `box` (lo, hi), a box known to contain it with a
     margin (found by LP and padded when not given), or from the convex polygon `start` (vertices
-    counter-clockwise, inside `box`, known to contain the polytope with a margin). In n >= 3 redundancy is decided by Qhull on the dual (polar) point set
+    counter-clockwise, known to contain the polytope with a margin; `box` then sets only the
+    clipping tolerance). In n >= 3 redundancy is decided by Qhull on the dual (polar) point set
     about the Chebyshev centre: a halfspace is non-redundant exactly when its dual point is a
     vertex of the dual hull.
     """

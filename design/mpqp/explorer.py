@@ -38,8 +38,10 @@ et al. 2006 for the facet-to-facet issue).
 
 Why this method: it visits only the regions that exist (a combinatorial enumeration of active sets
 is hopeless at N = 150, with hundreds of constraints), most neighbours cost only linear algebra
-plus one exact polygon clip (n = 2) or one small LP and a Qhull call (n >= 3), and every accepted
-region is certified by its own KKT conditions. QPs are solved only where the combinatorial guesses
+(one Cholesky factorisation of M_SS, the slack rows of all QP rows in one product) plus one exact
+polygon clip (n = 2: clipped from a padded outer polygon of the feasible set, facet pieces as
+exact sub-segments, design/mpqp/facets.py) or one small LP and a Qhull call (n >= 3), and every
+accepted region is certified by its own KKT conditions. QPs are solved only where the combinatorial guesses
 (with the ratio-test swaps) fail and the facet is not on the boundary (by the support LP): on
 Appendix B's one-axis problem once per partition, at the start (it was 2-7 % of the regions before
 issue 11, mostly boundary facets and pieces of non facet-to-facet neighbours); Clarabel's direct
@@ -62,7 +64,7 @@ import numpy as np
 
 from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, minimal_polytope,
                                        normalize_rows)
-from design.mpqp.facets import facet_labels, facet_piece, facet_vertex_lists
+from design.mpqp.facets import facet_labels, facet_piece, facet_vertex_lists, outer_polygon
 from design.mpqp.kkt import (BasisLaw, PointQP, SupportLP, basis_law, condense, prediction_matrices,
                              region_rows, value_function)
 # the problem and partition types live in design/mpqp/partition.py; re-exported for the callers
@@ -105,22 +107,10 @@ class _Explorer:
         self.dependent = set()             # bases whose rows G_S are linearly dependent
         self.laws = OrderedDict()          # LRU cache of basis_law (a basis is often asked twice)
         self.support = SupportLP(qp)
-        self.outer = self.outer_polygon() if qp.n_params == 2 else None
+        self.outer = outer_polygon(self.support, self.box, self.scale) if qp.n_params == 2 else None
         self.queue = deque()
         self.stats = Counter()
         self.progress, self.t0, self.t_last = progress, time.perf_counter(), 0.0
-
-    def outer_polygon(self, directions=8):
-        """Vertices (counter-clockwise) of a polygon that contains the feasible set with a margin
-        (its support halfplanes in `directions` directions, pushed out by 1e-3 x scale): every
-        critical region lies in the feasible set, so its polygon is clipped from this one."""
-        ang = 2 * np.pi * np.arange(directions) / directions
-        A = np.column_stack([np.cos(ang), np.sin(ang)])
-        h = np.array([min(self.support.max(a), 1e300) for a in A]) + 1e-3 * self.scale
-        poly = minimal_polytope(A, h, radius_tol=-1.0, box=self.box, normalized=True)
-        if poly is None:
-            raise ValueError("the mpQP has an empty or lower-dimensional feasible set")
-        return poly.vertices
 
     def run(self):
         start = self.start_point()

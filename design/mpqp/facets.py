@@ -73,3 +73,18 @@ def _segment_piece(verts, extra, tol):
     if 0.5 * (hi - lo) * length <= tol:
         return None
     return np.vstack([P0 + lo * d, P0 + hi * d])
+
+
+def outer_polygon(support, box, scale, directions=8):
+    """Vertices (counter-clockwise) of a polygon that contains the feasible set with a margin: its
+    support halfplanes (`support.max`, design.mpqp.kkt.SupportLP) in `directions` directions,
+    pushed out by 1e-3 x scale (clipped to `box` widened by `scale`, so that only these halfplanes
+    bound it even where the feasible set reaches the parameter box). Every critical region lies in
+    the feasible set, so its polygon is clipped from this one (fewer rows cut it than the box)."""
+    ang = 2 * np.pi * np.arange(directions) / directions
+    A = np.column_stack([np.cos(ang), np.sin(ang)])
+    h = np.array([min(support.max(a), 1e300) for a in A]) + 1e-3 * scale
+    poly = minimal_polytope(A, h, radius_tol=-1.0, box=(box[0] - scale, box[1] + scale), normalized=True)
+    if poly is None:
+        raise ValueError("the mpQP has an empty or lower-dimensional feasible set")
+    return poly.vertices
