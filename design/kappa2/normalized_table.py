@@ -78,7 +78,10 @@ def scaled_partition(part_hat, prob, a):
                     for r in part_hat.regions)
     qp = condense(prob)
     stats = dict(part_hat.stats, qp_rows=int(qp.G.shape[0]), parameter_rows=int(len(qp.par_b)))
-    return Partition(prob, qp, regions, stats)
+    terminal = None                 # x_N = Phi x + phi on a region: x_N(x) = a (Phi x/a + phi)
+    if part_hat.terminal is not None:
+        terminal = (part_hat.terminal[0], a * part_hat.terminal[1])
+    return Partition(prob, qp, regions, stats, terminal)
 
 
 def normalized_problems(prob, a, S, O_free):
