@@ -13,7 +13,7 @@
 
 FSMPC_APPENDIX_B_NMPC_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
 FSMPC_APPENDIX_B_NMPC_BUILD ?= build/fsmpc_appendix_b_nmpc
-FSMPC_APPENDIX_B_NMPC_SRCS := fsmpc_appendix_b_nmpc fsmpc_nmpc fsmpc_nmpc_ip fsmpc_nmpc_kkt fsmpc_nmpc_model fsmpc_empc
+FSMPC_APPENDIX_B_NMPC_SRCS := fsmpc_appendix_b_nmpc fsmpc_nmpc fsmpc_nmpc_eval fsmpc_nmpc_ip fsmpc_nmpc_kkt fsmpc_nmpc_model fsmpc_empc
 FSMPC_APPENDIX_B_NMPC_HDRS := $(wildcard $(FSMPC_APPENDIX_B_NMPC_DIR)/fsmpc_nmpc*.h) $(FSMPC_APPENDIX_B_NMPC_DIR)/fsmpc_appendix_b_nmpc.h \
                      $(FSMPC_APPENDIX_B_NMPC_DIR)/fsmpc_types.h $(FSMPC_APPENDIX_B_NMPC_DIR)/fsmpc_runtime.h \
                      $(FSMPC_APPENDIX_B_NMPC_DIR)/fsmpc_rt_util.h

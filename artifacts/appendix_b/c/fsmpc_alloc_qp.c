@@ -59,48 +59,7 @@ static int fsmpc_qp_factor(const fsmpc_real *D, int32_t n, const int32_t *state,
     for (i = 0; i < 3; ++i) {
         scale = (M[i * 4] > scale) ? M[i * 4] : scale;
     }
-    for (j = 0; j < 3; ++j) {
-        fsmpc_real s = M[j * 4];
-        for (k = 0; k < j; ++k) {
-            s -= L[j * 3 + k] * L[j * 3 + k];
-        }
-        if (!(s > (fsmpc_real)1e3 * FSMPC_EPS * scale)) {
-            return 0;
-        }
-        L[j * 4] = (fsmpc_real)sqrt((double)s);
-        for (i = j + 1; i < 3; ++i) {
-            fsmpc_real t = M[i * 3 + j];
-            for (k = 0; k < j; ++k) {
-                t -= L[i * 3 + k] * L[j * 3 + k];
-            }
-            L[i * 3 + j] = t / L[j * 4];
-        }
-        for (i = 0; i < j; ++i) {
-            L[i * 3 + j] = (fsmpc_real)0;
-        }
-    }
-    return 1;
-}
-
-/* x = M^-1 b with M = L L' */
-static void fsmpc_qp_solve(const fsmpc_real L[9], const fsmpc_real b[3], fsmpc_real x[3])
-{
-    fsmpc_real y[3];
-    int32_t i, k;
-    for (i = 0; i < 3; ++i) {
-        y[i] = b[i];
-        for (k = 0; k < i; ++k) {
-            y[i] -= L[i * 3 + k] * y[k];
-        }
-        y[i] /= L[i * 4];
-    }
-    for (i = 2; i >= 0; --i) {
-        x[i] = y[i];
-        for (k = i + 1; k < 3; ++k) {
-            x[i] -= L[k * 3 + i] * x[k];
-        }
-        x[i] /= L[i * 4];
-    }
+    return fsmpc_rt_chol3(M, (fsmpc_real)1e3 * FSMPC_EPS * scale, L);
 }
 
 static fsmpc_real fsmpc_qp_dcol(const fsmpc_real *D, int32_t n, int32_t k, const fsmpc_real v[3])
@@ -125,7 +84,7 @@ static int fsmpc_qp_exact(const fsmpc_real *D, int32_t n, const fsmpc_real *ub, 
             }
         }
     }
-    fsmpc_qp_solve(L, b, lam);
+    fsmpc_rt_chol3_solve(L, b, lam);
     for (k = 0; k < n; ++k) {
         f[k] = (state[k] == FSMPC_QP_FREE) ? fsmpc_qp_dcol(D, n, k, lam)
                                            : ((state[k] == FSMPC_QP_UPPER) ? ub[k] : (fsmpc_real)0);
@@ -205,7 +164,7 @@ static int fsmpc_qp_step(const fsmpc_real *D, int32_t n, const fsmpc_real *ub, i
     dp[0] = D[p];
     dp[1] = D[n + p];
     dp[2] = D[2 * n + p];
-    fsmpc_qp_solve(L, dp, w);                  /* w = M^-1 d_p */
+    fsmpc_rt_chol3_solve(L, dp, w);                  /* w = M^-1 d_p */
     zn = (fsmpc_real)1 - fsmpc_qp_dcol(D, n, p, w);
     for (k = 0; k < n; ++k) {                  /* dual step: r_k = -sigma_k d_k' (sigma M^-1 d_p) */
         if (state[k] == FSMPC_QP_LOWER || state[k] == FSMPC_QP_UPPER) {

@@ -108,36 +108,16 @@ fsmpc_status fsmpc_rt_kappa_fb(const fsmpc_scenario *s, const fsmpc_real e[6], c
 {
     static const fsmpc_real zero[2] = {0, 0};
     const fsmpc_real *a = (chi_ddot != NULL) ? chi_ddot : zero;
-    fsmpc_real uu[3], v[3], Fr[3], Ft[3];
-    fsmpc_real alpha, sa, ca, f, g;
+    fsmpc_real uu[3], Fr[3], Ft[3], g;
     fsmpc_status st;
-    int32_t i, j;
+    int32_t i;
     if (s == NULL || e == NULL || F == NULL) {
         return FSMPC_NULL_ARGUMENT;
     }
     if (!fsmpc_rt_finite(e, 6) || !fsmpc_rt_finite(a, 2)) {
         return FSMPC_NONFINITE_INPUT;
     }
-    alpha = e[5];
-    sa = FSMPC_SIN(alpha);
-    ca = FSMPC_COS(alpha);
-    f = ((fsmpc_real)2 * s->omega0 + e[4]) * e[4] * s->radius;     /* f(e5), eq. (4.22) */
-    uu[0] = -sa * f + a[0];                                        /* eq. (5.2) */
-    uu[1] = ca * f + a[1];
-    uu[2] = (fsmpc_real)0;
-    for (i = 0; i < 3; ++i) {
-        fsmpc_real ke = (fsmpc_real)0;
-        for (j = 0; j < 5; ++j) {
-            ke += s->K[i * 5 + j] * e[j];
-        }
-        uu[i] -= ke;
-    }
-    v[0] = ca * uu[0] + sa * uu[1];          /* R(alpha)^-1 u, eq. (4.19) */
-    v[1] = -sa * uu[0] + ca * uu[1];
-    v[2] = uu[2];
-    for (i = 0; i < 3; ++i) {
-        Fr[i] = s->M_inv[i * 3 + 0] * v[0] + s->M_inv[i * 3 + 1] * v[1] + s->M_inv[i * 3 + 2] * v[2];
-    }
+    fsmpc_rt_kfb_force(s->omega0, s->radius, s->K, s->M_inv, e, a, uu, Fr);     /* eq. (5.2), (4.19) */
     st = fsmpc_rt_truncate(s, Fr, Ft, &g);
     if (st != FSMPC_OK) {
         return st;

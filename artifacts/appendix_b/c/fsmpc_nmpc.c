@@ -5,32 +5,24 @@
  */
 #include "fsmpc_nmpc_kkt.h"
 
-static fsmpc_real nmpc_min(fsmpc_real a, fsmpc_real b) { return a < b ? a : b; }
-
 static int finite_all(const fsmpc_real *v, size_t n)
 {
-    size_t i;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(v[i])) {
-            return 0;
-        }
-    }
-    return 1;
+    return fsmpc_rt_finite(v, (int32_t)n);             /* n <= 4 FSMPC_NMPC_MAX_ROWS */
 }
 
 /* the value term (READINGS N9): a separable one-axis partition with its value data, a finite
- * positive scale, a bound on the region solves; without it scale 0 and one solve */
+ * positive scale, a bound on the region solves; without it scale 0 and one solve. The value
+ * data of a region are checked where they are read (fsmpc_nmpc_value_regions), not here: a
+ * scan of the whole table at every step would cost more than the solve. */
 static int value_ok(const fsmpc_nmpc_data *d)
 {
     const fsmpc_empc *m = d->value_empc;
     if (m == NULL) {
         return d->value_scale == 0 && d->max_region_solves == 1;
     }
-    return m->separable == 1 && m->nx == 2 && m->nu == 1 && m->n_regions > 0 && m->H != NULL &&
-           m->f != NULL && m->c != NULL && finite_all(m->H, 4 * (size_t)m->n_regions) &&
-           finite_all(m->f, 2 * (size_t)m->n_regions) && finite_all(m->c, (size_t)m->n_regions) &&
-           isfinite(d->value_scale) && d->value_scale > 0 && d->max_region_solves >= 1 &&
-           d->max_region_solves <= FSMPC_NMPC_REGION_SOLVE_LIMIT;
+    return m->separable == 1 && m->nx == 2 && m->nu == 1 && m->n_pieces > 0 && m->piece_H != NULL &&
+           m->piece_f != NULL && m->piece_c != NULL && isfinite(d->value_scale) && d->value_scale > 0 &&
+           d->max_region_solves >= 1 && d->max_region_solves <= FSMPC_NMPC_REGION_SOLVE_LIMIT;
 }
 
 static int data_ok(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l)
@@ -77,13 +69,25 @@ void fsmpc_nmpc_reset(fsmpc_nmpc_memory *mem)
     }
 }
 
+void fsmpc_nmpc_kfb_truncated(const fsmpc_nmpc_data *d, const fsmpc_real e[6], const fsmpc_real chi_ddot[2],
+                                  fsmpc_real F[3])
+{
+    const fsmpc_real *k = d->kfb;
+    const fsmpc_real K[15] = {k[0], 0, k[1], 0, 0, 0, k[0], 0, k[1], 0, 0, 0, 0, 0, k[2]};   /* (5.3) */
+    fsmpc_real u[3], gamma;
+    int i;
+    fsmpc_rt_kfb_force(d->omega0, d->radius, K, d->M_inv, e, chi_ddot, u, F);           /* (5.2) */
+    gamma = fsmpc_rt_truncation_factor(d->U_A, d->U_b, d->u_rows, 3, F);               /* Def. 10 */
+    for (i = 0; i < 3; ++i) {
+        F[i] *= gamma;
+    }
+}
+
 fsmpc_status fsmpc_nmpc_kappa_fb(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC_NMPC_NX],
                                  const fsmpc_real chi_ddot[2], fsmpc_real F[FSMPC_NMPC_NU])
 {
     fsmpc_nmpc_layout l;
-    const fsmpc_real *k;
-    fsmpc_real u[3], Ru[3], gamma = 1, c, s, f;
-    int i;
+    fsmpc_real out[3];
     if (d == NULL || e == NULL || chi_ddot == NULL || F == NULL) {
         return FSMPC_NULL_ARGUMENT;
     }
@@ -93,30 +97,12 @@ fsmpc_status fsmpc_nmpc_kappa_fb(const fsmpc_nmpc_data *d, const fsmpc_real e[FS
     if (!finite_all(e, 6) || !finite_all(chi_ddot, 2)) {
         return FSMPC_NONFINITE_INPUT;
     }
-    k = d->kfb;
-    c = FSMPC_COS(e[5]);
-    s = FSMPC_SIN(e[5]);
-    f = (2 * d->omega0 + e[4]) * e[4] * d->radius;                       /* (4.22) */
-    u[0] = -s * f + chi_ddot[0] - k[0] * e[0] - k[1] * e[2];           /* (5.2), K of (5.3) */
-    u[1] = c * f + chi_ddot[1] - k[0] * e[1] - k[1] * e[3];
-    u[2] = -k[2] * e[4];
-    Ru[0] = c * u[0] + s * u[1];                                        /* R^-1 u */
-    Ru[1] = -s * u[0] + c * u[1];
-    Ru[2] = u[2];
-    for (i = 0; i < 3; ++i) {                                           /* F = M^-1 R^-1 u (4.19) */
-        F[i] = d->M_inv[3 * i] * Ru[0] + d->M_inv[3 * i + 1] * Ru[1] + d->M_inv[3 * i + 2] * Ru[2];
+    fsmpc_nmpc_kfb_truncated(d, e, chi_ddot, out);
+    if (!finite_all(out, 3)) {
+        return FSMPC_NONFINITE_INPUT;
     }
-    for (i = 0; i < d->u_rows; ++i) {                                   /* truncation (Def. 10) */
-        const fsmpc_real *a = d->U_A + 3 * i;
-        fsmpc_real af = a[0] * F[0] + a[1] * F[1] + a[2] * F[2];
-        if (af > 0) {
-            gamma = nmpc_min(gamma, d->U_b[i] / af);
-        }
-    }
-    for (i = 0; i < 3; ++i) {
-        F[i] *= gamma;
-    }
-    return finite_all(F, 3) ? FSMPC_OK : FSMPC_NONFINITE_INPUT;
+    fsmpc_rt_copy(F, out, 3);
+    return FSMPC_OK;
 }
 
 static int args_ok(const fsmpc_nmpc_data *d, const fsmpc_real *e, const fsmpc_real *acc,
@@ -160,13 +146,13 @@ static int first_solve(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsm
         const int warm = guess == FSMPC_NMPC_GUESS_WARM;
         const size_t off = warm ? l->X + 6 * (size_t)l->N : l->X;   /* warm: the unshifted e_N */
         fsmpc_real *rg = w + l->RG;
-        if (!(rg[0] >= 0 && rg[0] < (fsmpc_real)d->value_empc->n_regions && rg[1] >= 0 &&
-              rg[1] < (fsmpc_real)d->value_empc->n_regions)) {
+        if (!(rg[0] >= 0 && rg[0] < (fsmpc_real)d->value_empc->n_pieces && rg[1] >= 0 &&
+              rg[1] < (fsmpc_real)d->value_empc->n_pieces)) {
             rg[0] = 0;
             rg[1] = 0;
         }
-        if (warm && fsmpc_nmpc_value_regions(d, w + off, rg) != 0) {
-            return FSMPC_NMPC_NUMERICAL;
+        if (warm ? fsmpc_nmpc_value_regions(d, w + off, rg) != 0 : !fsmpc_nmpc_value_regions_ok(d, rg)) {
+            return FSMPC_NMPC_CORRUPT;
         }
     }
     return fsmpc_nmpc_ip_solve(d, l, w, e, acc, guess, info);
@@ -187,7 +173,7 @@ static int region_consistent(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *
         nr[0] = rg[0];
         nr[1] = rg[1];
         if (fsmpc_nmpc_value_regions(d, w + l->X + 6 * (size_t)l->N, nr) != 0) {
-            return FSMPC_NMPC_NUMERICAL;
+            return FSMPC_NMPC_CORRUPT;
         }
         again = 0;
         if (nr[0] != rg[0] || nr[1] != rg[1]) {
@@ -217,7 +203,7 @@ fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC
                               fsmpc_nmpc_info *info)
 {
     fsmpc_nmpc_layout l;
-    int st, guess;
+    int st, guess, backed_up = 0;
     size_t i;
     if (info != NULL) {
         info_clear(info);
@@ -232,15 +218,28 @@ fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC
         return FSMPC_NONFINITE_INPUT;
     }
     st = FSMPC_NMPC_MAX_ITER;
+    if (cold && mem->has_plan) {                         /* a forced cold solve keeps the plan if it fails */
+        fsmpc_rt_copy(work + l.BK, work, (int32_t)l.plan_end);
+        backed_up = 1;
+    }
     if (!cold && mem->has_plan) {
         st = first_solve(d, &l, work, e, chi_ddot, FSMPC_NMPC_GUESS_WARM, info);
+        backed_up = st != FSMPC_NMPC_CORRUPT;           /* the warm start backed the shifted plan up in BK */
     }
-    for (guess = FSMPC_NMPC_GUESS_KAPPA_FB; guess <= FSMPC_NMPC_GUESS_NOMINAL && st != FSMPC_NMPC_SOLVED; ++guess) {
+    for (guess = FSMPC_NMPC_GUESS_KAPPA_FB; guess <= FSMPC_NMPC_GUESS_NOMINAL && st != FSMPC_NMPC_SOLVED &&
+                                            st != FSMPC_NMPC_CORRUPT; ++guess) {
         info->cold = 1;                                  /* cold: the kappa_fb rollout, then ub = 0 */
         st = first_solve(d, &l, work, e, chi_ddot, guess, info);
     }
     if (st == FSMPC_NMPC_SOLVED && d->value_empc != NULL) {
         st = region_consistent(d, &l, work, e, chi_ddot, info);
+    }
+    if (st == FSMPC_NMPC_CORRUPT) {                      /* value data of a region read: corrupted */
+        if (backed_up) {
+            fsmpc_rt_copy(work, work + l.BK, (int32_t)l.plan_end);
+        }
+        info->solver = FSMPC_NMPC_NOT_RUN;
+        return FSMPC_NMPC_BAD_DATA;
     }
     info->solver = st;
     if (st == FSMPC_NMPC_SOLVED) {
@@ -252,10 +251,8 @@ fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC
                 F[i] = work[l.FP + i];
             }
         }
-    } else if (mem->has_plan) {                          /* keep the (shifted) plan for the next warm start */
-        for (i = 0; i < l.plan_end; ++i) {
-            work[i] = work[l.BK + i];
-        }
+    } else if (backed_up) {                              /* keep the (shifted) plan for the next warm start */
+        fsmpc_rt_copy(work, work + l.BK, (int32_t)l.plan_end);
     }
     return FSMPC_OK;
 }

@@ -10,126 +10,154 @@
  */
 #include "fsmpc_nmpc_model.h"
 
-/* R(a) of (4.16) and its first two derivatives, 3x3 row-major */
-static void nmpc_rot(fsmpc_real a, fsmpc_real R[9], fsmpc_real R1[9], fsmpc_real R2[9])
+/* R(a) v, R'(a) v, R''(a) v for R of (4.16) (rotation about the third axis) */
+static void rot_v(fsmpc_real c, fsmpc_real s, const fsmpc_real v[3], fsmpc_real y[3])
+{
+    y[0] = c * v[0] - s * v[1];
+    y[1] = s * v[0] + c * v[1];
+    y[2] = v[2];
+}
+
+static void rot1_v(fsmpc_real c, fsmpc_real s, const fsmpc_real v[3], fsmpc_real y[3])
+{
+    y[0] = -s * v[0] - c * v[1];
+    y[1] = c * v[0] - s * v[1];
+    y[2] = 0;
+}
+
+static void rot2_v(fsmpc_real c, fsmpc_real s, const fsmpc_real v[3], fsmpc_real y[3])
+{
+    y[0] = -c * v[0] + s * v[1];
+    y[1] = -s * v[0] - c * v[1];
+    y[2] = 0;
+}
+
+/* y = M x (3x3 row-major) */
+static void mv3(const fsmpc_real M[9], const fsmpc_real x[3], fsmpc_real y[3])
+{
+    int i;
+    for (i = 0; i < 3; ++i) {
+        y[i] = M[3 * i] * x[0] + M[3 * i + 1] * x[1] + M[3 * i + 2] * x[2];
+    }
+}
+
+void fsmpc_nmpc_point_eval(const fsmpc_nmpc_data *d, fsmpc_real a, const fsmpc_real ub[3],
+                           const fsmpc_real acc[2], int deriv, fsmpc_nmpc_point *p)
 {
     const fsmpc_real c = FSMPC_COS(a), s = FSMPC_SIN(a);
-    int i;
-    for (i = 0; i < 9; ++i) {
-        R[i] = 0; R1[i] = 0; R2[i] = 0;
-    }
-    R[0] = c;  R[1] = -s; R[3] = s;  R[4] = c; R[8] = 1;
-    R1[0] = -s; R1[1] = -c; R1[3] = c; R1[4] = -s;
-    R2[0] = -c; R2[1] = s; R2[3] = -s; R2[4] = -c;
-}
-
-/* y = A x (3x3) and y = A^T x */
-static void mv3(const fsmpc_real A[9], const fsmpc_real x[3], fsmpc_real y[3])
-{
-    int i;
-    for (i = 0; i < 3; ++i) {
-        y[i] = A[3 * i] * x[0] + A[3 * i + 1] * x[1] + A[3 * i + 2] * x[2];
-    }
-}
-
-static void mtv3(const fsmpc_real A[9], const fsmpc_real x[3], fsmpc_real y[3])
-{
-    int i;
-    for (i = 0; i < 3; ++i) {
-        y[i] = A[i] * x[0] + A[3 + i] * x[1] + A[6 + i] * x[2];
-    }
-}
-
-/* C = A B (3x3) */
-static void mm3(const fsmpc_real A[9], const fsmpc_real B[9], fsmpc_real C[9])
-{
+    fsmpc_real MF[3], MF1[3], MF2[3], t[3];
     int i, j;
-    for (i = 0; i < 3; ++i) {
-        for (j = 0; j < 3; ++j) {
-            C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
-        }
-    }
-}
-
-/* Everything the model needs at one (alpha, ub, acc): w = R M F and its alpha derivatives. */
-typedef struct {
-    fsmpc_real R[9], R1[9], R2[9], RM[9], R1M[9];
-    fsmpc_real F[3], w[3], w_a[3], w_aa[3];
-    fsmpc_real ut[3], Rt_ut1[3];      /* u_tilde; dF/dalpha = R1^T u_tilde */
-} nmpc_point;
-
-static void nmpc_point_eval(const fsmpc_nmpc_data *d, fsmpc_real a, const fsmpc_real ub[3],
-                            const fsmpc_real acc[2], nmpc_point *p)
-{
-    fsmpc_real t[3], MF[3], MF1[3], MF2[3], F2[3];
-    int i;
-    nmpc_rot(a, p->R, p->R1, p->R2);
+    p->c = c;
+    p->s = s;
+    p->deriv = deriv;
     p->ut[0] = d->mass * acc[0];
     p->ut[1] = d->mass * acc[1];
     p->ut[2] = 0;
-    mtv3(p->R, p->ut, t);                               /* R^T u_tilde (5.11) */
-    mtv3(p->R1, p->ut, p->Rt_ut1);                      /* dF/dalpha */
-    mtv3(p->R2, p->ut, F2);                             /* d2F/dalpha2 */
-    for (i = 0; i < 3; ++i) {
-        p->F[i] = ub[i] + t[i];
-    }
-    mm3(p->R, d->M, p->RM);
-    mm3(p->R1, d->M, p->R1M);
-    mv3(p->RM, p->F, p->w);                             /* w = R M F (4.18) */
+    p->F[0] = ub[0] + (c * p->ut[0] + s * p->ut[1]);      /* F = ub + R^T u_tilde (5.11) */
+    p->F[1] = ub[1] + (-s * p->ut[0] + c * p->ut[1]);
+    p->F[2] = ub[2];
     mv3(d->M, p->F, MF);
-    mv3(d->M, p->Rt_ut1, MF1);
-    mv3(d->M, F2, MF2);
-    mv3(p->R1, MF, t);
-    mv3(p->R, MF1, p->w_a);
-    for (i = 0; i < 3; ++i) {
-        p->w_a[i] += t[i];                              /* R1 M F + R M F_a */
+    rot_v(c, s, MF, p->w);                                /* w = R M F (4.18) */
+    if (!deriv) {
+        return;
     }
-    mv3(p->R2, MF, p->w_aa);
-    mv3(p->R1, MF1, t);
+    p->F_a[0] = -s * p->ut[0] + c * p->ut[1];             /* R'^T u_tilde */
+    p->F_a[1] = -c * p->ut[0] - s * p->ut[1];
+    p->F_a[2] = 0;
+    p->F_aa[0] = -c * p->ut[0] - s * p->ut[1];            /* R''^T u_tilde */
+    p->F_aa[1] = s * p->ut[0] - c * p->ut[1];
+    p->F_aa[2] = 0;
+    for (j = 0; j < 3; ++j) {                             /* columns of R M and R' M */
+        const fsmpc_real col[3] = {d->M[j], d->M[3 + j], d->M[6 + j]};
+        fsmpc_real r0[3], r1[3];
+        rot_v(c, s, col, r0);
+        rot1_v(c, s, col, r1);
+        for (i = 0; i < 3; ++i) {
+            p->RM[3 * i + j] = r0[i];
+            p->R1M[3 * i + j] = r1[i];
+        }
+    }
+    mv3(d->M, p->F_a, MF1);
+    mv3(d->M, p->F_aa, MF2);
+    rot1_v(c, s, MF, p->w_a);
+    rot_v(c, s, MF1, t);
+    for (i = 0; i < 3; ++i) {
+        p->w_a[i] += t[i];                                /* R' M F + R M F_a */
+    }
+    rot2_v(c, s, MF, p->w_aa);
+    rot1_v(c, s, MF1, t);
     for (i = 0; i < 3; ++i) {
         p->w_aa[i] += 2 * t[i];
     }
-    mv3(p->R, MF2, t);
+    rot_v(c, s, MF2, t);
     for (i = 0; i < 3; ++i) {
-        p->w_aa[i] += t[i];                             /* R2 M F + 2 R1 M F_a + R M F_aa */
+        p->w_aa[i] += t[i];                               /* R'' M F + 2 R' M F_a + R M F_aa */
     }
 }
 
 void fsmpc_nmpc_model_input(const fsmpc_nmpc_data *d, fsmpc_real alpha, const fsmpc_real ub[3],
                             const fsmpc_real acc[2], fsmpc_real F[3])
 {
-    nmpc_point p;
-    nmpc_point_eval(d, alpha, ub, acc, &p);
+    fsmpc_nmpc_point p;
+    fsmpc_nmpc_point_eval(d, alpha, ub, acc, 0, &p);
     F[0] = p.F[0]; F[1] = p.F[1]; F[2] = p.F[2];
 }
+
+void fsmpc_nmpc_point_step(const fsmpc_nmpc_data *d, const fsmpc_real x[6], const fsmpc_nmpc_point *p,
+                           const fsmpc_real acc[2], fsmpc_real xn[6])
+{
+    const fsmpc_real dt = d->delta, e5 = x[4];
+    const fsmpc_real f = (2 * d->omega0 + e5) * e5 * d->radius;                 /* (4.22) */
+    xn[0] = x[0] + dt * x[2];
+    xn[1] = x[1] + dt * x[3];
+    xn[2] = x[2] + dt * (p->s * f - acc[0] + p->w[0]);
+    xn[3] = x[3] + dt * (-p->c * f - acc[1] + p->w[1]);
+    xn[4] = x[4] + dt * p->w[2];
+    xn[5] = x[5] + dt * (d->omega0 + e5);
+}
+
+void fsmpc_nmpc_point_jacobian(const fsmpc_nmpc_data *d, const fsmpc_real x[6], const fsmpc_nmpc_point *p,
+                               fsmpc_real J[FSMPC_NMPC_NJ])
+{
+    const fsmpc_real dt = d->delta, r = d->radius, w0 = d->omega0, e5 = x[4];
+    const fsmpc_real f = (2 * w0 + e5) * e5 * r, f1 = (2 * w0 + 2 * e5) * r;
+    const fsmpc_real c = p->c, s = p->s;
+    int i;
+    J[0] = dt;                                      /* (0,2) */
+    J[1] = dt;                                      /* (1,3) */
+    J[2] = dt * s * f1;                             /* (2,4) */
+    J[3] = dt * (c * f + p->w_a[0]);                /* (2,5) */
+    J[4] = -dt * c * f1;                            /* (3,4) */
+    J[5] = dt * (s * f + p->w_a[1]);                /* (3,5) */
+    J[6] = dt * p->w_a[2];                          /* (4,5) */
+    J[7] = dt;                                      /* (5,4) */
+    for (i = 0; i < 9; ++i) {
+        J[8 + i] = dt * p->RM[i];                   /* rows 2..4 of B */
+    }
+}
+
+/* (row, column) of the entries J[0..7] of A - I */
+static const int nmpc_a_entry[8][2] = {{0, 2}, {1, 3}, {2, 4}, {2, 5}, {3, 4}, {3, 5}, {4, 5}, {5, 4}};
 
 void fsmpc_nmpc_model_step(const fsmpc_nmpc_data *d, const fsmpc_real x[6], const fsmpc_real ub[3],
                            const fsmpc_real acc[2], fsmpc_real xn[6], fsmpc_real *A, fsmpc_real *B)
 {
-    const fsmpc_real dt = d->delta, r = d->radius, w0 = d->omega0, e5 = x[4], a = x[5];
-    const fsmpc_real f = (2 * w0 + e5) * e5 * r, f1 = (2 * w0 + 2 * e5) * r;     /* (4.22) */
-    const fsmpc_real c = FSMPC_COS(a), s = FSMPC_SIN(a);
-    nmpc_point p;
+    fsmpc_nmpc_point p;
+    fsmpc_real J[FSMPC_NMPC_NJ];
     int i, j;
-    nmpc_point_eval(d, a, ub, acc, &p);
-    xn[0] = x[0] + dt * x[2];
-    xn[1] = x[1] + dt * x[3];
-    xn[2] = x[2] + dt * (s * f - acc[0] + p.w[0]);
-    xn[3] = x[3] + dt * (-c * f - acc[1] + p.w[1]);
-    xn[4] = x[4] + dt * p.w[2];
-    xn[5] = x[5] + dt * (w0 + e5);
+    fsmpc_nmpc_point_eval(d, x[5], ub, acc, A != NULL || B != NULL, &p);
+    fsmpc_nmpc_point_step(d, x, &p, acc, xn);
+    if (A == NULL && B == NULL) {
+        return;
+    }
+    fsmpc_nmpc_point_jacobian(d, x, &p, J);
     if (A != NULL) {
         for (i = 0; i < 36; ++i) {
             A[i] = (i % 7 == 0) ? (fsmpc_real)1 : (fsmpc_real)0;
         }
-        A[0 * 6 + 2] = dt;
-        A[1 * 6 + 3] = dt;
-        A[2 * 6 + 4] = dt * s * f1;
-        A[2 * 6 + 5] = dt * (c * f + p.w_a[0]);
-        A[3 * 6 + 4] = -dt * c * f1;
-        A[3 * 6 + 5] = dt * (s * f + p.w_a[1]);
-        A[4 * 6 + 5] = dt * p.w_a[2];
-        A[5 * 6 + 4] = dt;
+        for (i = 0; i < 8; ++i) {
+            A[6 * nmpc_a_entry[i][0] + nmpc_a_entry[i][1]] = J[i];
+        }
     }
     if (B != NULL) {
         for (i = 0; i < 18; ++i) {
@@ -137,23 +165,21 @@ void fsmpc_nmpc_model_step(const fsmpc_nmpc_data *d, const fsmpc_real x[6], cons
         }
         for (i = 0; i < 3; ++i) {
             for (j = 0; j < 3; ++j) {
-                B[(2 + i) * 3 + j] = dt * p.RM[3 * i + j];
+                B[(2 + i) * 3 + j] = J[8 + 3 * i + j];
             }
         }
     }
 }
 
-void fsmpc_nmpc_stage_constraints(const fsmpc_nmpc_data *d, const fsmpc_real z[9], const fsmpc_real acc[2],
-                                  fsmpc_real *g, fsmpc_real *g_alpha)
+void fsmpc_nmpc_point_constraints(const fsmpc_nmpc_data *d, const fsmpc_nmpc_point *p, fsmpc_real *g,
+                                  fsmpc_real *g_alpha)
 {
-    nmpc_point p;
     int i;
-    nmpc_point_eval(d, z[5], z + 6, acc, &p);
     for (i = 0; i < d->u_rows; ++i) {
         const fsmpc_real *a = d->U_A + 3 * i;
-        g[i] = a[0] * p.F[0] + a[1] * p.F[1] + a[2] * p.F[2] - d->U_b[i];
+        g[i] = a[0] * p->F[0] + a[1] * p->F[1] + a[2] * p->F[2] - d->U_b[i];
         if (g_alpha != NULL) {
-            g_alpha[i] = a[0] * p.Rt_ut1[0] + a[1] * p.Rt_ut1[1] + a[2] * p.Rt_ut1[2];
+            g_alpha[i] = a[0] * p->F_a[0] + a[1] * p->F_a[1];     /* F_a[2] = 0 */
         }
     }
 }
@@ -185,14 +211,13 @@ fsmpc_real fsmpc_nmpc_stage_cost(const fsmpc_nmpc_data *d, const fsmpc_real z[9]
     return v;
 }
 
-void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], const fsmpc_real acc[2],
+void fsmpc_nmpc_point_hessian(const fsmpc_nmpc_data *d, const fsmpc_real x[6], const fsmpc_nmpc_point *p,
                               const fsmpc_real y[6], const fsmpc_real *lam, fsmpc_real H[81])
 {
-    const fsmpc_real dt = d->delta, r = d->radius, w0 = d->omega0, e5 = z[4], a = z[5];
+    const fsmpc_real dt = d->delta, r = d->radius, w0 = d->omega0, e5 = x[4];
     const fsmpc_real f = (2 * w0 + e5) * e5 * r, f1 = (2 * w0 + 2 * e5) * r, f2 = 2 * r;
-    const fsmpc_real c = FSMPC_COS(a), s = FSMPC_SIN(a);
-    fsmpc_real haa = 0, hae = 0, hee = 0, ut2[3];
-    nmpc_point p;
+    const fsmpc_real c = p->c, s = p->s;
+    fsmpc_real haa = 0, hae = 0, hee = 0;
     int i, j;
     for (i = 0; i < 5; ++i) {                           /* cost: 2 Q_e, 2 Q_u */
         for (j = 0; j < 5; ++j) {
@@ -204,21 +229,19 @@ void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], c
             H[9 * (6 + i) + 6 + j] += 2 * d->Q_u[3 * i + j];
         }
     }
-    nmpc_point_eval(d, a, z + 6, acc, &p);
     /* - y' Phi: rows 3 and 4 of the drift, and w = R M F in rows 3..5 */
     hee -= dt * (y[2] * s * f2 - y[3] * c * f2);
     hae -= dt * (y[2] * c * f1 + y[3] * s * f1);
-    haa -= dt * (y[2] * (-s * f + p.w_aa[0]) + y[3] * (c * f + p.w_aa[1]) + y[4] * p.w_aa[2]);
-    for (j = 0; j < 3; ++j) {                           /* d2 w / dalpha dub = R1 M */
-        fsmpc_real h = -dt * (y[2] * p.R1M[j] + y[3] * p.R1M[3 + j] + y[4] * p.R1M[6 + j]);
+    haa -= dt * (y[2] * (-s * f + p->w_aa[0]) + y[3] * (c * f + p->w_aa[1]) + y[4] * p->w_aa[2]);
+    for (j = 0; j < 3; ++j) {                           /* d2 w / dalpha dub = R' M */
+        fsmpc_real h = -dt * (y[2] * p->R1M[j] + y[3] * p->R1M[3 + j] + y[4] * p->R1M[6 + j]);
         H[9 * 5 + 6 + j] += h;
         H[9 * (6 + j) + 5] += h;
     }
-    /* + lam' g: d2 g_i / dalpha2 = a_i' R2^T u_tilde */
-    mtv3(p.R2, p.ut, ut2);
+    /* + lam' g: d2 g_i / dalpha2 = a_i' R''^T u_tilde */
     for (i = 0; i < d->u_rows; ++i) {
         const fsmpc_real *ai = d->U_A + 3 * i;
-        haa += lam[i] * (ai[0] * ut2[0] + ai[1] * ut2[1] + ai[2] * ut2[2]);
+        haa += lam[i] * (ai[0] * p->F_aa[0] + ai[1] * p->F_aa[1]);
     }
     H[9 * 4 + 4] += hee;
     H[9 * 4 + 5] += hae;
@@ -226,35 +249,60 @@ void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], c
     H[9 * 5 + 5] += haa;
 }
 
+void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], const fsmpc_real acc[2],
+                              const fsmpc_real y[6], const fsmpc_real *lam, fsmpc_real H[81])
+{
+    fsmpc_nmpc_point p;
+    fsmpc_nmpc_point_eval(d, z[5], z + 6, acc, 1, &p);
+    fsmpc_nmpc_point_hessian(d, z, &p, y, lam, H);
+}
+
 /* the two axes (e1, e3), (e2, e4) of the separable value term (READINGS K2.11) */
 static const int nmpc_axis[2][2] = {{0, 2}, {1, 3}};
 
-/* value_scale (V_r1(e1, e3) + V_r2(e2, e4)), V_r(x) = x'H_r x + f_r'x + c_r on the fixed regions
- * (region[a] holds an integer, checked by the caller); gradient and Hessian added if not NULL */
+/* value_scale (V_r1(e1, e3) + V_r2(e2, e4)), V_r the value piece r of the eMPC law table
+ * (fsmpc_rt_empc_value) on the fixed pieces (region[a] holds an integer, checked by the caller);
+ * gradient and Hessian added if not NULL */
 static fsmpc_real value_term(const fsmpc_nmpc_data *d, const fsmpc_real *region, const fsmpc_real x[6],
                              fsmpc_real *grad, fsmpc_real *hess)
 {
-    const fsmpc_empc *m = d->value_empc;
     const fsmpc_real c = d->value_scale;
     fsmpc_real v = 0;
     int a, i, j;
     for (a = 0; a < 2; ++a) {
-        const size_t r = (size_t)region[a];
-        const fsmpc_real *H = m->H + 4 * r, *f = m->f + 2 * r;
         const fsmpc_real y[2] = {x[nmpc_axis[a][0]], x[nmpc_axis[a][1]]};
-        v += (y[0] * H[0] + y[1] * H[2]) * y[0] + (y[0] * H[1] + y[1] * H[3]) * y[1] + f[0] * y[0] +
-             f[1] * y[1] + m->c[r];
+        fsmpc_real va = 0, ga[2] = {0, 0}, ha[4] = {0, 0, 0, 0};
+        (void)fsmpc_rt_empc_value(d->value_empc, (int32_t)region[a], y, &va, ga, ha);
+        v += va;
         for (i = 0; i < 2; ++i) {
             const int p = nmpc_axis[a][i];
             if (grad != NULL) {
-                grad[p] += c * (f[i] + (H[2 * i] + H[i]) * y[0] + (H[2 * i + 1] + H[2 + i]) * y[1]);
+                grad[p] += c * ga[i];
             }
             for (j = 0; j < 2 && hess != NULL; ++j) {
-                hess[6 * p + nmpc_axis[a][j]] += c * (H[2 * i + j] + H[2 * j + i]);
+                hess[6 * p + nmpc_axis[a][j]] += c * ha[2 * i + j];
             }
         }
     }
     return c * v;
+}
+
+int fsmpc_nmpc_value_regions_ok(const fsmpc_nmpc_data *d, const fsmpc_real region[2])
+{
+    const fsmpc_empc *m = d->value_empc;
+    int a;
+    for (a = 0; a < 2; ++a) {
+        size_t r;
+        if (!(region[a] >= 0 && region[a] < (fsmpc_real)m->n_pieces)) {
+            return 0;
+        }
+        r = (size_t)region[a];                          /* value piece r: H upper triangle, f, c */
+        if (!fsmpc_rt_finite(m->piece_H + 3 * r, 3) || !fsmpc_rt_finite(m->piece_f + 2 * r, 2) ||
+            !isfinite(m->piece_c[r])) {
+            return 0;
+        }
+    }
+    return 1;
 }
 
 int fsmpc_nmpc_value_regions(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real region[2])
@@ -263,14 +311,14 @@ int fsmpc_nmpc_value_regions(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fs
     for (a = 0; a < 2; ++a) {
         const fsmpc_real y[2] = {x[nmpc_axis[a][0]], x[nmpc_axis[a][1]]};
         int32_t r = -1;
-        if (fsmpc_rt_empc_locate(d->value_empc, y, &r) != FSMPC_OK) {
+        if (fsmpc_rt_empc_piece(d->value_empc, y, &r) != FSMPC_OK) {
             return -1;
         }
         if (r >= 0) {                                   /* outside: the region of the last solve is kept */
             region[a] = (fsmpc_real)r;
         }
     }
-    return 0;
+    return fsmpc_nmpc_value_regions_ok(d, region) ? 0 : -1;
 }
 
 fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real *region, const fsmpc_real x[6],
@@ -307,11 +355,11 @@ int fsmpc_nmpc_terminal_rows(const fsmpc_nmpc_data *d)
 }
 
 void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real s,
-                                     fsmpc_real *g, fsmpc_real *J)
+                                     fsmpc_real *g, fsmpc_real *J, int all)
 {
     const int rows = fsmpc_nmpc_terminal_rows(d);
     int i, k, n = 0;
-    if (J != NULL) {
+    if (J != NULL && all) {
         for (i = 0; i < 7 * rows; ++i) {
             J[i] = 0;
         }
@@ -319,7 +367,7 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
     if (d->terminal_kind == FSMPC_NMPC_ELLIPSOID) {     /* e'Pe / beta - 1 <= 0 (5.37, scaled) */
         fsmpc_real gr[5];
         g[0] = quad(d->P, x, 5, gr) / d->beta - 1;
-        if (J != NULL) {
+        if (J != NULL) {                                /* the only row that depends on x */
             for (i = 0; i < 5; ++i) {
                 J[i] = gr[i] / d->beta;
             }
@@ -329,7 +377,7 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
         for (k = 0; k < d->terminal_rows; ++k) {
             const fsmpc_real *a = d->T_A + 4 * k;
             g[k] = a[0] * x[0] + a[1] * x[1] + a[2] * x[2] + a[3] * x[3] - d->T_b[k];
-            if (J != NULL) {
+            if (J != NULL && all) {
                 for (i = 0; i < 4; ++i) {
                     J[7 * k + i] = a[i];
                 }
@@ -338,7 +386,7 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
         n = d->terminal_rows;
         g[n] = x[4] - d->e5_max;
         g[n + 1] = -x[4] - d->e5_max;
-        if (J != NULL) {
+        if (J != NULL && all) {
             J[7 * n + 4] = 1;
             J[7 * (n + 1) + 4] = -1;
         }
@@ -347,7 +395,7 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
     if (d->e5_abs != 0) {                               /* s >= e5, s >= -e5 */
         g[n] = x[4] - s;
         g[n + 1] = -x[4] - s;
-        if (J != NULL) {
+        if (J != NULL && all) {
             J[7 * n + 4] = 1;
             J[7 * n + 6] = -1;
             J[7 * (n + 1) + 4] = -1;

@@ -61,4 +61,86 @@ static inline fsmpc_real fsmpc_rt_truncation_factor(const fsmpc_real *A, const f
     return gamma;
 }
 
+/**
+ * Cholesky factor L L' = M of a symmetric 3x3 M (row-major; L lower, its upper part zeroed);
+ * 0 if a pivot is not finite and > min_pivot (M not numerically positive definite).
+ */
+static inline int fsmpc_rt_chol3(const fsmpc_real M[9], fsmpc_real min_pivot, fsmpc_real L[9])
+{
+    int32_t i, j, k;
+    for (i = 0; i < 9; ++i) {
+        L[i] = (fsmpc_real)0;
+    }
+    for (j = 0; j < 3; ++j) {
+        fsmpc_real v = M[3 * j + j];
+        for (k = 0; k < j; ++k) {
+            v -= L[3 * j + k] * L[3 * j + k];
+        }
+        if (!(v > min_pivot) || !isfinite(v)) {
+            return 0;
+        }
+        L[3 * j + j] = (fsmpc_real)sqrt((double)v);     /* correctly rounded in float and double */
+        for (i = j + 1; i < 3; ++i) {
+            fsmpc_real t = M[3 * i + j];
+            for (k = 0; k < j; ++k) {
+                t -= L[3 * i + k] * L[3 * j + k];
+            }
+            L[3 * i + j] = t / L[3 * j + j];
+        }
+    }
+    return 1;
+}
+
+/** x = M^-1 b for the factor L L' = M of fsmpc_rt_chol3 (forward, then backward substitution). */
+static inline void fsmpc_rt_chol3_solve(const fsmpc_real L[9], const fsmpc_real b[3], fsmpc_real x[3])
+{
+    fsmpc_real t[3];
+    int32_t i, k;
+    for (i = 0; i < 3; ++i) {
+        t[i] = b[i];
+        for (k = 0; k < i; ++k) {
+            t[i] -= L[3 * i + k] * t[k];
+        }
+        t[i] /= L[3 * i + i];
+    }
+    for (i = 2; i >= 0; --i) {
+        x[i] = t[i];
+        for (k = i + 1; k < 3; ++k) {
+            x[i] -= L[3 * k + i] * x[k];
+        }
+        x[i] /= L[3 * i + i];
+    }
+}
+
+/**
+ * kappa_fb (5.2) before the truncation: u = (-sin(alpha) f(e5), cos(alpha) f(e5), 0) + (chi'', 0)
+ * - K e with f(e5) = (2 omega0 + e5) e5 r (4.22) and K (3x5 row-major, (5.3)), and the force
+ * F = M^-1 R(alpha)^-1 u (4.19). The callers truncate F into U (Def. 10).
+ */
+static inline void fsmpc_rt_kfb_force(fsmpc_real omega0, fsmpc_real radius, const fsmpc_real K[15],
+                                      const fsmpc_real M_inv[9], const fsmpc_real e[6],
+                                      const fsmpc_real chi_ddot[2], fsmpc_real u[3], fsmpc_real F[3])
+{
+    const fsmpc_real sa = FSMPC_SIN(e[5]), ca = FSMPC_COS(e[5]);
+    const fsmpc_real f = ((fsmpc_real)2 * omega0 + e[4]) * e[4] * radius;
+    fsmpc_real v[3];
+    int32_t i, j;
+    u[0] = -sa * f + chi_ddot[0];
+    u[1] = ca * f + chi_ddot[1];
+    u[2] = (fsmpc_real)0;
+    for (i = 0; i < 3; ++i) {
+        fsmpc_real ke = (fsmpc_real)0;
+        for (j = 0; j < 5; ++j) {
+            ke += K[i * 5 + j] * e[j];
+        }
+        u[i] -= ke;
+    }
+    v[0] = ca * u[0] + sa * u[1];                       /* R(alpha)^-1 u */
+    v[1] = -sa * u[0] + ca * u[1];
+    v[2] = u[2];
+    for (i = 0; i < 3; ++i) {
+        F[i] = M_inv[i * 3 + 0] * v[0] + M_inv[i * 3 + 1] * v[1] + M_inv[i * 3 + 2] * v[2];
+    }
+}
+
 #endif /* FSMPC_RT_UTIL_H */

@@ -42,8 +42,8 @@
 #include <stdint.h>
 #include "fsmpc_runtime.h"
 
-#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 2
-#error "fsmpc_appendix_b_literal.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 2"
+#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 3
+#error "fsmpc_appendix_b_literal.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 3"
 #endif
 #if FSMPC_REAL_IS_FLOAT != 0
 #error "fsmpc_appendix_b_literal was generated for double: compile it with FSMPC_REAL_IS_FLOAT=0"
@@ -82,11 +82,11 @@ extern "C" {
 #define FSMPC_APPENDIX_B_LITERAL_EMPC_NX 2          /**< eMPC state length (one axis: position, velocity error) */
 #define FSMPC_APPENDIX_B_LITERAL_EMPC_NU 1          /**< eMPC input length */
 #define FSMPC_APPENDIX_B_LITERAL_EMPC_SEPARABLE 1   /**< 1: one axis partition used for (e1, e3) and (e2, e4) */
-#define FSMPC_APPENDIX_B_LITERAL_EMPC_N_REGIONS 69   /**< critical regions */
-#define FSMPC_APPENDIX_B_LITERAL_EMPC_N_ROWS 278      /**< inequality rows of all regions */
-#define FSMPC_APPENDIX_B_LITERAL_EMPC_N_NODES 122     /**< internal nodes of the search tree */
-#define FSMPC_APPENDIX_B_LITERAL_EMPC_N_LEAVES 123    /**< leaves of the search tree */
-#define FSMPC_APPENDIX_B_LITERAL_EMPC_MAX_DEPTH 9     /**< longest root-to-leaf path */
+#define FSMPC_APPENDIX_B_LITERAL_EMPC_N_REGIONS 69   /**< critical regions of the partition (not stored) */
+#define FSMPC_APPENDIX_B_LITERAL_EMPC_N_LAWS 57   /**< merged affine laws of u0 */
+#define FSMPC_APPENDIX_B_LITERAL_EMPC_N_PIECES 0   /**< value pieces stored (0: the value is not needed online) */
+#define FSMPC_APPENDIX_B_LITERAL_EMPC_N_NODES 162     /**< internal nodes of the law tree */
+#define FSMPC_APPENDIX_B_LITERAL_EMPC_MAX_DEPTH 10     /**< longest root-to-leaf path */
 #define FSMPC_APPENDIX_B_LITERAL_EMPC_HORIZON 50     /**< eMPC horizon N (steps) */
 #define FSMPC_APPENDIX_B_LITERAL_KAPPA2_TS_ROWS 12    /**< rows of kappa2's terminal polytope over e1..e4 */
 
@@ -111,7 +111,7 @@ extern "C" {
 #define FSMPC_APPENDIX_B_LITERAL_KAPPA2_K_W 0.1   /**< kappa2 per-step e5 gain k_w (5.43), dimensionless */
 #define FSMPC_APPENDIX_B_LITERAL_KAPPA2_U3_MAX 0.13434723417839153   /**< kappa2 bound on |u3| (5.51), rad/s^2 */
 #define FSMPC_APPENDIX_B_LITERAL_KAPPA2_R_EMPC 25.299970119188067   /**< kappa2 eMPC input disk radius (5.55), m/s^2 */
-#define FSMPC_APPENDIX_B_LITERAL_EMPC_TOL 5e-09   /**< region membership tolerance on unit-norm rows (A x <= b + tol), state units */
+#define FSMPC_APPENDIX_B_LITERAL_EMPC_EPS 5e-10   /**< boundary tolerance of the law tree (states this close to a facet may take the neighbouring law), state units */
 #define FSMPC_APPENDIX_B_LITERAL_EMPC_U_ROWS 2   /**< rows of the eMPC input set (0: unconstrained) */
 #define FSMPC_APPENDIX_B_LITERAL_ALLOC_TOL 1e-09   /**< allocator feasibility tolerance, relative to max(1, |p0|) (pairs) or max(1, |demand|, max f_max) (QP) */
 
@@ -236,47 +236,36 @@ fsmpc_status fsmpc_appendix_b_literal_allocate_qp(const fsmpc_real F_body[FSMPC_
 fsmpc_status fsmpc_appendix_b_literal_evaluate_kfb(const fsmpc_real x[FSMPC_APPENDIX_B_LITERAL_NX], const fsmpc_real ref[FSMPC_APPENDIX_B_LITERAL_NREF], fsmpc_appendix_b_literal_kfb_output *out);
 
 /**
- * @brief eMPC point location by the binary search tree (design/codegen/bst.py of the toolchain), at most
- *        FSMPC_APPENDIX_B_LITERAL_EMPC_MAX_DEPTH plane tests and one leaf's membership tests, every table index
- *        range-checked.
- * @param[in]  x       eMPC state (position error, velocity error of one axis)
- * @param[out] region  result: index of a critical region containing x (within FSMPC_APPENDIX_B_LITERAL_EMPC_TOL), or -1
- *                     when x is outside the partition
- * @return FSMPC_OK (region written), FSMPC_NONFINITE_INPUT, FSMPC_NULL_ARGUMENT or FSMPC_CORRUPT_TABLE
+ * @brief eMPC point location by the law tree (design/empc/ of the toolchain): at most
+ *        FSMPC_APPENDIX_B_LITERAL_EMPC_MAX_DEPTH plane tests, every table index range-checked.
+ * @param[in]  x    eMPC state (position error, velocity error of one axis)
+ * @param[out] law  result: index of the affine law of u0 at x (0 .. FSMPC_APPENDIX_B_LITERAL_EMPC_N_LAWS - 1), or -1
+ *                  when x is outside the feasible set
+ * @return FSMPC_OK (law written), FSMPC_NONFINITE_INPUT, FSMPC_NULL_ARGUMENT or FSMPC_CORRUPT_TABLE
  */
-fsmpc_status fsmpc_appendix_b_literal_empc_locate(const fsmpc_real x[FSMPC_APPENDIX_B_LITERAL_EMPC_NX], int32_t *region);
-
-#ifdef FSMPC_ENABLE_TEST_API
-/**
- * @brief Reference point location by a linear scan over all regions (first region containing x);
- *        same contract as fsmpc_appendix_b_literal_empc_locate(). O(regions): compiled only with
- *        -DFSMPC_ENABLE_TEST_API, for tests and benchmarks, never in flight builds.
- */
-fsmpc_status fsmpc_appendix_b_literal_empc_locate_linear(const fsmpc_real x[FSMPC_APPENDIX_B_LITERAL_EMPC_NX], int32_t *region);
-#endif
+fsmpc_status fsmpc_appendix_b_literal_empc_locate(const fsmpc_real x[FSMPC_APPENDIX_B_LITERAL_EMPC_NX], int32_t *law);
 
 /**
- * @brief eMPC law: first input u0 = F_i x + g_i and cost V = x'H_i x + f_i'x + c_i of the region i
- *        found by fsmpc_appendix_b_literal_empc_locate(); u0 is truncated (Def. 10) into the eMPC input set
- *        (a no-op inside the partition up to rounding), so u0 satisfies its constraints in float
- *        and double.
- * @param[in]  x       eMPC state
- * @param[out] u       first optimal input (m/s^2)
- * @param[out] cost    optimal cost (may be NULL)
- * @param[out] region  region index, -1 when outside (may be NULL); written on FSMPC_OK and on
- *                     FSMPC_OUTSIDE_PARTITION
+ * @brief eMPC law: first input u0 = F_l x + g_l of the law l found by fsmpc_appendix_b_literal_empc_locate(); u0 is
+ *        truncated (Def. 10) into the eMPC input set (a no-op inside the feasible set up to
+ *        rounding), so u0 satisfies its constraints in float and double.
+ * @param[in]  x     eMPC state
+ * @param[out] u     first optimal input (m/s^2)
+ * @param[out] cost  must be NULL: this table stores no value function (FSMPC_CORRUPT_TABLE otherwise)
+ * @param[out] law   law index, -1 when outside (may be NULL); written on FSMPC_OK and on
+ *                   FSMPC_OUTSIDE_PARTITION
  * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION (u, cost not written), FSMPC_NONFINITE_INPUT,
  *         FSMPC_NULL_ARGUMENT or FSMPC_CORRUPT_TABLE
  */
 fsmpc_status fsmpc_appendix_b_literal_empc_evaluate(const fsmpc_real x[FSMPC_APPENDIX_B_LITERAL_EMPC_NX], fsmpc_real u[FSMPC_APPENDIX_B_LITERAL_EMPC_NU], fsmpc_real *cost,
-                                   int32_t *region);
+                                   int32_t *law);
 
 /**
  * @brief eMPC control mu(e1..e4) of kappa2's terminal controller (5.42-5.43).
  *        Separable partition: mu1 from axis (e1, e3), mu2 from axis (e2, e4); cost = sum of both.
  * @param[in]  e     error state (at least e1..e4)
  * @param[out] mu    (mu1, mu2) in m/s^2
- * @param[out] cost  eMPC cost l_eMPC (may be NULL)
+ * @param[out] cost  must be NULL (no value function stored)
  * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION, FSMPC_NONFINITE_INPUT, FSMPC_NULL_ARGUMENT or
  *         FSMPC_CORRUPT_TABLE
  */

@@ -34,7 +34,7 @@ extern "C" {
 #endif
 
 /** Version of the runtime's data layout; generated scenarios record it. */
-#define FSMPC_RUNTIME_VERSION 2
+#define FSMPC_RUNTIME_VERSION 3
 /** Largest number of thrusters the runtime accepts (n_thrusters of a scenario). */
 #define FSMPC_MAX_THRUSTERS 20
 /** Largest eMPC state and input length. */
@@ -69,39 +69,37 @@ typedef struct {
 #define FSMPC_QP_MAX_STEPS (8 * FSMPC_MAX_THRUSTERS)
 #endif
 
-/** Explicit MPC partition, its law and its search tree (point location: fsmpc_empc.c). */
+/** Explicit MPC law table (issue 14; point location: fsmpc_empc.c, builder design/empc/).
+ *  Tree: node k = nodes[3k .. 3k + 2] = (p, left, right) tests s = h_p . x - d_p of its plane p
+ *  (planes[p (nx + 1) ..] = d_p, h_p); s <= 0 goes to left, else right; a child >= 0 is a node, a
+ *  child < 0 is label -child - 1.
+ *  Label l names law label_law[l] (-1: outside the feasible set) and, where the table stores the
+ *  value function, value piece label_piece[l]. States outside [box_lo, box_hi] are outside. */
 typedef struct {
     int32_t nx;                   /**< state length (2: one axis, separable; 4: coupled e1..e4) */
     int32_t nu;                   /**< input length (1 or 2) */
-    int32_t separable;            /**< 1: the one-axis partition is used for (e1, e3) and (e2, e4) */
-    int32_t n_regions;
-    int32_t n_rows;               /**< rows of all regions */
-    const fsmpc_real *A;          /**< [n_rows x nx] region rows, unit norm */
-    const fsmpc_real *b;          /**< [n_rows] */
-    const int32_t *row_start;     /**< [n_regions + 1] region r = rows row_start[r] .. row_start[r + 1] - 1 */
-    const fsmpc_real *F;          /**< [n_regions x nu x nx] u0 = F_r x + g_r */
-    const fsmpc_real *g;          /**< [n_regions x nu] */
-    const fsmpc_real *H;          /**< [n_regions x nx x nx] V = x'H_r x + f_r'x + c_r */
-    const fsmpc_real *f;          /**< [n_regions x nx] */
-    const fsmpc_real *c;          /**< [n_regions] */
-    fsmpc_real tol;               /**< membership tolerance: A x <= b + tol */
+    int32_t separable;            /**< 1: the one-axis table is used for (e1, e3) and (e2, e4) */
+    int32_t n_laws;               /**< merged affine laws of u0 */
+    const fsmpc_real *law_F;      /**< [n_laws x nu x nx] u0 = F_l x + g_l */
+    const fsmpc_real *law_g;      /**< [n_laws x nu] */
+    int32_t n_labels;
+    const int32_t *label_law;     /**< [n_labels] law of the label, -1: outside */
+    const int32_t *label_piece;   /**< [n_labels] value piece of the label, -1 outside (NULL if n_pieces = 0) */
+    int32_t n_pieces;             /**< value pieces V = x'H x + f'x + c (0: the value is not stored) */
+    const fsmpc_real *piece_H;    /**< [n_pieces x nx (nx + 1) / 2] upper triangle of H, row by row */
+    const fsmpc_real *piece_f;    /**< [n_pieces x nx] */
+    const fsmpc_real *piece_c;    /**< [n_pieces] */
     int32_t u_rows;               /**< rows of the input set {u : u_A u <= u_b} (0: none) */
     const fsmpc_real *u_A;        /**< [u_rows x nu] */
     const fsmpc_real *u_b;        /**< [u_rows], > 0 */
-    /* search tree: node k tests s = node_h[k] . x - node_d[k]; s <= 0 goes to node_left[k], else
-     * node_right[k]; a child >= 0 is a node, a child < 0 is leaf -child - 1 whose candidate
-     * regions are leaf_regions[leaf_start[l] .. leaf_start[l + 1] - 1] */
-    int32_t n_nodes;              /**< internal nodes (0: one leaf) */
-    int32_t n_leaves;
-    int32_t n_leaf_regions;       /**< length of leaf_regions */
+    const fsmpc_real *box_lo;     /**< [nx] root box of the tree */
+    const fsmpc_real *box_hi;     /**< [nx] */
+    int32_t n_planes;
+    const fsmpc_real *planes;     /**< [n_planes x (nx + 1)] (d, h) of unit rows h, each plane stored once */
+    int32_t n_nodes;              /**< internal nodes (0: the root is a label) */
     int32_t max_depth;            /**< internal nodes on the longest root-to-leaf path */
-    int32_t root;                 /**< 0, or -1 (leaf 0) when n_nodes = 0 */
-    const fsmpc_real *node_h;     /**< [n_nodes x nx] (NULL if n_nodes = 0) */
-    const fsmpc_real *node_d;     /**< [n_nodes] */
-    const int32_t *node_left;     /**< [n_nodes] */
-    const int32_t *node_right;    /**< [n_nodes] */
-    const int32_t *leaf_start;    /**< [n_leaves + 1] */
-    const int32_t *leaf_regions;  /**< [n_leaf_regions] */
+    int32_t root;                 /**< 0, or -label - 1 when n_nodes = 0 */
+    const int32_t *nodes;         /**< [n_nodes x 3] (plane, left, right) */
 } fsmpc_empc;
 
 /** Terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (5.23, 5.48). */
@@ -165,7 +163,8 @@ typedef struct {
 #define fsmpc_rt_allocate               fsmpc_rt_allocate_f
 #define fsmpc_rt_allocate_qp            fsmpc_rt_allocate_qp_f
 #define fsmpc_rt_empc_locate            fsmpc_rt_empc_locate_f
-#define fsmpc_rt_empc_locate_linear     fsmpc_rt_empc_locate_linear_f
+#define fsmpc_rt_empc_piece             fsmpc_rt_empc_piece_f
+#define fsmpc_rt_empc_value             fsmpc_rt_empc_value_f
 #define fsmpc_rt_empc_evaluate          fsmpc_rt_empc_evaluate_f
 #define fsmpc_rt_empc_mu                fsmpc_rt_empc_mu_f
 #define fsmpc_rt_terminal_cost          fsmpc_rt_terminal_cost_f
@@ -184,7 +183,8 @@ typedef struct {
 #define fsmpc_rt_allocate               fsmpc_rt_allocate_d
 #define fsmpc_rt_allocate_qp            fsmpc_rt_allocate_qp_d
 #define fsmpc_rt_empc_locate            fsmpc_rt_empc_locate_d
-#define fsmpc_rt_empc_locate_linear     fsmpc_rt_empc_locate_linear_d
+#define fsmpc_rt_empc_piece             fsmpc_rt_empc_piece_d
+#define fsmpc_rt_empc_value             fsmpc_rt_empc_value_d
 #define fsmpc_rt_empc_evaluate          fsmpc_rt_empc_evaluate_d
 #define fsmpc_rt_empc_mu                fsmpc_rt_empc_mu_d
 #define fsmpc_rt_terminal_cost          fsmpc_rt_terminal_cost_d
@@ -237,20 +237,25 @@ fsmpc_status fsmpc_rt_allocate_qp(const fsmpc_scenario *s, const fsmpc_real F_bo
 
 /* --- explicit MPC (fsmpc_empc.c) --------------------------------------------------------------- */
 
-/** Region index of x (-1: outside the partition). Status: OK, NONFINITE_INPUT, NULL_ARGUMENT,
+/** Law index of x (-1: outside the feasible set). Status: OK, NONFINITE_INPUT, NULL_ARGUMENT,
  *  CORRUPT_TABLE. */
-fsmpc_status fsmpc_rt_empc_locate(const fsmpc_empc *m, const fsmpc_real *x, int32_t *region);
+fsmpc_status fsmpc_rt_empc_locate(const fsmpc_empc *m, const fsmpc_real *x, int32_t *law);
 
-#ifdef FSMPC_ENABLE_TEST_API
-/** Test reference: first region containing x by a linear scan (not for flight builds). */
-fsmpc_status fsmpc_rt_empc_locate_linear(const fsmpc_empc *m, const fsmpc_real *x, int32_t *region);
-#endif
+/** Value piece of x (-1: outside); CORRUPT_TABLE when the table stores no value function. */
+fsmpc_status fsmpc_rt_empc_piece(const fsmpc_empc *m, const fsmpc_real *x, int32_t *piece);
 
-/** u0 = F_r x + g_r (truncated into the input set) and V of the region of x. */
+/** V = x'H x + f'x + c of value piece ``piece`` at x, and (if not NULL) grad [nx] = 2 H x + f and
+ *  hess [nx x nx] = 2 H; CORRUPT_TABLE for a piece out of range or a table without pieces. */
+fsmpc_status fsmpc_rt_empc_value(const fsmpc_empc *m, int32_t piece, const fsmpc_real *x, fsmpc_real *value,
+                                 fsmpc_real *grad, fsmpc_real *hess);
+
+/** u0 = F_l x + g_l of the law l of x, truncated into the input set; law (if not NULL) = l. cost
+ *  must be NULL unless the table stores the value function (else CORRUPT_TABLE); then V(x).
+ *  OUTSIDE_PARTITION outside the feasible set (law = -1 written). */
 fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fsmpc_real *u, fsmpc_real *cost,
-                                    int32_t *region);
+                                    int32_t *law);
 
-/** mu(e1..e4) of kappa2's terminal controller (5.42-5.43). */
+/** mu(e1..e4) of kappa2's terminal controller (5.42-5.43); cost as in fsmpc_rt_empc_evaluate. */
 fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_real mu[2], fsmpc_real *cost);
 
 /* --- terminal ingredients (fsmpc_terminal.c) --------------------------------------------------- */

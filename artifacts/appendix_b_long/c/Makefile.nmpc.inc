@@ -13,7 +13,7 @@
 
 FSMPC_APPENDIX_B_LONG_NMPC_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
 FSMPC_APPENDIX_B_LONG_NMPC_BUILD ?= build/fsmpc_appendix_b_long_nmpc
-FSMPC_APPENDIX_B_LONG_NMPC_SRCS := fsmpc_appendix_b_long_nmpc fsmpc_nmpc fsmpc_nmpc_ip fsmpc_nmpc_kkt fsmpc_nmpc_model fsmpc_empc
+FSMPC_APPENDIX_B_LONG_NMPC_SRCS := fsmpc_appendix_b_long_nmpc fsmpc_nmpc fsmpc_nmpc_eval fsmpc_nmpc_ip fsmpc_nmpc_kkt fsmpc_nmpc_model fsmpc_empc
 # kappa2's terminal cost holds the eMPC value function: the case's data and fixed runtime too
 FSMPC_APPENDIX_B_LONG_NMPC_SRCS += fsmpc_appendix_b_long fsmpc_kfb fsmpc_alloc fsmpc_alloc_qp fsmpc_terminal
 FSMPC_APPENDIX_B_LONG_NMPC_HDRS := $(wildcard $(FSMPC_APPENDIX_B_LONG_NMPC_DIR)/fsmpc_nmpc*.h) $(FSMPC_APPENDIX_B_LONG_NMPC_DIR)/fsmpc_appendix_b_long_nmpc.h \

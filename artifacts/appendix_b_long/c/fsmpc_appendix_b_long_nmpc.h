@@ -41,8 +41,8 @@ extern "C" {
 #define FSMPC_APPENDIX_B_LONG_KAPPA1_MAX_ITER 60           /**< iteration bound of a warm-started solve */
 #define FSMPC_APPENDIX_B_LONG_KAPPA1_MAX_ITER_COLD 300     /**< iteration bound of each of the two cold guesses */
 #define FSMPC_APPENDIX_B_LONG_KAPPA1_MAX_ITER_STEP 660     /**< iterations of one step at most */
-#define FSMPC_APPENDIX_B_LONG_KAPPA1_WORK_LEN 7888         /**< reals of the work array */
-#define FSMPC_APPENDIX_B_LONG_KAPPA1_WORK_BYTES 63104       /**< bytes of the work array (double) */
+#define FSMPC_APPENDIX_B_LONG_KAPPA1_WORK_LEN 7148         /**< reals of the work array */
+#define FSMPC_APPENDIX_B_LONG_KAPPA1_WORK_BYTES 57184       /**< bytes of the work array (double) */
 
 /** The constant problem of kappa1 (Sec. 5.2). */
 extern const fsmpc_nmpc_data fsmpc_appendix_b_long_kappa1_nmpc;
@@ -64,8 +64,8 @@ typedef struct {
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_MAX_ITER 60           /**< iteration bound of a warm-started solve */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_MAX_ITER_COLD 300     /**< iteration bound of each of the two cold guesses */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_MAX_ITER_STEP 1560     /**< iterations of one step at most */
-#define FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_LEN 13695         /**< reals of the work array */
-#define FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_BYTES 109560       /**< bytes of the work array (double) */
+#define FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_LEN 12955         /**< reals of the work array */
+#define FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_BYTES 103640       /**< bytes of the work array (double) */
 
 /** The constant problem of kappa2 (Sec. 5.3). */
 extern const fsmpc_nmpc_data fsmpc_appendix_b_long_kappa2_nmpc;

@@ -36,7 +36,7 @@ int fsmpc_nmpc_layout_of(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l)
     FSMPC_NMPC_TAKE(DX, 6 * (N + 1)); FSMPC_NMPC_TAKE(DU, 3 * N); FSMPC_NMPC_TAKE(DS, 1);
     FSMPC_NMPC_TAKE(YN, 6 * N); FSMPC_NMPC_TAKE(DLS, m * N); FSMPC_NMPC_TAKE(DTS, m * N);
     FSMPC_NMPC_TAKE(DLT, mt); FSMPC_NMPC_TAKE(DTT, mt);
-    FSMPC_NMPC_TAKE(A, 36 * N); FSMPC_NMPC_TAKE(B, 18 * N); FSMPC_NMPC_TAKE(H, 81 * N);
+    FSMPC_NMPC_TAKE(J, FSMPC_NMPC_NJ * N); FSMPC_NMPC_TAKE(H, 81 * N);
     FSMPC_NMPC_TAKE(G, 9 * N); FSMPC_NMPC_TAKE(HT, 49); FSMPC_NMPC_TAKE(GT, 7);
     FSMPC_NMPC_TAKE(GS, m * N); FSMPC_NMPC_TAKE(GA, m * N); FSMPC_NMPC_TAKE(GTV, mt);
     FSMPC_NMPC_TAKE(JT, 7 * mt); FSMPC_NMPC_TAKE(GF, 9 * N + 7); FSMPC_NMPC_TAKE(C, 6 * N);
@@ -48,54 +48,48 @@ int fsmpc_nmpc_layout_of(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l)
     return 1;
 }
 
-/* 3x3 Cholesky L L' = R (lower, row-major); 0 if a pivot is not positive and finite */
-static int chol3(const fsmpc_real R[9], fsmpc_real L[9])
-{
-    int i, j, k;
-    for (i = 0; i < 9; ++i) {
-        L[i] = 0;
-    }
-    for (j = 0; j < 3; ++j) {
-        fsmpc_real v = R[3 * j + j];
-        for (k = 0; k < j; ++k) {
-            v -= L[3 * j + k] * L[3 * j + k];
-        }
-        if (!(v > 0) || !isfinite(v)) {
-            return 0;
-        }
-        L[3 * j + j] = FSMPC_NMPC_SQRT(v);
-        for (i = j + 1; i < 3; ++i) {
-            fsmpc_real t = R[3 * i + j];
-            for (k = 0; k < j; ++k) {
-                t -= L[3 * i + k] * L[3 * j + k];
-            }
-            L[3 * i + j] = t / L[3 * j + j];
-        }
-    }
-    return 1;
-}
-
-/* x = -R^-1 b for L L' = R (b and x of length 3) */
+/* x = -R^-1 b for L L' = R */
 static void chol3_neg_solve(const fsmpc_real L[9], const fsmpc_real b[3], fsmpc_real x[3])
 {
-    fsmpc_real t[3];
-    int i, k;
-    for (i = 0; i < 3; ++i) {
-        t[i] = b[i];
-        for (k = 0; k < i; ++k) {
-            t[i] -= L[3 * i + k] * t[k];
-        }
-        t[i] /= L[3 * i + i];
-    }
-    for (i = 2; i >= 0; --i) {
-        x[i] = t[i];
-        for (k = i + 1; k < 3; ++k) {
-            x[i] -= L[3 * k + i] * x[k];
-        }
-        x[i] /= L[3 * i + i];
-    }
+    int i;
+    fsmpc_rt_chol3_solve(L, b, x);
     for (i = 0; i < 3; ++i) {
         x[i] = -x[i];
+    }
+}
+
+/* The Jacobian structure of (5.10) (fsmpc_nmpc_point_jacobian): A = I + the entries a[0..7] at
+ * (0,2) (1,3) (2,4) (2,5) (3,4) (3,5) (4,5) (5,4); B = 0 but rows 2..4, b (3x3). */
+
+/* y = A' v for v, y with strides sv, sy (a row of P A is A' applied to a row of P) */
+static void at_v(const fsmpc_real *a, const fsmpc_real *v, size_t sv, fsmpc_real *y, size_t sy)
+{
+    y[0] = v[0];
+    y[sy] = v[sv];
+    y[2 * sy] = v[2 * sv] + a[0] * v[0];
+    y[3 * sy] = v[3 * sv] + a[1] * v[sv];
+    y[4 * sy] = v[4 * sv] + a[2] * v[2 * sv] + a[4] * v[3 * sv] + a[7] * v[5 * sv];
+    y[5 * sy] = v[5 * sv] + a[3] * v[2 * sv] + a[5] * v[3 * sv] + a[6] * v[4 * sv];
+}
+
+/* y = A v - c (the forward pass) */
+static void a_v(const fsmpc_real *a, const fsmpc_real v[6], fsmpc_real y[6])
+{
+    y[0] = v[0] + a[0] * v[2];
+    y[1] = v[1] + a[1] * v[3];
+    y[2] = v[2] + a[2] * v[4] + a[3] * v[5];
+    y[3] = v[3] + a[4] * v[4] + a[5] * v[5];
+    y[4] = v[4] + a[6] * v[5];
+    y[5] = v[5] + a[7] * v[4];
+}
+
+void fsmpc_nmpc_jac_tmul(const fsmpc_real *J, const fsmpc_real y[6], fsmpc_real rx[6], fsmpc_real ru[3])
+{
+    const fsmpc_real *b = J + 8;
+    int i;
+    at_v(J, y, 1, rx, 1);
+    for (i = 0; i < 3; ++i) {
+        ru[i] = b[i] * y[2] + b[3 + i] * y[3] + b[6 + i] * y[4];
     }
 }
 
@@ -121,10 +115,10 @@ static int riccati_terminal(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_rea
     return 1;
 }
 
-/* one backward step at stage k: K_k, kf_k, and (k > 0) P_k, p_k */
+/* one backward step at stage k: K_k, kf_k, and (k > 0) P_k, p_k, with the structure of A_k, B_k */
 static int riccati_stage(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real reg, size_t k)
 {
-    const fsmpc_real *A = w + l->A + 36 * k, *B = w + l->B + 18 * k, *H = w + l->H + 81 * k;
+    const fsmpc_real *a = w + l->J + FSMPC_NMPC_NJ * k, *b = a + 8, *H = w + l->H + 81 * k;
     const fsmpc_real *G = w + l->G + 9 * k, *c = w + l->C + 6 * k;
     const fsmpc_real *Pn = w + l->P + 36 * (k + 1), *pn = w + l->p + 6 * (k + 1);
     fsmpc_real *K = w + l->K + 18 * k, *kf = w + l->kf + 3 * k;
@@ -133,41 +127,25 @@ static int riccati_stage(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real r
     for (i = 0; i < 6; ++i) {
         pb[i] = pn[i];
         for (j = 0; j < 6; ++j) {
-            fsmpc_real a = 0, b = 0;
-            for (q = 0; q < 6; ++q) {
-                a += Pn[6 * i + q] * A[6 * q + j];
-            }
-            PA[6 * i + j] = a;
             pb[i] -= Pn[6 * i + j] * c[j];
-            if (j < 3) {
-                for (q = 0; q < 6; ++q) {
-                    b += Pn[6 * i + q] * B[3 * q + j];
-                }
-                PB[3 * i + j] = b;
-            }
+        }
+        at_v(a, Pn + 6 * i, 1, PA + 6 * i, 1);          /* row i of P A = A' (row i of P) */
+        for (j = 0; j < 3; ++j) {                       /* P B = P[:, 2:5] b */
+            PB[3 * i + j] = Pn[6 * i + 2] * b[j] + Pn[6 * i + 3] * b[3 + j] + Pn[6 * i + 4] * b[6 + j];
         }
     }
-    for (i = 0; i < 3; ++i) {
-        r[i] = G[6 + i];
-        for (q = 0; q < 6; ++q) {
-            r[i] += B[3 * q + i] * pb[q];
-        }
+    for (i = 0; i < 3; ++i) {                           /* B' x = b' x[2:5] */
+        r[i] = G[6 + i] + (b[i] * pb[2] + b[3 + i] * pb[3] + b[6 + i] * pb[4]);
         for (j = 0; j < 6; ++j) {
-            fsmpc_real v = H[9 * (6 + i) + j];
-            for (q = 0; q < 6; ++q) {
-                v += B[3 * q + i] * PA[6 * q + j];
-            }
-            S[6 * i + j] = v;
-            if (j < 3) {
-                v = H[9 * (6 + i) + 6 + j] + (i == j ? reg : 0);
-                for (q = 0; q < 6; ++q) {
-                    v += B[3 * q + i] * PB[3 * q + j];
-                }
-                R[3 * i + j] = v;
-            }
+            S[6 * i + j] = H[9 * (6 + i) + j] +
+                           (b[i] * PA[12 + j] + b[3 + i] * PA[18 + j] + b[6 + i] * PA[24 + j]);
+        }
+        for (j = 0; j < 3; ++j) {
+            R[3 * i + j] = H[9 * (6 + i) + 6 + j] + (i == j ? reg : 0) +
+                           (b[i] * PB[6 + j] + b[3 + i] * PB[9 + j] + b[6 + i] * PB[12 + j]);
         }
     }
-    if (!chol3(R, L)) {
+    if (!fsmpc_rt_chol3(R, 0, L)) {
         return 0;
     }
     chol3_neg_solve(L, r, kf);
@@ -181,29 +159,21 @@ static int riccati_stage(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real r
         }
     }
     if (k > 0) {
-        fsmpc_real *P = w + l->P + 36 * k, *p = w + l->p + 6 * k;
+        fsmpc_real *P = w + l->P + 36 * k, *p = w + l->p + 6 * k, Apb[6], APA[36];
+        at_v(a, pb, 1, Apb, 1);
+        for (j = 0; j < 6; ++j) {                       /* A' (P A), column by column */
+            at_v(a, PA + j, 6, APA + j, 6);
+        }
         for (i = 0; i < 6; ++i) {
-            p[i] = G[i];
-            for (q = 0; q < 6; ++q) {
-                p[i] += A[6 * q + i] * pb[q];
-            }
+            p[i] = G[i] + Apb[i];
             for (q = 0; q < 3; ++q) {
                 p[i] += S[6 * q + i] * kf[q];
             }
-            for (j = 0; j < 6; ++j) {
-                fsmpc_real v = H[9 * i + j] + (i == j ? reg : 0);
-                for (q = 0; q < 6; ++q) {
-                    v += A[6 * q + i] * PA[6 * q + j];
-                }
+            for (j = 0; j <= i; ++j) {                  /* P symmetric: the lower half, mirrored */
+                fsmpc_real v = H[9 * i + j] + (i == j ? reg : 0) + APA[6 * i + j];
                 for (q = 0; q < 3; ++q) {
                     v += S[6 * q + i] * K[6 * q + j];
                 }
-                P[6 * i + j] = v;
-            }
-        }
-        for (i = 0; i < 6; ++i) {                       /* keep P symmetric */
-            for (j = 0; j < i; ++j) {
-                fsmpc_real v = (P[6 * i + j] + P[6 * j + i]) / 2;
                 P[6 * i + j] = v;
                 P[6 * j + i] = v;
             }
@@ -230,7 +200,7 @@ int fsmpc_nmpc_riccati(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real reg
         w[l->DX + (size_t)i] = 0;                       /* e_0 is the measurement */
     }
     for (k = 0; k < N; ++k) {
-        const fsmpc_real *A = w + l->A + 36 * k, *B = w + l->B + 18 * k, *c = w + l->C + 6 * k;
+        const fsmpc_real *a = w + l->J + FSMPC_NMPC_NJ * k, *b = a + 8, *c = w + l->C + 6 * k;
         const fsmpc_real *K = w + l->K + 18 * k, *kf = w + l->kf + 3 * k;
         const fsmpc_real *Pn = w + l->P + 36 * (k + 1), *pn = w + l->p + 6 * (k + 1);
         const fsmpc_real *dx = w + l->DX + 6 * k;
@@ -241,14 +211,12 @@ int fsmpc_nmpc_riccati(const fsmpc_nmpc_layout *l, fsmpc_real *w, fsmpc_real reg
                 du[i] += K[6 * i + q] * dx[q];
             }
         }
+        a_v(a, dx, dxn);
         for (i = 0; i < 6; ++i) {
-            dxn[i] = -c[i];
-            for (q = 0; q < 6; ++q) {
-                dxn[i] += A[6 * i + q] * dx[q];
-            }
-            for (q = 0; q < 3; ++q) {
-                dxn[i] += B[3 * i + q] * du[q];
-            }
+            dxn[i] -= c[i];
+        }
+        for (i = 0; i < 3; ++i) {
+            dxn[2 + i] += b[3 * i] * du[0] + b[3 * i + 1] * du[1] + b[3 * i + 2] * du[2];
         }
         for (i = 0; i < 6; ++i) {
             y[i] = -pn[i];
