@@ -223,7 +223,9 @@ def test_value_terminal_cost_against_python():
     # (design/empc/laws.py, READINGS L14.2): the tolerances below allow exactly that
     from design.codegen.inputs import empc_context
     from design.empc.laws import VALUE_TOL
-    merge = VALUE_TOL * empc_context(v.partition, "double", True)["table"]["scale"] ** 2
+    table = empc_context(v.partition, "double", True)["table"]
+    merge = VALUE_TOL * table["scale"] ** 2
+    region_piece = table["region_piece"]       # the law table once (not per point: 28 541 regions)
     rng = np.random.default_rng(9)
     n = 0
     while n < 300:
@@ -235,7 +237,7 @@ def test_value_terminal_cost_against_python():
         x = np.ascontiguousarray(e, dtype=float)
         P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
         assert locate(ctypes.byref(rt.data), P(x), P(reg)) == 0
-        assert tuple(int(r) for r in reg) == _pieces(v.partition, v.regions(e))
+        assert tuple(int(r) for r in reg) == tuple(int(region_piece[r]) for r in v.regions(e))
         g, H = np.zeros(6), np.zeros(36)
         val = cost(ctypes.byref(rt.data), P(reg), P(x), P(g), P(H))
         ref = l_py(e, v.regions(e))
