@@ -134,33 +134,30 @@ def cmd_plot(args):
 
 
 def cmd_verify(args):
-    """Verify the committed eMPC partition against direct QP solves (issue 6, item 4)."""
+    """Verify the committed eMPC law partition (its law table, the Python walk of the C) and the
+    compiled generated C against direct QP solves (issue 6 item 4, issue 14 items 3-4)."""
     import json
-    from design.artifacts import read_json
     from design.case import load_case
-    import numpy as np
-    from design.mpqp.explorer import CriticalRegion, MPQPProblem, Partition
-    from design.mpqp.kkt import condense
-    from design.mpqp.verification import verify_partition
+    from design.empc.artifact import load_empc_partition
+    from design.empc.verify import verify_law_table
+    from design.mpqp.explorer import MPQPProblem
     from design.stages import FILES
     case = load_case(args.case)
     path = _out_dir(args, args.case, "cases") / case.name / FILES["empc"]
     if not path.exists():
         raise InputError(path, "-", "no eMPC partition: run `pipeline.py run CASE` first")
-    data = read_json(path)
-    problem = MPQPProblem.from_json(data["problem"])
-    regions = tuple(CriticalRegion(*(np.asarray(r[k], float) for k in ("A", "b", "F", "g", "H", "f")),
-                                   float(r["c"]), tuple(r.get("active", ()))) for r in data["regions"])
-    partition = Partition(problem, condense(problem), regions, {})
+    part = load_empc_partition(path, case)
+    problem = MPQPProblem.from_json(part.problem)
     c_eval = None
     if not getattr(args, "no_c", False):     # issue 14 item 4: the compiled generated C on the same samples
         from design.empc.c_check import compiled_evaluator
         c_eval = compiled_evaluator(path.parent / "c", case.name, case.tuning.precision)
-    report = verify_partition(problem, partition, samples=args.samples, seed=args.seed, c_evaluate=c_eval)
+    report = verify_law_table(problem, part.table, samples=args.samples, seed=args.seed, c_evaluate=c_eval)
+    report.update(regions=part.n_regions, laws=len(part.table["law_g"]), nodes=len(part.table["tree"]["node_plane"]))
     print(json.dumps(report, indent=None if getattr(args, "json", False) else 1, default=float))
     ok = bool(report.get("ok", False))
-    print(f"verify {case.name}: {'passed' if ok else 'FAILED'} ({len(partition.regions)} regions, "
-          f"{args.samples} samples)", file=sys.stderr)
+    print(f"verify {case.name}: {'passed' if ok else 'FAILED'} ({part.n_regions} regions, "
+          f"{report['laws']} laws, {args.samples} samples)", file=sys.stderr)
     return 0 if ok else 1
 
 

@@ -43,12 +43,14 @@ from design.orbit import orbit_model  # noqa: E402
 from design.terminal import ingredients as terminal  # noqa: E402
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
-from design.codegen.stage import RUNTIME_SOURCES, DesignError, clear_cache, codegen_stage, environment, render  # noqa: E402
+from design.codegen.stage import RUNTIME_SOURCES, DesignError, codegen_stage, environment, render  # noqa: E402
 from design.codegen.inputs import empc_context  # noqa: E402
 from design.empc.laws import LAW_TOL, law_table, table_evaluate  # noqa: E402
 from design.empc.pieces import region_vertices  # noqa: E402
-from design.mpqp.partition import CriticalRegion  # noqa: E402
-from design.codegen.synth import kappa1_fixture, kappa2_fixture, voronoi_partition  # noqa: E402
+from design.mpqp.partition import CriticalRegion, MPQPProblem  # noqa: E402
+from design.empc.verify import table_samples, verify_law_table  # noqa: E402
+from design.empc.artifact import partition_json  # noqa: E402
+from design.codegen.synth import kappa1_fixture, kappa2_fixture, voronoi_partition, voronoi_regions  # noqa: E402
 from design.orbit.stage import orbit_stage  # noqa: E402
 
 N = 2_000                 # random inputs per function and case (each kind of input >= 100 times)
@@ -138,6 +140,7 @@ def cases(tmp_path_factory):
     specs["kth_diag"] = (kd, {"orbit": o, "kappa1": kappa1_fixture(o["provenance"], seed=11),
                               "kappa2": kappa2_fixture(o["provenance"], seed=12, sides=6),
                               "empc": voronoi_partition(4, 40, seed=3, provenance=o["provenance"])})
+    regions = {"kth_diag": voronoi_regions(4, 40, seed=3)[0]}   # what the synthetic table was built from
     ab = _temp_case(tmp, "astrobee_c2", "astrobee_planar.yaml", {"P_SIDE_F": 0.6, "P_SIDE_A": 0.6})
     specs["astrobee_c2"] = (ab, {"orbit": _json(orbit_stage(ab))})
     out, builds = {}, []
@@ -152,7 +155,7 @@ def cases(tmp_path_factory):
         lib = cdir / f"libfsmpc_{name}.so"
         builds.append([cc, *flags, TEST_API, "-O1", "-fPIC", "-shared", "-o", lib, *case_sources(cdir, name), "-lm"])
         out[name] = SimpleNamespace(name=name, case=case, upstream=upstream, files=files, dir=cdir,
-                                    meta=files["c/codegen.json"], lib=lib, flags=flags)
+                                    meta=files["c/codegen.json"], lib=lib, flags=flags, regions=regions.get(name))
     with ThreadPoolExecutor(2) as pool:             # the compilers run side by side (2 cores)
         list(pool.map(run, builds))
     for g in out.values():
@@ -483,8 +486,10 @@ def test_evaluate_kfb(cases, name):
 
 
 def _empc_data(g):
+    """(the law partition JSON, its regions [(A, b)] where the test knows them (the synthetic
+    partition), else None: the committed law partition stores no regions)."""
     d = g.upstream["empc"]
-    regs = [(np.array(r["A"], float), np.array(r["b"], float)) for r in d["regions"]]
+    regs = None if g.regions is None else [(r.A, r.b) for r in g.regions]
     return d, regs
 
 
@@ -547,44 +552,70 @@ def _input_set(d):
     return SimpleNamespace(A=np.array(uc["A"], float), b=np.array(uc["b"], float)) if uc.get("A") else None
 
 
-def _law(d, r, x):
-    """u0 = F x + g truncated (Def. 10) into the eMPC input set, V, and the scale of V's terms."""
-    R = d["regions"][r]
-    H, f, c = np.array(R["H"]), np.array(R["f"]), R["c"]
-    u = np.array(R["F"]) @ x + np.array(R["g"])
-    U = _input_set(d)
-    if U is not None:
-        u = kfb_mod.truncate(u, U)[0]
-    return u, x @ H @ x + f @ x + c, np.abs(x) @ np.abs(H) @ np.abs(x) + np.abs(f) @ np.abs(x) + abs(c)
+def _law(g, r, x):
+    """u0 = F x + g of region r of the synthetic partition, truncated (Def. 10) into the input set."""
+    R = g.regions[r]
+    u = R.F @ x + R.g
+    U = _input_set(g.upstream["empc"])
+    return u if U is None else kfb_mod.truncate(u, U)[0]
+
+
+def _empc_points(g, table, regs, rng):
+    """N_EMPC states: 10 % at region vertices (or near the tree's planes without regions), 40 %
+    inside random regions (or in the root box), the rest (with non-finite ones) around the box."""
+    if regs is not None:
+        verts = [region_vertices(A, b, 1.0) for A, b in regs]
+        pts = np.vstack(verts)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+    else:
+        lo, hi = np.asarray(table["tree"]["box_lo"]), np.asarray(table["tree"]["box_hi"])
+    mid, half = (lo + hi) / 2, (hi - lo) / 2 * 1.25
+    X = mid + samples(rng, N_EMPC, half, _prec(g))
+    k = N_EMPC // 10
+    if regs is not None:
+        X[:k] = pts[rng.integers(len(pts), size=k)]
+        for i in range(k, 5 * k):
+            Vr = verts[rng.integers(len(regs))]
+            X[i] = rng.dirichlet(np.ones(len(Vr))) @ Vr
+    else:
+        problem = MPQPProblem.from_json(g.upstream["empc"]["problem"])
+        X[:k] = table_samples(problem, table, 4 * k, int(rng.integers(1 << 30)))[-k:]
+        X[k:5 * k] = rng.uniform(lo, hi, size=(4 * k, len(lo)))
+    if _prec(g) == "float":
+        with np.errstate(over="ignore"):
+            X = X.astype(np.float32).astype(float)
+    return X, k
+
+
+def _c_evaluator(g, nu):
+    """verify_law_table's c_evaluate from the test's compiled case library."""
+    def evaluate(X, m):
+        st, U = np.zeros(len(X), np.int32), np.full((len(X), nu), np.nan)
+        for i, x in enumerate(X):
+            u, law = g.c.out(nu), ctypes.c_int32(-7)
+            st[i] = g.c(f"fsmpc_{g.name}_empc_evaluate", np.ascontiguousarray(x, g.c.dtype), u, None, law)
+            if st[i] == OK:
+                U[i] = u
+        return st, U
+    return evaluate
 
 
 @pytest.mark.parametrize("name", ["appendix_b", "appendix_b_f32", "kth_diag"])
 def test_empc(cases, name):
     """Law-table point location and law in C vs the Python reference walk of the same table
-    (design/empc/laws.py table_evaluate: the same label in double) and vs the partition (a linear
-    scan in Python): away from region boundaries (by more than the band) C returns the region's
-    law, and says outside exactly where no region contains x; mu = the two axis laws."""
+    (design/empc/laws.py table_evaluate: the same label in double); vs the regions (a linear scan)
+    where the test knows them (synthetic partition): away from region boundaries (by more than the
+    band) C returns the region's law and says outside exactly where no region contains x; for the
+    committed appendix_b law partition (no regions stored) vs direct QP solves (design/empc/verify.py:
+    0 holes, max_law_error_c <= 1e-8 in double); mu = the two axis laws."""
     g = cases[name]
     d, regs = _empc_data(g)
     table = empc_context(d, _prec(g))["table"]
-    nx = regs[0][0].shape[1]
-    nu = 1 if nx == 2 else 2
-    band = (1e-7 if _prec(g) == "double" else 1e-4) * max(1, max(np.abs(b).max() for _, b in regs))
-    margins = Margins(regs, 1e-9 * max(1, max(np.abs(b).max() for _, b in regs)))
-    verts = [region_vertices(A, b, 1.0) for A, b in regs]
-    pts = np.vstack(verts)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    nx, nu = table["nx"], table["nu"]
+    band = (1e-7 if _prec(g) == "double" else 1e-4) * table["scale"]
+    margins = None if regs is None else Margins(regs, 1e-9 * table["scale"])
     rng = np.random.default_rng(5)
-    mid, half = (lo + hi) / 2, (hi - lo) / 2 * 1.25
-    X = mid + samples(rng, N_EMPC, half, _prec(g))
-    k = N_EMPC // 10                           # 10 % at region vertices, 40 % inside random regions
-    X[:k] = pts[rng.integers(len(pts), size=k)]
-    for i in range(k, 5 * k):
-        Vr = verts[rng.integers(len(regs))]
-        X[i] = rng.dirichlet(np.ones(len(Vr))) @ Vr
-    if _prec(g) == "float":
-        with np.errstate(over="ignore"):
-            X = X.astype(np.float32).astype(float)
+    X, k = _empc_points(g, table, regs, rng)
     t = Tally(g, "empc_evaluate")
     sym = f"fsmpc_{name}_empc_"
     fin = np.array([finite(x) for x in X])
@@ -593,7 +624,8 @@ def test_empc(cases, name):
     U = _input_set(d)
     merge = LAW_TOL * table["scale"]           # merged laws agree with each member's to this per coefficient
     first, at_first, low = np.full(N_EMPC, -1), np.full(N_EMPC, np.inf), np.full(N_EMPC, np.inf)
-    first[fin], at_first[fin], low[fin] = margins.batch(X[fin])
+    if margins is not None:
+        first[fin], at_first[fin], low[fin] = margins.batch(X[fin])
     for i, x in enumerate(X):
         xc = np.ascontiguousarray(x, g.c.dtype)
         u, law, law_loc = g.c.out(nu), ctypes.c_int32(-7), ctypes.c_int32(-7)
@@ -609,13 +641,14 @@ def test_empc(cases, name):
             t.fail(i, f"locate ({st_loc}, {law_loc.value}) and evaluate ({st}, {law.value}) disagree")
         if _prec(g) == "double" and law.value != py_law[i]:
             t.fail(i, f"C law {law.value}, Python reference walk {py_law[i]}")
-        clear = at_first[i] < -band                # inside its region by more than the band
-        if st == OK and clear:
-            pu = _law(d, int(first[i]), x)[0]      # the region's own law, truncated
-            if _prec(g) == "double":               # C = the table's law (the same walk in Python)
-                t.compare(i, u, py_u[i] if U is None else kfb_mod.truncate(py_u[i], U)[0])
-            else:
-                t.compare(i, u, pu)
+        if st == OK and py_law[i] >= 0:            # C = the table's law (the same walk in Python)
+            t.compare(i, u, py_u[i] if U is None else kfb_mod.truncate(py_u[i], U)[0])
+        if margins is None:
+            if st not in (OK, OUTSIDE_PARTITION):
+                t.fail(i, f"status {st}")
+            continue
+        if st == OK and at_first[i] < -band:       # inside its region by more than the band
+            pu = _law(g, int(first[i]), x)
             if not np.max(np.abs(u - pu)) <= merge * (1 + np.abs(x).sum()) + TOL[_prec(g)] * max(1, np.abs(pu).max()):
                 t.fail(i, f"law {law.value} differs from region {first[i]}'s by {np.max(np.abs(u - pu)):.3g}")
         elif st == OUTSIDE_PARTITION:
@@ -628,26 +661,38 @@ def test_empc(cases, name):
             t.fail(i, f"status {st}")
     assert t.statuses.get(OK, 0) > N_EMPC // 2 and t.statuses.get(OUTSIDE_PARTITION, 0) > N_EMPC // 20
     t.done()
-    # mu on (e1..e4): separable = two axis evaluations, coupled = one
+    if regs is None and _prec(g) == "double":   # independent: the direct QP (the partition's definition)
+        rep = verify_law_table(MPQPProblem.from_json(d["problem"]), table, samples=1500, seed=6,
+                               c_evaluate=_c_evaluator(g, nu))
+        assert rep["ok"] and rep["holes"] == 0 and rep["max_law_error_c"] <= 1e-8, rep
+    _check_mu(g, table, margins, X, k, band, merge, rng)
+
+
+def _check_mu(g, table, margins, X, k, band, merge, rng):
+    """mu on (e1..e4): separable = two axis evaluations, coupled = one."""
+    nx, nu, U = table["nx"], table["nu"], _input_set(g.upstream["empc"])
     p, q = rng.integers(k, N_EMPC, size=N_EMPC // 4), rng.integers(k, N_EMPC, size=N_EMPC // 4)
     E = np.column_stack([X[p, 0], X[q, 0], X[p, 1], X[q, 1]]) if nx == 2 else X[p]
     axes = [E[:, [0, 2]], E[:, [1, 3]]] if nx == 2 else [E]
     tm = Tally(g, "empc_mu")
     for i, e in enumerate(E):
         mu = g.c.out(2)
-        st = g.c(f"fsmpc_{name}_empc_mu", np.ascontiguousarray(e, g.c.dtype), mu, None)
+        st = g.c(f"fsmpc_{g.name}_empc_mu", np.ascontiguousarray(e, g.c.dtype), mu, None)
         tm.status(st)
         if not finite(e):
             if st != NONFINITE:
                 tm.fail(i, f"status {st} for a non-finite input")
             continue
+        if st != OK:
+            continue
+        tab = np.concatenate([table_evaluate(table, A[i:i + 1])[1][0] for A in axes])
+        tm.compare(i, mu, tab if U is None else np.concatenate(
+            [kfb_mod.truncate(tab[j * nu:(j + 1) * nu], U)[0] for j in range(len(axes))]))
+        if margins is None:
+            continue
         ax = [margins.batch(A[i:i + 1]) for A in axes]
-        if st == OK and all(a[1][0] < -band for a in ax):
-            own = np.concatenate([_law(d, int(a[0][0]), A[i])[0] for a, A in zip(ax, axes)])
-            tab = np.concatenate([table_evaluate(table, A[i:i + 1])[1][0] for A in axes])
-            tm.compare(i, mu, (tab if U is None else np.concatenate(
-                [kfb_mod.truncate(tab[j * nu:(j + 1) * nu], U)[0] for j in range(len(axes))]))
-                if _prec(g) == "double" else own)
+        if all(a[1][0] < -band for a in ax):
+            own = np.concatenate([_law(g, int(a[0][0]), A[i]) for a, A in zip(ax, axes)])
             if not np.max(np.abs(mu - own)) <= merge * (1 + np.abs(e).sum()) + TOL[_prec(g)]:
                 tm.fail(i, f"mu differs from the regions' laws by {np.max(np.abs(mu - own)):.3g}")
     assert tm.statuses.get(OK, 0) > N_EMPC // 40
@@ -784,10 +829,6 @@ def test_runtime_identical_and_deterministic(cases):
         assert {g.files[rel] for g in cases.values()} == {(ROOT / "templates/runtime" / rel[2:]).read_text()}
     assert all(sorted(g.meta["runtime"]["files"]) == runtime for g in cases.values())
     for g in cases.values():
-        # rebuild the search tree too, except for a real partition of more than 2000 regions (its
-        # construction is deterministic by design and is rebuilt twice in test_law_tree_...)
-        if len(g.upstream.get("empc", {}).get("regions", ())) <= 2000:
-            clear_cache()
         again = codegen_stage(g.case, g.upstream)
         assert dumps(again) == dumps(g.files), f"{g.name}: rendering twice differs"
         for rel, text in g.files.items():
@@ -911,11 +952,7 @@ def test_law_tree_matches_linear_scan():
     """The law tree (design/empc/) gives every state the law of the region containing it (the
     first, by a linear scan) and "outside" where none does; rebuilding gives the same tree."""
     for nx, cells, seed in ((2, 200, 7), (4, 30, 8)):
-        part = voronoi_partition(nx, cells, seed=seed)
-        nu = 1 if nx == 2 else 2
-        regs = [CriticalRegion(np.array(r["A"]), np.array(r["b"]), np.array(r["F"]).reshape(nu, nx),
-                               np.array(r["g"]).ravel(), np.array(r["H"]), np.array(r["f"]), r["c"], ())
-                for r in part["regions"]]
+        regs = voronoi_regions(nx, cells, seed=seed)[0]
         table = law_table(regs, with_value=False)
         rng = np.random.default_rng(seed)
         box = np.array([5.0, 1.5] if nx == 2 else [5, 5, 1.5, 1.5])
@@ -939,15 +976,16 @@ def _handmade_partition(split, provenance):
     box = ([[0, 1.0], [0, -1.0]], [2.0, 2.0])
 
     def region(lo, hi, F, g):
-        A = [[1.0, 0.0], [-1.0, 0.0], *box[0]]
-        return {"A": A, "b": [hi, -lo, *box[1]], "F": [F], "g": [g], "H": [[1.0, 0.0], [0.0, 1.0]],
-                "f": [0.0, 0.0], "c": 0.25}
+        A = np.array([[1.0, 0.0], [-1.0, 0.0], *box[0]])
+        return CriticalRegion(A, np.array([hi, -lo, *box[1]]), np.array([F]), np.array([g]), np.eye(2),
+                              np.zeros(2), 0.25, ())
     regions = ([region(-3, -1, [0.0, 0.0], 1.0), region(-1, 1, [-1.0, 0.0], 0.0), region(1, 3, [0.0, 0.0], -1.0)]
                if split else [region(-3, 3, [-1.0, 0.0], 0.0)])
     problem = {"A": [[1, 0.1], [0, 1]], "B": [[0], [0.1]], "Q": [[1, 0], [0, 1]], "R": [[10]], "P": [[1, 0], [0, 1]],
                "horizon": 1, "state_constraints": {"A": [], "b": []}, "input_constraints": {"A": [], "b": []},
                "terminal_set": {"A": [], "b": []}}
-    return {"axes": "separable", "problem": problem, "regions": regions, "provenance": provenance}
+    table = law_table(regions, with_value=False)
+    return _json(partition_json("separable", {"kind": "own", "scale": None}, problem, table, provenance)), table
 
 
 @pytest.mark.parametrize("split", [True, False])
@@ -955,7 +993,8 @@ def test_handmade_partition(cases, tmp_path, split):
     cc = require("cc")
     g = cases["astrobee_c2"]
     orbit = g.upstream["orbit"]
-    files, ctx = render("hand", "double", {"orbit": orbit, "empc": _handmade_partition(split, orbit["provenance"])})
+    part, built = _handmade_partition(split, orbit["provenance"])
+    files, ctx = render("hand", "double", {"orbit": orbit, "empc": part})
     assert ctx["empc"]["n_laws"] == (3 if split else 1)
     for rel, text in files.items():
         (tmp_path / Path(rel).name).write_text(text)
@@ -969,7 +1008,7 @@ def test_handmade_partition(cases, tmp_path, split):
         st = c("fsmpc_hand_empc_evaluate", np.ascontiguousarray(x), u, None, reg)
         if abs(x[0]) <= 3 and abs(x[1]) <= 2:
             assert st == OK and u[0] == (np.clip(-x[0], -1, 1) if split else -x[0])
-            want = ctx["empc"]["table"]["region_law"][int(np.searchsorted([-1, 1], x[0]))] if split else 0
+            want = built["region_law"][int(np.searchsorted([-1, 1], x[0]))] if split else 0
             assert reg.value == want
         else:
             assert st == OUTSIDE_PARTITION and reg.value == -1 and u[0] == SENTINEL

@@ -383,7 +383,12 @@ def test_nmpc_uses_value_cost_region_consistently(coarse, orbit, tuning):
     from design.terminal.ingredients import terminal_cost
     d, part, up = coarse
     g = orbit["kappa_fb"]
-    value = EmpcValue({"axes": "separable", "regions": [r.to_json() for r in part.regions]})
+    from design.artifacts import jsonable
+    from design.empc.artifact import partition_json
+    from design.empc.laws import law_table
+    value = EmpcValue(jsonable(partition_json("separable", {"kind": "own", "scale": None}, part.problem.to_json(),
+                                              law_table(part.regions, True), {"inputs_sha256": "test",
+                                                                              "tool_version": "test"})))
     t = tuning
     nd = NMPCData(horizon=4, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, delta=1.0, mass=float(orbit["robot"]["mass"]),
                   omega0=up["omega0"], radius=up["radius"], M=np.asarray(up["M"]), U_A=np.asarray(up["A_U"]),

@@ -197,10 +197,8 @@ def _value_case():
 
 
 def _pieces(partition, regions):
-    """The C runtime's value pieces (the law table's, design/empc/laws.py) of Python's regions."""
-    from design.codegen.inputs import empc_context
-    rp = empc_context(partition, "double", True)["table"]["region_piece"]
-    return tuple(int(rp[r]) for r in regions)
+    """The C runtime's value pieces of Python's: both are the law table's pieces (design/empc/artifact.py)."""
+    return tuple(int(r) for r in regions)
 
 
 def test_value_terminal_cost_against_python():
@@ -217,7 +215,8 @@ def test_value_terminal_cost_against_python():
 
     def l_py(e, reg):                   # l_N without a1 |e5| on the fixed regions reg
         out = float(e[:5] @ W @ e[:5]) + a[0] * e[4] ** 2 + a[1] * e[4] ** 3 + a[2] * e[4] ** 4
-        return out + scale * sum(v.rs.value(i, e[list(b)]) for i, b in zip(reg, v.blocks))
+        return out + scale * sum(float(e[list(b)] @ v.H[i] @ e[list(b)] + v.f[i] @ e[list(b)] + v.c[i])
+                                 for i, b in zip(reg, v.blocks))
 
     # the runtime's pieces are stored to 13 digits and merged to VALUE_TOL scale^2 per coefficient
     # (design/empc/laws.py, READINGS L14.2): the tolerances below allow exactly that
@@ -225,7 +224,6 @@ def test_value_terminal_cost_against_python():
     from design.empc.laws import VALUE_TOL
     table = empc_context(v.partition, "double", True)["table"]
     merge = VALUE_TOL * table["scale"] ** 2
-    region_piece = table["region_piece"]       # the law table once (not per point: 28 541 regions)
     rng = np.random.default_rng(9)
     n = 0
     while n < 300:
@@ -237,7 +235,7 @@ def test_value_terminal_cost_against_python():
         x = np.ascontiguousarray(e, dtype=float)
         P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
         assert locate(ctypes.byref(rt.data), P(x), P(reg)) == 0
-        assert tuple(int(r) for r in reg) == tuple(int(region_piece[r]) for r in v.regions(e))
+        assert tuple(int(r) for r in reg) == v.regions(e)
         g, H = np.zeros(6), np.zeros(36)
         val = cost(ctypes.byref(rt.data), P(reg), P(x), P(g), P(H))
         ref = l_py(e, v.regions(e))
@@ -250,7 +248,7 @@ def test_value_terminal_cost_against_python():
         Href[:5, :5] = 2 * W
         Href[4, 4] += 2 * a[0] + 6 * a[1] * e[4] + 12 * a[2] * e[4] ** 2
         for i, b in zip(v.regions(e), v.blocks):
-            Href[np.ix_(b, b)] += scale * (v.rs.H[i] + v.rs.H[i].T)
+            Href[np.ix_(b, b)] += scale * (v.H[i] + v.H[i].T)
         np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-12, atol=1e-12 + 4 * scale * merge)
 
 

@@ -1,18 +1,15 @@
 """Reading and checking the upstream JSON of the code generator (design/codegen/stage.py): the
 template context of the orbit stage (virtual_fault.json), kappa1.json, kappa2.json and
 empc_partition.json, every field checked for presence, shape and finiteness (DesignError naming
-the file and the field), and the eMPC law table (design/empc/laws.py, memoised).
+the file and the field); the eMPC law table comes from the one reader design/empc/artifact.py.
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import re
 
 import numpy as np
 
-from design.empc.laws import law_table
-from design.mpqp.partition import CriticalRegion
+from design.empc.artifact import EmpcPartition, read_empc_partition
 from design.errors import DesignError, InputError
 from design.terminal.artifact import terminal_from_json
 
@@ -22,13 +19,6 @@ TOLERANCES = {"double": {"empc": 1e-9, "alloc": 1e-9}, "float": {"empc": 1e-5, "
 IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 MAX_THRUSTERS = 20        # FSMPC_MAX_THRUSTERS of templates/runtime/fsmpc_runtime.h
 NULL_TOL = 1e-12          # design/orbit/allocator.py: null-space components below this are ignored
-
-
-_TREES = {}               # memo of the law tables built in this process (e.g. float and double of one case)
-
-
-def clear_cache():
-    _TREES.clear()
 
 
 # --- reading and checking the JSON --------------------------------------------------------------
@@ -200,31 +190,23 @@ def _section(d, key, where):
 
 
 def empc_context(d, precision, with_value=False):
-    """Law table (design/empc/laws.py) of empc_partition.json ``d``: merged laws of u0, the value
-    pieces only if ``with_value`` (kappa2's terminal cost "scaled_empc_value"), the law tree."""
-    w = "empc_partition.json"
-    axes = d.get("axes")
-    if axes not in ("separable", "coupled"):
-        raise DesignError(f"codegen: {w} axes must be 'separable' or 'coupled', got {axes!r}")
-    nx, nu = (2, 1) if axes == "separable" else (4, 2)
-    prob = d["problem"]
-    _mat(prob, "A", (nx, nx), f"{w} problem")
-    _mat(prob, "B", (nx, nu), f"{w} problem")
-    if not d.get("regions"):
-        raise DesignError(f"codegen: {w} has no regions")
-    uc = prob.get("input_constraints") or {}
-    u_A = _mat(uc, "A", (None, nu), f"{w} problem.input_constraints") if uc.get("A") else np.zeros((0, nu))
-    u_b = _mat(uc, "b", (len(u_A),), f"{w} problem.input_constraints") if len(u_A) else np.zeros(0)
+    """Template context of the eMPC law table of empc_partition.json ``d`` (parsed JSON or an
+    EmpcPartition, design/empc/artifact.py): rendered from the stored table, nothing recomputed.
+    ``with_value``: kappa2's terminal cost is "scaled_empc_value" and needs the value pieces."""
+    part = d if isinstance(d, EmpcPartition) else read_empc_partition(d, "empc_partition.json")
+    w = f"codegen: {part.where}"
+    if bool(with_value) != part.has_value:
+        raise DesignError(f"{w}: law_table.value_pieces is {part.has_value}, but kappa2.json's terminal cost "
+                          f"{'needs' if with_value else 'does not use'} the eMPC value: rerun the kappa2 stage")
+    nx, nu = part.nx, part.nu
+    uc = part.problem["input_constraints"]
+    u_A = _mat(uc, "A", (None, nu), f"{part.where} problem.input_constraints") if uc.get("A") else np.zeros((0, nu))
+    u_b = _mat(uc, "b", (len(u_A),), f"{part.where} problem.input_constraints") if len(u_A) else np.zeros(0)
     if len(u_b) and not np.all(u_b > 0):
-        raise DesignError(f"codegen: {w} problem.input_constraints does not contain u = 0 in its interior")
-    key = (hashlib.sha256(json.dumps(d["regions"]).encode()).hexdigest(), bool(with_value))
-    if key not in _TREES:                 # float and double of one case share the table
-        if len(_TREES) >= 8:
-            _TREES.clear()
-        _TREES[key] = law_table(_regions(d["regions"], nx, nu, w), with_value)
-    t = _TREES[key]
+        raise DesignError(f"{w} problem.input_constraints does not contain u = 0 in its interior")
+    t = part.table
     tree = t["tree"]
-    return {"axes": axes, "nx": nx, "nu": nu, "n_regions": len(d["regions"]), "horizon": int(prob["horizon"]),
+    return {"axes": part.axes, "nx": nx, "nu": nu, "n_regions": part.n_regions, "horizon": part.horizon,
             "table": t, "tree": tree, "n_laws": len(t["law_g"]), "law_F": t["law_F"], "law_g": t["law_g"],
             "label_law": t["label_law"], "label_piece": t["label_piece"],
             "n_pieces": len(t.get("piece_c", ())), "piece_H": t.get("piece_H"), "piece_f": t.get("piece_f"),
@@ -234,15 +216,3 @@ def empc_context(d, precision, with_value=False):
             "n_planes": len(tree["planes_d"]),
             "nodes": np.column_stack([tree["node_plane"], tree["node_left"], tree["node_right"]]).reshape(-1),
             "n_nodes": len(tree["node_plane"]), "box_lo": tree["box_lo"], "box_hi": tree["box_hi"]}
-
-
-def _regions(regions, nx, nu, w):
-    """CriticalRegion objects of the JSON regions, every field checked."""
-    out = []
-    for k, r in enumerate(regions):
-        rw = f"{w} regions[{k}]"
-        A = _mat(r, "A", (None, nx), rw)
-        out.append(CriticalRegion(A, _mat(r, "b", (len(A),), rw), _mat(r, "F", (nu, nx), rw),
-                                  _mat(r, "g", (nu,), rw), _mat(r, "H", (nx, nx), rw), _mat(r, "f", (nx,), rw),
-                                  _num(r, "c", rw), tuple(r.get("active", ()))))
-    return out

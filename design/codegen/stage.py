@@ -35,8 +35,7 @@ from pathlib import Path
 import jinja2
 import numpy as np
 
-from design.codegen.inputs import (TOLERANCES, clear_cache, empc_context, kappa1_context,  # noqa: F401 (clear_cache)
-                                   kappa2_context, orbit_context)
+from design.codegen.inputs import TOLERANCES, empc_context, kappa1_context, kappa2_context, orbit_context
 from design.errors import DesignError
 
 from design.codegen.runtime import (RUNTIME, RUNTIME_EXAMPLE, RUNTIME_HEADERS, RUNTIME_SOURCES,  # noqa: F401

@@ -2,8 +2,8 @@
 besides) the real kappa1.json, kappa2.json and empc_partition.json of a case exist.
 
 * ``voronoi_partition``: a piecewise-affine law on the Voronoi cells of random points in a box
-  (non-redundant unit-norm rows, shared facets like a real critical-region partition), in the
-  format of empc_partition.json.
+  (non-redundant unit-norm rows, shared facets like a real critical-region partition), as regions
+  (``voronoi_regions``) and as the law partition of empc_partition.json.
 * ``kappa1_fixture`` / ``kappa2_fixture``: terminal ingredients in the agreed format
   (design/terminal.py) with random positive definite matrices.
 All are deterministic functions of their seed.
@@ -21,8 +21,10 @@ def _spd(rng, n, scale=1.0):
     return scale * (A @ A.T + n * np.eye(n)) / n
 
 
-def voronoi_partition(nx, cells, seed=0, box=None, provenance=None):
-    """empc_partition.json-like dict: ``cells`` Voronoi regions of random points in ``box``."""
+def voronoi_regions(nx, cells, seed=0, box=None):
+    """(regions [CriticalRegion], problem JSON, axes): ``cells`` Voronoi regions of random points in
+    ``box`` with random laws and value pieces."""
+    from design.mpqp.partition import CriticalRegion
     rng = np.random.default_rng(seed)
     nu = 1 if nx == 2 else 2
     box = np.asarray(box if box is not None else ([5.0, 1.5] if nx == 2 else [5.0, 5.0, 1.5, 1.5]), float)
@@ -48,9 +50,7 @@ def voronoi_partition(nx, cells, seed=0, box=None, provenance=None):
         F = rng.normal(size=(nu, nx)) * 0.1
         g = rng.normal(size=nu) * 0.01
         H = _spd(rng, nx)
-        regions.append({"A": A.tolist(), "b": b.tolist(), "F": F.tolist(), "g": g.tolist(),
-                        "H": H.tolist(), "f": (rng.normal(size=nx) * 0.1).tolist(),
-                        "c": float(rng.uniform(0, 1))})
+        regions.append(CriticalRegion(A, b, F, g, H, rng.normal(size=nx) * 0.1, float(rng.uniform(0, 1)), ()))
     dt = 0.1
     if nx == 2:
         A_sys, B_sys = [[1.0, dt], [0.0, 1.0]], [[0.0], [dt]]
@@ -65,11 +65,19 @@ def voronoi_partition(nx, cells, seed=0, box=None, provenance=None):
                "input_constraints": {"A": np.vstack([np.eye(nu), -np.eye(nu)]).tolist(),
                                      "b": [0.05] * (2 * nu)},
                "terminal_set": {"A": box_A.tolist(), "b": box_b.tolist()}}
-    out = {"axes": "separable" if nx == 2 else "coupled", "problem": problem, "regions": regions,
-           "synthetic": f"voronoi_partition(nx={nx}, cells={cells}, seed={seed})"}
-    if provenance is not None:
-        out["provenance"] = provenance
-    return out
+    return regions, problem, "separable" if nx == 2 else "coupled"
+
+
+def voronoi_partition(nx, cells, seed=0, box=None, provenance=None, with_value=False):
+    """empc_partition.json (design/empc/artifact.py) of the law table of ``voronoi_regions``."""
+    from design import TOOL_VERSION
+    from design.artifacts import jsonable
+    from design.empc.artifact import partition_json
+    from design.empc.laws import law_table
+    regions, problem, axes = voronoi_regions(nx, cells, seed, box)
+    prov = provenance if provenance is not None else {"inputs_sha256": "synthetic", "tool_version": TOOL_VERSION}
+    out = partition_json(axes, {"kind": "own", "scale": None}, problem, law_table(regions, with_value), prov)
+    return dict(jsonable(out), synthetic=f"voronoi_partition(nx={nx}, cells={cells}, seed={seed})")
 
 
 def kappa1_fixture(provenance, seed=1):

@@ -93,3 +93,15 @@ def table_evaluate(table, X):
     u[ok] = np.einsum("kij,kj->ki", F[law[ok]], X[ok]) + g[law[ok]]
     piece = np.asarray(table["label_piece"])[lab] if table["label_piece"] else np.full(len(X), -1)
     return law, u, piece
+
+
+def table_mu(table, axes, E):
+    """mu (p x 2) of the eMPC law table on e1..e4 of states E (p x >= 4) and a found flag (both
+    blocks inside): "separable" applies the one-axis table to (e1, e3) and (e2, e4) (5.42-5.43)."""
+    E = np.atleast_2d(np.asarray(E, float))
+    if axes == "separable":
+        law1, u1, _ = table_evaluate(table, E[:, [0, 2]])
+        law2, u2, _ = table_evaluate(table, E[:, [1, 3]])
+        return np.column_stack([u1[:, 0], u2[:, 0]]), (law1 >= 0) & (law2 >= 0)
+    law, u, _ = table_evaluate(table, E[:, :4])
+    return u, law >= 0

@@ -430,7 +430,17 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
               "readings": "READINGS K2.1-K2.11",
               "summary": {"kappa2": summary},
               "provenance": prov}
-    partition = {"axes": d["empc"]["axes"], "table": {k: d["empc"]["table"][k] for k in ("kind", "scale")},
-                 "problem": part.problem.to_json(),
-                 "regions": [r.to_json() for r in part.regions], "provenance": prov}
-    return {"kappa2.json": kappa2, "empc_partition.json": partition}
+    return {"kappa2.json": kappa2, "empc_partition.json": _law_partition(d, part, prov, progress)}
+
+
+def _law_partition(d, part, prov, progress):
+    """empc_partition.json: the law partition (design/empc/artifact.py), its law table built once here
+    from the in-memory partition; value pieces only where the published terminal cost needs them."""
+    from design.empc.artifact import partition_json
+    from design.empc.laws import law_table
+    with_value = d["terminal_cost"]["kind"] == "scaled_empc_value"
+    _progress(progress, f"kappa2: law table of {len(part.regions)} regions"
+                        + (" with the value pieces" if with_value else ""))
+    table = law_table(part.regions, with_value)
+    return partition_json(d["empc"]["axes"], {k: d["empc"]["table"][k] for k in ("kind", "scale")},
+                          part.problem.to_json(), table, prov)

@@ -156,47 +156,59 @@ def certify_value_cost(part, prob, K, rs, X_A, X_b, Qs, lam, locator, eps=1e-6, 
 
 
 class EmpcValue:
-    """V_eMPC(e1..e4) of an empc_partition.json for the NMPC: blocks of coordinates, each
-    evaluated on the partition ("separable": (e1, e3) and (e2, e4); coupled: (e1..e4))."""
+    """V_eMPC(e1..e4) of an empc_partition.json (its law table's value pieces, design/empc/artifact.py)
+    for the NMPC: blocks of coordinates, each evaluated on the table ("separable": (e1, e3) and
+    (e2, e4); coupled: (e1..e4)). A "region" here is a value piece of the table (merged pieces,
+    READINGS L14.2), as the C runtime's info.region."""
 
     def __init__(self, partition, where="empc_partition.json"):
-        from design.kappa2.certificate import Locator
-        try:
-            regions = partition["regions"]
-            self.rs = RegionSet.from_regions(regions)
-            axes = partition["axes"]
-        except (KeyError, TypeError, ValueError) as exc:
-            raise DesignError(f"{where}: regions/axes missing or malformed ({exc})") from exc
-        self.blocks = ((0, 2), (1, 3)) if axes == "separable" else ((0, 1, 2, 3),)
-        if self.rs.n != len(self.blocks[0]):
-            raise DesignError(f"{where}: region dimension {self.rs.n} does not match axes {axes!r}")
-        self.locator = Locator(self.rs)
-        self.partition = partition      # the C NMPC's value term reads its tables (READINGS N9)
+        from design.empc.artifact import EmpcPartition, read_empc_partition
+        part = partition if isinstance(partition, EmpcPartition) else read_empc_partition(partition, where)
+        if not part.has_value:
+            raise DesignError(f"{part.where}: law_table.value_pieces: false, but the terminal cost needs the "
+                              "eMPC value function (rerun the kappa2 stage)")
+        self.blocks, self.table = part.blocks, part.table
+        t = self.table
+        n = t["nx"]
+        iu = np.triu_indices(n)
+        H = np.zeros((len(t["piece_c"]), n, n))
+        H[:, iu[0], iu[1]] = t["piece_H"]
+        H[:, iu[1], iu[0]] = t["piece_H"]
+        self.H, self.f, self.c = H, np.asarray(t["piece_f"]), np.asarray(t["piece_c"])
+        self.partition = part           # the C NMPC's value term reads its tables (READINGS N9)
+
+    def _piece(self, X):
+        from design.empc.laws import table_evaluate
+        return table_evaluate(self.table, X)[2]
 
     def regions(self, e):
-        """Region index per block at e (the deepest region when e is outside the partition)."""
+        """Value piece per block at e; where a block is outside the feasible set, the piece at the
+        last point inside on the segment from 0 (40 bisections; the set is convex and holds 0)."""
         out = []
         for blk in self.blocks:
             x = np.asarray(e, float)[list(blk)]
-            i = int(self.locator.locate(x[None])[0])
+            i = int(self._piece(x)[0])
             if i < 0:
-                m = [float(np.max(A @ x - b)) for A, b in zip(self.rs.A, self.rs.b)]
-                i = int(np.argmin(m))
+                t = 0.5 ** np.arange(1, 41)
+                lo = 0.0
+                for s in t:                    # largest t in [0, 1] (to 2^-40) with t x inside
+                    if self._piece((lo + s) * x)[0] >= 0:
+                        lo += s
+                i = int(self._piece(lo * x)[0])
             out.append(i)
         return tuple(out)
 
     def quadratics(self, idx):
-        """Concatenated (H.ravel(), f, c) of the blocks' regions: the NMPC's parameter vector."""
-        rs = self.rs
-        return np.concatenate([np.concatenate([rs.H[i].ravel(), rs.f[i], [rs.c[i]]]) for i in idx])
+        """Concatenated (H.ravel(), f, c) of the blocks' pieces: the NMPC's parameter vector."""
+        return np.concatenate([np.concatenate([self.H[i].ravel(), self.f[i], [self.c[i]]]) for i in idx])
 
     def value(self, e):
-        """sum over blocks of V at e (NaN outside the partition)."""
+        """sum over blocks of V at e (NaN outside the feasible set)."""
         total = 0.0
         for blk in self.blocks:
             x = np.asarray(e, float)[list(blk)]
-            i = int(self.locator.locate(x[None])[0])
+            i = int(self._piece(x)[0])
             if i < 0:
                 return float("nan")
-            total += self.rs.value(i, x)
+            total += float(x @ self.H[i] @ x + self.f[i] @ x + self.c[i])
         return total

@@ -21,8 +21,9 @@ import numpy as np
 
 from design.orbit.allocator import allocate_qp, pair_allocator
 from design.artifacts import read_json
-from design.kappa2.certificate import Locator, emc_law, terminal_control_batch
-from design.kappa2.regions import RegionSet
+from design.empc.artifact import load_empc_partition
+from design.empc.laws import table_mu
+from design.kappa2.certificate import terminal_control_batch
 from design.orbit.kappa_fb import FeedbackGains, kappa_fb
 from design.orbit.orbit_model import centre_state, error_state
 
@@ -113,7 +114,7 @@ class EntryController:
         folder = Path(folder)
         vf = read_json(folder / "virtual_fault.json")
         k2 = read_json(folder / "kappa2.json")
-        part = read_json(folder / "empc_partition.json")
+        part = load_empc_partition(folder / "empc_partition.json")
         v = vf["virtual_fault"]
         self.robot = robot
         self.faults = {robot.index(n): float(f) for n, f in vf["failed"].items()}
@@ -127,8 +128,7 @@ class EntryController:
         g = vf["kappa_fb"]
         self.gains = FeedbackGains(float(g["k1"]), float(g["k2"]), float(g["k3"]))
         self.k_w = float(k2["weights"]["k_w"])
-        self.axes = part["axes"]
-        self.locator = Locator(RegionSet.from_regions(part["regions"]))
+        self.axes, self.table = part.axes, part.table
         self._pairs = pair_allocator(robot, self.faults)
 
     def error(self, x):
@@ -147,7 +147,7 @@ class EntryController:
     def empc_terminal(self, x):
         """(5.43) with the eMPC law; NaN outside the eMPC partition."""
         E = self.error(x)[None, :]
-        mu, _, found = emc_law(E, self.axes, self.locator)
+        mu, found = table_mu(self.table, self.axes, E)
         if not found[0]:
             return np.full(self.robot.n, np.nan)
         F = terminal_control_batch(E, mu, self.M, self.omega0, self.radius, self.delta, self.k_w)[0]

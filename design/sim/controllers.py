@@ -4,7 +4,6 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from design.artifacts import read_json
 from design.errors import InputError
 from design.geometry.halfspaces import HPolytope
 from design.orbit.kappa_fb import FeedbackGains, kappa_fb
@@ -45,14 +44,16 @@ class NMPCController:
         return F, {"iterations": it, "solve_time": dt, "status": "ok" if kind is None else f"fallback_{kind}"}
 
 
-def _empc_value(folder, terminal):
-    """The eMPC value function of the partition the terminal cost names (design/kappa2/value_cost.py)."""
+def _empc_value(folder, terminal, case):
+    """The eMPC value function of the law partition the terminal cost names (design/kappa2/value_cost.py,
+    read by design/empc/artifact.py, provenance checked)."""
+    from design.empc.artifact import load_empc_partition
     from design.kappa2.value_cost import EmpcValue
     path = Path(folder) / str(terminal.terminal_cost.get("partition", "empc_partition.json"))
     if not path.exists():
         raise InputError(Path(folder) / terminal.file, "terminal_cost.partition",
                          f"{path.name} (the eMPC value function) is missing")
-    return EmpcValue(read_json(path), where=str(path))
+    return EmpcValue(load_empc_partition(path, case))
 
 
 def build_controller(kind, case, orbit, folder, state_box=None, runtime="python"):
@@ -66,7 +67,7 @@ def build_controller(kind, case, orbit, folder, state_box=None, runtime="python"
     terminal = read_terminal(folder, case, {"k1": "kappa1", "k2": "kappa2"}[kind])
     nd = nmpc_data(kind, case, orbit, terminal.terminal_cost, terminal.terminal_set, state_box)
     if terminal.terminal_cost.get("kind") == "scaled_empc_value":   # l_N needs V_eMPC (READINGS K2.11)
-        nd = replace(nd, terminal_value=_empc_value(folder, terminal))
+        nd = replace(nd, terminal_value=_empc_value(folder, terminal, case))
     if runtime == "c":                       # the compiled C runtime (issue 12, READINGS N1)
         from design.sim.nmpc_c import CNMPC
         return NMPCController(kind, CNMPC(nd)), terminal

@@ -1,0 +1,130 @@
+"""`pipeline.py verify CASE`: the committed law partition (empc_partition.json) and the compiled
+generated C against direct QP solves (issue 14 items 3-4).
+
+The reference is design/mpqp/verification.py's sparse QP (Clarabel, polished where it looks off),
+which shares no code with the solver or the law table. Samples: 3/4 uniform in the state
+constraints' box, 1/4 within 1e-6 (of the box extent) of the stored tree planes (a random point of
+a node's plane inside the root box, pushed to either side), seeded. Per sample:
+
+  feasible (the QP solves)  the table's law (design/empc/laws.py walk, the Python reference of the
+                            C) must give u0 within LAW_TOL of the QP's; "outside" there is a hole
+                            unless the sample lies within 1e-9 of the feasible set's boundary
+                            (feasible_margin); with value pieces also |V - V*| <= COST_TOL (1 + |V*|)
+  infeasible                the table must not return a law more than 1e-7 scale outside the
+                            feasible set (infeasible_in_table)
+  compiled C (optional)     the same, counted as max_law_error_c, c_outside_when_feasible,
+                            c_inside_when_infeasible
+and at the origin (when interior) the law must be the unconstrained LQR law u = -K x (K of the
+problem's terminal weight P, the DARE solution: the empty-active-set region).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from design.empc.laws import table_evaluate
+from design.mpqp.verification import COST_TOL, LAW_TOL, ReferenceQP, _check_c, feasible_margin, state_box
+
+
+def table_samples(problem, table, samples, seed):
+    """Uniform points in the state box plus points within 1e-6 of the tree's planes."""
+    rng = np.random.default_rng(seed)
+    lo, hi = state_box(problem)
+    n_box = samples - samples // 4
+    pts = [rng.uniform(lo, hi, size=(n_box, problem.n))]
+    tree = table["tree"]
+    H, d = np.asarray(tree["planes_h"]), np.asarray(tree["planes_d"])
+    blo, bhi = np.asarray(tree["box_lo"]), np.asarray(tree["box_hi"])
+    plane = np.asarray(tree["node_plane"], dtype=np.int64)
+    near, step = [], 1e-6 * float((hi - lo).max())
+    while len(near) < samples - n_box and len(plane):
+        j = plane[rng.integers(len(plane))]
+        p = rng.uniform(blo, bhi)
+        x = p - (H[j] @ p - d[j]) / (H[j] @ H[j]) * H[j]          # onto the plane
+        if np.all((x >= blo) & (x <= bhi)):
+            near.append(x + rng.choice([-1.0, 1.0]) * step * H[j])
+    pts.append(np.array(near).reshape(-1, problem.n))
+    return np.vstack(pts)
+
+
+def _value(table, piece, x):
+    n = table["nx"]
+    Hu = np.asarray(table["piece_H"])[piece]
+    H = np.zeros((n, n))
+    H[np.triu_indices(n)] = Hu
+    H = H + np.triu(H, 1).T
+    return float(x @ H @ x + np.asarray(table["piece_f"])[piece] @ x + np.asarray(table["piece_c"])[piece])
+
+
+def _origin_law(problem, table):
+    """True/False: the law at 0 is -K x (unconstrained LQR law); None when 0 is not interior."""
+    x0 = np.zeros(problem.n)
+    from design.mpqp.kkt import condense
+    if feasible_margin(problem, condense(problem), x0) <= 1e-9:
+        return None
+    law, _, _ = table_evaluate(table, x0)
+    if law[0] < 0:
+        return False
+    B, P = problem.B, problem.P
+    K = np.linalg.solve(problem.R + B.T @ P @ B, B.T @ P @ problem.A)
+    F = np.asarray(table["law_F"])[law[0]].reshape(problem.m, problem.n)
+    g = np.asarray(table["law_g"])[law[0]]
+    return bool(np.abs(F + K).max() <= LAW_TOL * (1 + np.abs(K).max()) and np.abs(g).max() <= LAW_TOL)
+
+
+def verify_law_table(problem, table, samples=10000, seed=0, c_evaluate=None):
+    """The checks of the module docstring on ``samples`` states; the report dict (``ok``)."""
+    from design.mpqp.kkt import condense
+    ref, qp = ReferenceQP(problem), condense(problem)
+    pts = table_samples(problem, table, samples, seed)
+    scale = float(np.max(np.abs(pts)))
+    law, U, piece = table_evaluate(table, pts)
+    value = bool(table["label_piece"])
+    out = {"samples": len(pts), "feasible": 0, "infeasible": 0, "holes": 0, "infeasible_in_table": 0,
+           "max_law_error": 0.0, "law_failures": 0, "value_pieces": value}
+    if value:
+        out.update(cost_rel_err_max=0.0, cost_failures=0)
+    c_res = None
+    if c_evaluate is not None:
+        c_res = c_evaluate(pts, problem.m)
+        out.update({"max_law_error_c": 0.0, "c_law_failures": 0, "c_outside_when_feasible": 0,
+                    "c_inside_when_infeasible": 0})
+    for k, x in enumerate(pts):
+        sol = ref.solve(x)
+        if sol is None:
+            out["infeasible"] += 1
+            inside_t = law[k] >= 0
+            inside_c = c_res is not None and c_res[0][k] == 0
+            if (inside_t or inside_c) and feasible_margin(problem, qp, x) < -1e-7 * scale:
+                out["infeasible_in_table"] += int(inside_t)
+                if c_res is not None:
+                    out["c_inside_when_infeasible"] += int(inside_c)
+            continue
+        out["feasible"] += 1
+        if c_res is not None:
+            _check_c(x, sol, (c_res[0][k], c_res[1][k]), out, lambda: ref.solve(x, polish=True))
+        if law[k] < 0:
+            out["holes"] += int(feasible_margin(problem, qp, x) > 1e-9)
+            continue
+        _check_table(table, x, U[k], piece[k] if value else None, sol, out, lambda: ref.solve(x, polish=True))
+    out["origin_unconstrained"] = _origin_law(problem, table)
+    out["ok"] = bool(out["holes"] == 0 and out["infeasible_in_table"] == 0 and out["law_failures"] == 0
+                     and out.get("cost_failures", 0) == 0 and out["origin_unconstrained"] is not False
+                     and out.get("c_law_failures", 0) == 0 and out.get("c_outside_when_feasible", 0) == 0
+                     and out.get("c_inside_when_infeasible", 0) == 0)
+    return out
+
+
+def _check_table(table, x, u, piece, sol, out, polished):
+    """The table's law (and value) at a feasible sample vs the direct QP (polished if it looks off)."""
+    def errors(s):
+        le = float(np.max(np.abs(u - s[0])))
+        ce = 0.0 if piece is None else abs(_value(table, piece, x) - s[1]) / max(1.0, abs(s[1]))
+        return le, ce
+    law_err, cost_err = errors(sol)
+    if law_err > 0.1 * LAW_TOL or cost_err > 0.1 * COST_TOL:
+        law_err, cost_err = errors(polished())
+    out["max_law_error"] = max(out["max_law_error"], law_err)
+    out["law_failures"] += int(law_err > LAW_TOL)
+    if piece is not None:
+        out["cost_rel_err_max"] = max(out["cost_rel_err_max"], cost_err)
+        out["cost_failures"] += int(cost_err > COST_TOL)
