@@ -30,7 +30,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from design.empc.pieces import region_vertices  # noqa: E402
 
 DRIVER = r"""
 #include <stdio.h>
@@ -113,16 +112,16 @@ def measure(vg, cc, pkg, case, X, work, cost_arg):
 
 
 def queries(part, n, seed):
-    regs = [(np.array(r["A"]), np.array(r["b"])) for r in part["regions"]]
-    A, b = np.vstack([a for a, _ in regs]), np.concatenate([bb for _, bb in regs])
-    starts = np.cumsum([0] + [len(bb) for _, bb in regs[:-1]])
-    verts = np.vstack([region_vertices(a, bb, 1.0) for a, bb in regs])
-    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    """n states inside the feasible set (the law table's walk finds a law) and n raw ones, uniform
+    in the tree's root box (the law partition stores no regions, design/empc/artifact.py)."""
+    from design.empc.laws import table_evaluate
+    tree = part.table["tree"]
+    lo, hi = np.asarray(tree["box_lo"]), np.asarray(tree["box_hi"])
     rng = np.random.default_rng(seed)
     inside, raw = [], rng.uniform(lo, hi, (n, len(lo)))
     while len(inside) < n:
-        X = rng.uniform(lo, hi, (max(1, min(1000, 10_000_000 // len(b))), len(lo)))
-        inside.extend(X[np.maximum.reduceat(X @ A.T - b, starts, axis=1).min(axis=1) <= 0])
+        X = rng.uniform(lo, hi, (1000, len(lo)))
+        inside.extend(X[table_evaluate(part.table, X)[0] >= 0])
     return np.array(inside[:n]), raw
 
 
@@ -167,12 +166,13 @@ def main(argv=None):
     if vg is None or cc is None:
         sys.exit("bench_pointloc: needs valgrind and cc on PATH")
     pkg = Path(args.package).resolve()
-    part = json.loads((pkg.parent / "empc_partition.json").read_text())
+    from design.empc.artifact import load_empc_partition
+    part = load_empc_partition(pkg.parent / "empc_partition.json")
     kappa2 = json.loads((pkg.parent / "kappa2.json").read_text())
     with_value = kappa2["terminal_cost"].get("kind") == "scaled_empc_value"
     inside, raw = queries(part, args.queries, args.seed)
     k, dmax, dmean = deepest({"partition": part, "with_value": with_value}, inside)
-    result = {"case": args.case, "regions": len(part["regions"]), "value_pieces_stored": with_value,
+    result = {"case": args.case, "regions": part.n_regions, "value_pieces_stored": with_value,
               "compiler": "cc -O2 (gcc)", "tool": "valgrind --tool=callgrind, Ir inside the function per query",
               "law_tree_depth": {"max_over_inside_queries": dmax, "mean_over_inside_queries": round(dmean, 2)}}
     with tempfile.TemporaryDirectory() as tmp:

@@ -43,8 +43,9 @@ SCHEMA_VERSION = 2            # 1 was the per-region partition (A, b, F, g, H, f
 
 
 def _saturated(F, g, u_A, u_b, tol):
-    """(constant, saturated) of one stored law: F = 0, and g on the boundary of {A u <= b}."""
-    constant = bool(np.all(F == 0.0))
+    """(constant, saturated) of one stored law: F = 0 on the merging grid (|F| <= tol; the solver's
+    saturated regions have F ~ 1e-16), and then g on the boundary of {A u <= b} (to tol)."""
+    constant = bool(np.all(np.abs(F) <= tol))
     sat = constant and len(u_b) > 0 and bool(np.max(u_A @ g - u_b) >= -tol)
     return constant, sat
 

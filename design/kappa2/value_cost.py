@@ -33,7 +33,6 @@ from scipy.optimize import linprog
 
 from design.errors import DesignError
 from design.geometry.quadratic_min import min_over_regions, region_vertices
-from design.kappa2.regions import RegionSet
 
 SCALE_MARGIN = 1e-6        # c = (1 + SCALE_MARGIN) c_min: a strictly positive decrease margin
 LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
