@@ -562,7 +562,8 @@ def _law(g, r, x):
 
 def _empc_points(g, table, regs, rng):
     """N_EMPC states: 10 % at region vertices (or near the tree's planes without regions), 40 %
-    inside random regions (or in the root box), the rest (with non-finite ones) around the box."""
+    inside random regions (or uniform in the feasible set), the rest (with non-finite ones) around
+    the box."""
     if regs is not None:
         verts = [region_vertices(A, b, 1.0) for A, b in regs]
         pts = np.vstack(verts)
@@ -580,7 +581,11 @@ def _empc_points(g, table, regs, rng):
     else:
         problem = MPQPProblem.from_json(g.upstream["empc"]["problem"])
         X[:k] = table_samples(problem, table, 4 * k, int(rng.integers(1 << 30)))[-k:]
-        X[k:5 * k] = rng.uniform(lo, hi, size=(4 * k, len(lo)))
+        inside = []                            # inside the feasible set (the walk finds a law)
+        while len(inside) < 4 * k:
+            Y = rng.uniform(lo, hi, size=(4 * k, len(lo)))
+            inside.extend(Y[table_evaluate(table, Y)[0] >= 0])
+        X[k:5 * k] = np.array(inside[:4 * k])
     if _prec(g) == "float":
         with np.errstate(over="ignore"):
             X = X.astype(np.float32).astype(float)

@@ -73,6 +73,8 @@ def test_reader_refuses_bad_files(solved, tmp_path):
     d = json.loads(solved[3])
     _fails(dict(d, schema_version=1), r"case/empc_partition.json: schema_version: 1, this tool reads "
                                       f"{SCHEMA_VERSION}")
+    _fails({"axes": "separable", "problem": d["problem"], "regions": [{"A": [[1.0, 0.0]], "b": [1.0]}]},
+           r"schema: missing: the per-region partition of schema version 1")
     old = {k: v for k, v in d.items() if k != "law_table"}
     _fails(dict(old, schema_version=SCHEMA_VERSION), r"empc_partition.json: law_table: missing")
     bad = copy.deepcopy(d)

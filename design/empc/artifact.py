@@ -216,6 +216,9 @@ def _check_indices(rd, t, n_laws, n_planes, n_nodes):
 def read_empc_partition(data, where="empc_partition.json"):
     """EmpcPartition of the parsed JSON ``data`` (DesignError naming ``where`` and the field)."""
     rd = _Reader(str(where))
+    if isinstance(data, dict) and "schema" not in data and isinstance(data.get("regions"), list):
+        rd.fail("schema", "missing: the per-region partition of schema version 1, this tool reads "
+                          f"{SCHEMA_VERSION} (the law partition): rerun the kappa2 stage (`pipeline.py run CASE`)")
     if rd.get(data, "schema", "schema", str) != SCHEMA:
         rd.fail("schema", f"{data['schema']!r} is not {SCHEMA!r}")
     version = data.get("schema_version")
