@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from design.empc.laws import table_evaluate
-from design.mpqp.verification import COST_TOL, LAW_TOL, ReferenceQP, _check_c, feasible_margin, state_box
+from design.mpqp.verification import COST_TOL, LAW_TOL, ReferenceQP, check_c_sample, feasible_margin, state_box
 
 
 def table_samples(problem, table, samples, seed):
@@ -101,7 +101,7 @@ def verify_law_table(problem, table, samples=10000, seed=0, c_evaluate=None):
             continue
         out["feasible"] += 1
         if c_res is not None:
-            _check_c(x, sol, (c_res[0][k], c_res[1][k]), out, lambda: ref.solve(x, polish=True))
+            check_c_sample(x, sol, (c_res[0][k], c_res[1][k]), out, lambda: ref.solve(x, polish=True))
         if law[k] < 0:
             out["holes"] += int(feasible_margin(problem, qp, x) > 1e-9)
             continue

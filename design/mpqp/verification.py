@@ -207,7 +207,7 @@ def _check_sample(problem, partition, ref, x, scale, out, c=None):
         return
     out["feasible"] += 1
     if c is not None:
-        _check_c(x, sol, c, out, lambda: ref.solve(x, polish=True))
+        check_c_sample(x, sol, c, out, lambda: ref.solve(x, polish=True))
     i = locate(partition, x, tol=1e-7 * scale)
     if i < 0:
         out["holes"] += int(feasible_margin(problem, partition.qp, x) > 1e-9)
@@ -222,7 +222,7 @@ def _check_sample(problem, partition, ref, x, scale, out, c=None):
     out["cost_failures"] += int(cost_err > COST_TOL)
 
 
-def _check_c(x, sol, c, out, polished):
+def check_c_sample(x, sol, c, out, polished):
     """The compiled C's law at a feasible sample vs the direct QP (polished if it looks off)."""
     status, u = c
     if status != 0:
