@@ -215,4 +215,5 @@ def empc_context(d, precision, with_value=False):
             "planes": np.column_stack([tree["planes_d"], tree["planes_h"]]).reshape(-1, nx + 1),
             "n_planes": len(tree["planes_d"]),
             "nodes": np.column_stack([tree["node_plane"], tree["node_left"], tree["node_right"]]).reshape(-1),
-            "n_nodes": len(tree["node_plane"]), "box_lo": tree["box_lo"], "box_hi": tree["box_hi"]}
+            "n_nodes": len(tree["node_plane"]), "box_lo": tree["box_lo"], "box_hi": tree["box_hi"],
+            "scale_a": float(t.get("scale_a", 1.0))}

@@ -13,6 +13,8 @@ certificate uses the in-memory partition). Layout, one record per line (design/a
     regions                     number of critical regions of the partition
     law_table:
       nx, nu, scale, n_regions, merge {law_tol, value_tol}, value_pieces (bool),
+      scale_a                   optional: a of u = a k(x/a), the stored table being the normalized
+                                (a = 1) one: planes h.x <= a d, box a [lo, hi], u0 = F x + a g (S13.1)
       box_lo, box_hi            root cell of the tree (outside it: "outside")
       eps                       boundary tolerance of the tree (state units)
       root, depth, candidate_planes, outside_label
@@ -54,7 +56,8 @@ def table_json(table, problem_json):
     """The "law_table" block of empc_partition.json from a law_table dict (design/empc/laws.py)."""
     nx, nu, tree = table["nx"], table["nu"], table["tree"]
     uc = problem_json["input_constraints"]
-    u_A, u_b = np.asarray(uc["A"], float).reshape(-1, nu), np.asarray(uc["b"], float)
+    a = float(table.get("scale_a", 1.0))                  # a normalized table: its laws are a = 1's
+    u_A, u_b = np.asarray(uc["A"], float).reshape(-1, nu), np.asarray(uc["b"], float) / a
     counts = np.bincount(np.asarray(table["region_law"]), minlength=len(table["law_g"]))
     laws = []
     for k, (F, g) in enumerate(zip(np.asarray(table["law_F"]), np.asarray(table["law_g"]))):
@@ -68,6 +71,8 @@ def table_json(table, problem_json):
            "box_lo": tree["box_lo"], "box_hi": tree["box_hi"], "eps": tree["eps"], "root": tree["root"],
            "depth": tree["depth"], "candidate_planes": tree["candidate_planes"],
            "outside_label": tree["outside_label"], "laws": laws, "labels": labels}
+    if "scale_a" in table:
+        out["scale_a"] = a
     if value:
         out["pieces"] = [{"H": H, "f": f, "c": c} for H, f, c in zip(table["piece_H"], table["piece_f"],
                                                                        table["piece_c"])]
@@ -186,6 +191,11 @@ def _read_table(rd, lt, nx, nu):
             "n_labels": n_labels, "outside_label": rd.get(lt, "outside_label", f"{f}.outside_label", int),
             "candidate_planes": rd.get(lt, "candidate_planes", f"{f}.candidate_planes", int)}
     t["tree"] = tree
+    if "scale_a" in lt:                        # a normalized table for u = a k(x/a) (READINGS S13.1)
+        a = float(rd.array(lt["scale_a"], f"{f}.scale_a", ()))
+        if not a > 0 or (value and a != 1.0):
+            rd.fail(f"{f}.scale_a", f"{a!r}: must be > 0, and 1 where the table stores value pieces")
+        t["scale_a"] = a
     _check_indices(rd, t, n_laws, n_planes, n_nodes)
     return t, tuple(zip(laws["regions"], laws["constant"], laws["saturated"]))
 

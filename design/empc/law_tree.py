@@ -223,17 +223,20 @@ def _compact(tree, planes, eps, lo, hi, n_labels):
             "candidate_planes": len(planes.d)}
 
 
-def walk(tree, X):
+def walk(tree, X, scale_a=1.0):
     """Python reference of the C walk (templates/runtime/fsmpc_empc.c) for states X (k x n): the
     label of each state (tree["outside_label"] outside the box or in an outside leaf). Arithmetic
-    as the C: s = -d, s += h_j x_j in order; s <= 0 goes left."""
+    as the C: s = -(a d), s += h_j x_j in order; s <= 0 goes left. ``scale_a`` = a walks the tree
+    of the normalized table for the scaled problem u = a k(x/a): planes h.x <= a d, box a [lo, hi]
+    (READINGS S13.1; a = 1: the tree as stored)."""
     X = np.atleast_2d(np.asarray(X, float))
+    a = float(scale_a)
     out = np.full(len(X), tree["outside_label"], dtype=np.int64)
-    inbox = np.all((X >= tree["box_lo"]) & (X <= tree["box_hi"]), axis=1)
+    inbox = np.all((X >= a * np.asarray(tree["box_lo"])) & (X <= a * np.asarray(tree["box_hi"])), axis=1)
     ref = np.full(len(X), tree["root"], dtype=np.int64)
     plane = np.asarray(tree["node_plane"], dtype=np.int64)
     left, right = np.asarray(tree["node_left"]), np.asarray(tree["node_right"])
-    H, d = np.asarray(tree["planes_h"]), np.asarray(tree["planes_d"])
+    H, d = np.asarray(tree["planes_h"]), a * np.asarray(tree["planes_d"])
     for _ in range(tree["depth"]):
         act = ref >= 0
         if not act.any():

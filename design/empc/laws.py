@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from design.empc.law_tree import build_law_tree, walk
+from design.errors import DesignError
 
 LAW_TOL = 1e-10        # relative: far below the published membership tolerance 1e-9, far above BLAS noise
 VALUE_TOL = 1e-10
@@ -79,18 +80,42 @@ def law_table(regions, with_value):
     return out
 
 
+def scale_of(table):
+    """a of a law table (u = a k(x/a) of its stored normalized table; 1.0: the table as stored)."""
+    a = float(table.get("scale_a", 1.0))
+    if not (np.isfinite(a) and a > 0):
+        raise DesignError(f"law table: scale_a must be finite and > 0, got {a!r}")
+    if a != 1.0 and table["label_piece"]:
+        raise DesignError("law table: a scaled table (scale_a != 1) cannot store value pieces")
+    return a
+
+
+def scaled_table(table):
+    """The table of u = a k(x/a) written out (scale_a = 1): planes h.x <= a d, box and eps times a,
+    laws (F, a g), with a = table["scale_a"] (READINGS S13.1); the table itself when a = 1."""
+    a = scale_of(table)
+    if a == 1.0:
+        return table
+    tree = dict(table["tree"], planes_d=a * np.asarray(table["tree"]["planes_d"]),
+                box_lo=a * np.asarray(table["tree"]["box_lo"]), box_hi=a * np.asarray(table["tree"]["box_hi"]),
+                eps=a * table["tree"]["eps"])
+    return dict(table, scale_a=1.0, law_g=a * np.asarray(table["law_g"]), tree=tree)
+
+
 def table_evaluate(table, X):
     """Python reference of the C evaluation: (law index or -1 outside, u0 (k x nu, NaN outside),
-    value piece index or -1 (with_value tables only)) for states X (k x nx)."""
+    value piece index or -1 (with_value tables only)) for states X (k x nx). A table with scale_a
+    = a evaluates u = a k(x/a) as the C does: planes h.x <= a d, u0 = F x + a g (READINGS S13.1)."""
     X = np.atleast_2d(np.asarray(X, float))
-    lab = walk(table["tree"], X)
+    a = scale_of(table)
+    lab = walk(table["tree"], X, a)
     law = np.asarray(table["label_law"])[lab]
     nu, nx = table["nu"], table["nx"]
     F = np.asarray(table["law_F"]).reshape(-1, nu, nx)
     g = np.asarray(table["law_g"]).reshape(-1, nu)
     u = np.full((len(X), nu), np.nan)
     ok = law >= 0
-    u[ok] = np.einsum("kij,kj->ki", F[law[ok]], X[ok]) + g[law[ok]]
+    u[ok] = np.einsum("kij,kj->ki", F[law[ok]], X[ok]) + a * g[law[ok]]
     piece = np.asarray(table["label_piece"])[lab] if table["label_piece"] else np.full(len(X), -1)
     return law, u, piece
 

@@ -49,7 +49,7 @@ EMPC_FIELDS = (("nx", "i"), ("nu", "i"), ("separable", "i"), ("n_laws", "i"), ("
                ("n_pieces", "i"), ("piece_H", "r*"), ("piece_f", "r*"), ("piece_c", "r*"),
                ("u_rows", "i"), ("u_A", "r*"), ("u_b", "r*"), ("box_lo", "r*"), ("box_hi", "r*"),
                ("n_planes", "i"), ("planes", "r*"), ("n_nodes", "i"), ("max_depth", "i"), ("root", "i"),
-               ("nodes", "i*"))
+               ("nodes", "i*"), ("scale", "r"))
 
 
 def empc_struct(partition, precision, keep, with_value=True):
@@ -61,7 +61,7 @@ def empc_struct(partition, precision, keep, with_value=True):
     npr = np.float32 if precision == "float" else np.float64
     e = empc_context(partition, precision, with_value)
     vals = dict(e, separable=int(e["axes"] == "separable"), n_labels=len(e["label_law"]),
-                max_depth=int(e["tree"]["depth"]), root=int(e["tree"]["root"]))
+                max_depth=int(e["tree"]["depth"]), root=int(e["tree"]["root"]), scale=e["scale_a"])
     vals.update({k: (vals[k] if vals[k] is not None else []) for k in ("piece_H", "piece_f", "piece_c")})
     typ = {"i": ctypes.c_int32, "r": R, "r*": ctypes.POINTER(R), "i*": ctypes.POINTER(ctypes.c_int32)}
     S = type("fsmpc_empc", (ctypes.Structure,), {"_fields_": [(n, typ[k]) for n, k in EMPC_FIELDS]})

@@ -20,7 +20,8 @@
 static inline int fsmpc_rt_empc_sizes_ok(const fsmpc_empc *m)
 {
     return (uint32_t)(m->nx - 1) < (uint32_t)FSMPC_EMPC_MAX_NX && (uint32_t)(m->nu - 1) < (uint32_t)FSMPC_EMPC_MAX_NU &&
-           (m->n_nodes <= 0 || (m->nodes != NULL && m->planes != NULL));
+           (m->n_nodes <= 0 || (m->nodes != NULL && m->planes != NULL)) && isfinite(m->scale) &&
+           m->scale > (fsmpc_real)0 && (m->n_pieces <= 0 || !(m->scale < (fsmpc_real)1 || m->scale > (fsmpc_real)1));
 }
 
 /* arguments and sizes of a point location (finiteness of x: fsmpc_rt_empc_find) */
@@ -37,6 +38,7 @@ static inline fsmpc_status fsmpc_rt_empc_check(const fsmpc_empc *m, const fsmpc_
 
 /* One level in 2-D: the child of node ref (< n_nodes), or INT32_MIN for a plane index out of
  * range (then the walk ends and the final check reports the table corrupt). */
+/* (the plane test of a table of scale a is h . x - a d: the scaled table, READINGS S13.1) */
 static inline int32_t fsmpc_rt_empc_child2(const fsmpc_empc *m, int32_t ref, fsmpc_real x0, fsmpc_real x1)
 {
     const int32_t *nd = &m->nodes[3 * ref];
@@ -46,7 +48,7 @@ static inline int32_t fsmpc_rt_empc_child2(const fsmpc_empc *m, int32_t ref, fsm
     if (p >= (uint32_t)m->n_planes) {
         return INT32_MIN;
     }
-    s = -pl[0];
+    s = -(m->scale * pl[0]);
     s += pl[1] * x0;
     s += pl[2] * x1;
     return (s <= (fsmpc_real)0) ? nd[1] : nd[2];
@@ -55,10 +57,11 @@ static inline int32_t fsmpc_rt_empc_child2(const fsmpc_empc *m, int32_t ref, fsm
 static inline int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real *x)
 {
     const uint32_t n_nodes = (uint32_t)m->n_nodes;
+    const fsmpc_real a = m->scale;             /* root box a [box_lo, box_hi] */
     int32_t ref = m->root, depth, j;
     if (m->nx == 2) {                          /* unrolled (by 2): the separable partition */
         const fsmpc_real x0 = x[0], x1 = x[1];
-        if (!(x0 >= m->box_lo[0] && x0 <= m->box_hi[0] && x1 >= m->box_lo[1] && x1 <= m->box_hi[1])) {
+        if (!(x0 >= a * m->box_lo[0] && x0 <= a * m->box_hi[0] && x1 >= a * m->box_lo[1] && x1 <= a * m->box_hi[1])) {
             return -1;
         }
         for (depth = m->max_depth; depth > 0 && (uint32_t)ref < n_nodes; depth -= 2) {
@@ -70,7 +73,7 @@ static inline int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real 
         }
     } else {
         for (j = 0; j < m->nx; ++j) {
-            if (!(x[j] >= m->box_lo[j] && x[j] <= m->box_hi[j])) {
+            if (!(x[j] >= a * m->box_lo[j] && x[j] <= a * m->box_hi[j])) {
                 return -1;
             }
         }
@@ -83,7 +86,7 @@ static inline int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real 
                 return -2;
             }
             pl = &m->planes[p * (uint32_t)(m->nx + 1)];
-            s = -pl[0];
+            s = -(a * pl[0]);
             for (j = 0; j < m->nx; ++j) {
                 s += pl[j + 1] * x[j];
             }
@@ -232,15 +235,15 @@ fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fs
     }
     nx = m->nx;
     nu = m->nu;
-    if (nx == 2 && nu == 1) {                  /* u0 = F x + g (unrolled: the separable partition) */
+    if (nx == 2 && nu == 1) {                  /* u0 = F x + a g (unrolled: the separable partition) */
         uu[0] = m->law_F[2 * r] * x[0];
         uu[0] += m->law_F[2 * r + 1] * x[1];
-        uu[0] += m->law_g[r];
+        uu[0] += m->scale * m->law_g[r];
     } else {
         for (i = 0; i < nu; ++i) {
             const fsmpc_real *F = &m->law_F[(r * nu + i) * nx];
             int32_t j;
-            uu[i] = m->law_g[r * nu + i];
+            uu[i] = m->scale * m->law_g[r * nu + i];
             for (j = 0; j < nx; ++j) {
                 uu[i] += F[j] * x[j];
             }

@@ -100,6 +100,7 @@ typedef struct {
     int32_t max_depth;            /**< internal nodes on the longest root-to-leaf path */
     int32_t root;                 /**< 0, or -label - 1 when n_nodes = 0 */
     const int32_t *nodes;         /**< [n_nodes x 3] (plane, left, right) */
+    fsmpc_real scale;             /**< a of u = a k(x/a) (1: the table as stored; see above) */
 } fsmpc_empc;
 
 /** Terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (5.23, 5.48). */
