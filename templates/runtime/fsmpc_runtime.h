@@ -74,7 +74,11 @@ typedef struct {
  *  (planes[p (nx + 1) ..] = d_p, h_p); s <= 0 goes to left, else right; a child >= 0 is a node, a
  *  child < 0 is label -child - 1.
  *  Label l names law label_law[l] (-1: outside the feasible set) and, where the table stores the
- *  value function, value piece label_piece[l]. States outside [box_lo, box_hi] are outside. */
+ *  value function, value piece label_piece[l]. States outside [box_lo, box_hi] are outside.
+ *  Scale (READINGS S13.1): a table stored normalized (a = 1) serves the scaled problem
+ *  u = a k(x/a) with scale = a: planes h_p . x <= a d_p, box a [box_lo, box_hi], laws
+ *  u0 = F_l x + a g_l (scale 1: the table as stored). scale must be finite and > 0, and 1 where
+ *  the table stores value pieces, else FSMPC_CORRUPT_TABLE. */
 typedef struct {
     int32_t nx;                   /**< state length (2: one axis, separable; 4: coupled e1..e4) */
     int32_t nu;                   /**< input length (1 or 2) */
