@@ -45,7 +45,7 @@ from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
 from design.codegen.stage import RUNTIME_SOURCES, DesignError, codegen_stage, environment, render  # noqa: E402
 from design.codegen.inputs import empc_context  # noqa: E402
-from design.empc.laws import LAW_TOL, law_table, table_evaluate  # noqa: E402
+from design.empc.laws import LAW_TOL, law_table, scaled_table, table_evaluate  # noqa: E402
 from design.empc.pieces import region_vertices  # noqa: E402
 from design.mpqp.partition import CriticalRegion, MPQPProblem  # noqa: E402
 from design.empc.verify import table_samples, verify_law_table  # noqa: E402
@@ -569,7 +569,8 @@ def _empc_points(g, table, regs, rng):
         pts = np.vstack(verts)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
     else:
-        lo, hi = np.asarray(table["tree"]["box_lo"]), np.asarray(table["tree"]["box_hi"])
+        tree = scaled_table(table)["tree"]     # (a normalized table: its scale written out)
+        lo, hi = np.asarray(tree["box_lo"]), np.asarray(tree["box_hi"])
     mid, half = (lo + hi) / 2, (hi - lo) / 2 * 1.25
     X = mid + samples(rng, N_EMPC, half, _prec(g))
     k = N_EMPC // 10

@@ -108,3 +108,26 @@ def test_normalized_table_is_solved_once_and_memo_survives_corruption(tmp_path):
     memo.write_text(memo.read_text()[:100])                           # truncated file
     _same_partition(memo_solve(hat, solve, memo=tmp_path), first, 1.0)
     assert len(calls) == 2
+
+
+def test_stored_normalized_table_is_shared_and_exact():
+    """The kappa2 stage's law partition of a normalized case stores the a = 1 table with scale_a = a
+    (READINGS S13.2): for two bounds the stored tables are the same bytes but for scale_a, with the
+    same key, and the stored table evaluated at scale a agrees with direct QP solves of that case's
+    own problem (design/empc/verify.py: no holes, law error <= 1e-7)."""
+    from design.artifacts import dumps, jsonable
+    from design.empc.artifact import read_empc_partition
+    from design.empc.verify import verify_law_table
+    from design.kappa2.stage import _law_partition
+    blocks = {}
+    for a in (0.02, 0.0581):
+        prob = one_axis_problem(N, u_max=a)
+        case, part, rec = empc_table(prob, {"lqr_K": _K(prob)}, solve_mpqp, (5.0, 1.5))
+        d = {"terminal_cost": {"kind": "quadratic"}, "empc": {"axes": "separable", "table": rec}}
+        js = jsonable(_law_partition(d, part, {"inputs_sha256": "t", "tool_version": "t"}, None))
+        p = read_empc_partition(js, "t.json")
+        assert p.table["scale_a"] == a and p.table["key"] == rec["key"] == js["table"]["key"]
+        rep = verify_law_table(case, p.table, samples=600, seed=2)
+        assert rep["ok"] and rep["holes"] == 0 and rep["max_law_error"] <= 1e-7, rep
+        blocks[a] = (rec["key"], dumps({k: v for k, v in js["law_table"].items() if k != "scale_a"}))
+    assert blocks[0.02] == blocks[0.0581]

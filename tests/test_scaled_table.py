@@ -9,6 +9,7 @@ scale and the C refuses one with FSMPC_CORRUPT_TABLE.
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -38,6 +39,8 @@ def _scaled(d, a):
     """The normalized partition ``d`` for the problem of input bound a |u| <= a u_b: scale_a = a."""
     s = copy.deepcopy(d)
     s["law_table"]["scale_a"] = a
+    s["table"] = {"kind": "normalized", "scale": a,
+                  "key": hashlib.sha256(json.dumps(d["problem"], sort_keys=True).encode()).hexdigest()}
     s["problem"]["input_constraints"]["b"] = [a * b for b in d["problem"]["input_constraints"]["b"]]
     return s
 
@@ -122,6 +125,12 @@ def test_bad_scale_is_refused(tables):
             read_empc_partition(s, "bad.json")
     with pytest.raises(DesignError, match="scale_a"):
         scaled_table(dict(read_empc_partition(d).table, scale_a=float("inf")))
+    for field, value, match in (("kind", "own", "kind 'own'"), ("scale", 2 * A, "table.scale"),
+                                ("key", "abc", "table.key")):
+        s = copy.deepcopy(out["scaled"][0])
+        s["table"][field] = value
+        with pytest.raises(DesignError, match=match):
+            read_empc_partition(s, "bad.json")
 
 
 C_DRIVER = r"""

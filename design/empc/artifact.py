@@ -8,7 +8,8 @@ certificate uses the in-memory partition). Layout, one record per line (design/a
 
     schema, schema_version      "fsmpc.empc_law_partition", SCHEMA_VERSION (checked by the reader)
     axes                        "separable" (one 2-state axis table used for (e1, e3), (e2, e4)) | "coupled"
-    table                       {kind: own | normalized, scale: a} (READINGS E1)
+    table                       {kind: own | normalized, scale: a, key (normalized tables stored
+                                with their scale: sha256 of the normalized problem)} (READINGS E1, S13.2)
     problem                     the mpQP (design/mpqp/partition.py MPQPProblem.to_json)
     regions                     number of critical regions of the partition
     law_table:
@@ -223,6 +224,22 @@ def _check_indices(rd, t, n_laws, n_planes, n_nodes):
         rd.fail(f"{f}.eps/box/depth/scale", "eps > 0, box_lo < box_hi, depth >= 0, scale >= 1 required")
 
 
+def _check_normalized(rd, kind, table):
+    """A table stored normalized (law_table.scale_a) belongs to a normalized case: scale_a is the
+    case's a (table.scale) and table.key names the normalized problem (sha256, READINGS S13.2)."""
+    if "scale_a" not in table:
+        return
+    if kind["kind"] != "normalized":
+        rd.fail("law_table.scale_a", f"a scaled table in a table of kind {kind['kind']!r} (only 'normalized')")
+    if table["scale_a"] != kind.get("scale"):
+        rd.fail("law_table.scale_a", f"{table['scale_a']!r} is not the case's scale table.scale {kind.get('scale')!r}")
+    key = kind.get("key")
+    if not (isinstance(key, str) and len(key) == 64 and all(c in "0123456789abcdef" for c in key)):
+        rd.fail("table.key", f"{key!r}: the sha256 (64 hex digits) of the normalized problem is required "
+                             "with a scaled table")
+    table["key"] = key
+
+
 def read_empc_partition(data, where="empc_partition.json"):
     """EmpcPartition of the parsed JSON ``data`` (DesignError naming ``where`` and the field)."""
     rd = _Reader(str(where))
@@ -252,6 +269,7 @@ def read_empc_partition(data, where="empc_partition.json"):
     if kind.get("kind") not in ("own", "normalized"):
         rd.fail("table.kind", f"must be 'own' or 'normalized', got {kind.get('kind')!r}")
     table, laws = _read_table(rd, rd.get(data, "law_table", "law_table", dict), nx, nu)
+    _check_normalized(rd, kind, table)
     n_regions = rd.get(data, "regions", "regions", int)
     if n_regions != table["n_regions"] or sum(r for r, _, _ in laws) != n_regions:
         rd.fail("regions", f"{n_regions} does not match law_table.n_regions {table['n_regions']} and the "

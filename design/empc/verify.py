@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from design.empc.laws import table_evaluate
+from design.empc.laws import scaled_table, table_evaluate
 from design.mpqp.verification import COST_TOL, LAW_TOL, ReferenceQP, check_c_sample, feasible_margin, state_box
 
 
@@ -31,7 +31,7 @@ def table_samples(problem, table, samples, seed):
     lo, hi = state_box(problem)
     n_box = samples - samples // 4
     pts = [rng.uniform(lo, hi, size=(n_box, problem.n))]
-    tree = table["tree"]
+    tree = scaled_table(table)["tree"]                            # (a normalized table: its scale written out)
     H, d = np.asarray(tree["planes_h"]), np.asarray(tree["planes_d"])
     blo, bhi = np.asarray(tree["box_lo"]), np.asarray(tree["box_hi"])
     plane = np.asarray(tree["node_plane"], dtype=np.int64)

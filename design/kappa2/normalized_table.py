@@ -81,7 +81,7 @@ def scaled_partition(part_hat, prob, a):
     terminal = None                 # x_N = Phi x + phi on a region: x_N(x) = a (Phi x/a + phi)
     if part_hat.terminal is not None:
         terminal = (part_hat.terminal[0], a * part_hat.terminal[1])
-    return Partition(prob, qp, regions, stats, terminal)
+    return Partition(prob, qp, regions, stats, terminal, normalized=(part_hat, a))
 
 
 def normalized_problems(prob, a, S, O_free):
@@ -157,6 +157,6 @@ def empc_table(prob, lq, solve, box):
     part_hat = memo_solve(hat, solve)
     _no_box_row_active(part_hat, hat)
     part = scaled_partition(part_hat, case, a)
-    return case, part, {"kind": "normalized", "scale": a, "box_inactive_proof": proof,
+    return case, part, {"kind": "normalized", "scale": a, "key": _memo_key(hat), "box_inactive_proof": proof,
                         "normalized_state_box": canonical_box(S).tolist(),
                         "law": "u0 = a k(x/a), V_a(x) = a^2 V(x/a): the a = 1 partition scaled (READINGS E1)"}

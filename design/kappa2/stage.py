@@ -441,6 +441,8 @@ def _law_partition(d, part, prov, progress):
     with_value = d["terminal_cost"]["kind"] == "scaled_empc_value"
     _progress(progress, f"kappa2: law table of {len(part.regions)} regions"
                         + (" with the value pieces" if with_value else ""))
-    table = law_table(part.regions, with_value)
-    return partition_json(d["empc"]["axes"], {k: d["empc"]["table"][k] for k in ("kind", "scale")},
-                          part.problem.to_json(), table, prov)
+    hat, a = part.normalized if part.normalized is not None and not with_value else (part, None)
+    table, kind = law_table(hat.regions, with_value), {k: d["empc"]["table"][k] for k in ("kind", "scale")}
+    if a is not None:                  # the a = 1 table with its scale (READINGS S13.2)
+        table, kind["key"] = dict(table, scale_a=a), d["empc"]["table"]["key"]
+    return partition_json(d["empc"]["axes"], kind, part.problem.to_json(), table, prov)

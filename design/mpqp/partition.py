@@ -118,6 +118,7 @@ class Partition:
     regions: tuple
     stats: dict
     terminal: tuple = None
+    normalized: tuple = None      # (a = 1 partition, a) this one is the scaling of (design/kappa2/normalized_table.py)
     _stack: tuple = field(init=False, repr=False)
 
     def __post_init__(self):
