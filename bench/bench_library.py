@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from design.codegen.library import write_library_c  # noqa: E402
+from design.codegen.library import package_defines, write_library_c  # noqa: E402
 from design.codegen.stage import RUNTIME_SOURCES  # noqa: E402
 from design.scenarios.robot import load_robot  # noqa: E402
 
@@ -43,7 +43,7 @@ def compile_package(folder, out):
         write_library_c(data, lib, robot)
     cdir = lib / "c"
     entry_dirs = sorted(p.parent for p in lib.glob("entries/*/c/codegen.json"))
-    inc = ["-I", cdir] + [a for d in entry_dirs for a in ("-I", d)]
+    inc = ["-I", cdir] + [a for d in entry_dirs for a in ("-I", d)] + package_defines(cdir)   # shared tables
     objs, sizes = [], {}
     for src in [cdir / f for f in RUNTIME_SOURCES] + [cdir / "fsmpc_library.c", cdir / f"fsmpc_{robot.name}_library.c"] + \
             [d / f"fsmpc_{d.parent.name}.c" for d in entry_dirs]:

@@ -12,7 +12,7 @@ import pytest
 from conftest import ROOT
 from design.library.dispatch import DispatchedController, EntryController, dispatch
 from design.library.plan import plan_json
-from design.codegen.library import write_library_c
+from design.codegen.library import package_defines, write_library_c
 from design.codegen.stage import RUNTIME_SOURCES
 from design.library.jobs import case_name
 from design.orbit.orbit_model import robot_state
@@ -56,7 +56,7 @@ def package(quick_library):
 
 
 def _objects(cc, cdir, entry_dirs, out, extra=()):
-    inc = ["-I", cdir] + [a for d in entry_dirs for a in ("-I", d)]
+    inc = ["-I", cdir] + [a for d in entry_dirs for a in ("-I", d)] + package_defines(cdir)
     objs = []
     for src, flags in [(cdir / f, STRICT) for f in RUNTIME_SOURCES] + \
             [(cdir / "fsmpc_library.c", STRICT), (cdir / "fsmpc_kth_freeflyer_library.c", STRICT)] + \
@@ -207,3 +207,32 @@ def test_c_dispatch_other_layout(tmp_path):
             (row["class"], row["element"], {"micro_orbit": 0, "nominal": 1}.get(data["entries"][row["class"]]["kind"], 2))
         n += 1
     assert n == data["scenarios"] == 289
+
+
+def test_entries_share_one_normalized_table(package, tmp_path):
+    """Issue 13/14 (READINGS S13.3): the two designed entries (same delta, N_hat, Q, R, box inactive)
+    store the same a = 1 table with their own scale; the package holds it once (one table, both
+    entries' fsmpc_<case>_empc on it, their own C compiled without it), so the package is smaller
+    than with a copy per entry by about one table."""
+    import json
+    plan, lib, data, cdir, entry_dirs = package
+    parts = [json.loads((d.parent / "empc_partition.json").read_text()) for d in entry_dirs]
+    assert len(parts) == 2 and all("scale_a" in p["law_table"] for p in parts)
+    assert len({p["table"]["key"] for p in parts}) == 1
+    assert parts[0]["law_table"]["scale_a"] != parts[1]["law_table"]["scale_a"]
+    text = (cdir / "fsmpc_kth_freeflyer_library.c").read_text()
+    assert text.count("shared normalized eMPC table") == 1 and text.count("_law_F[") == 1
+    defines = package_defines(cdir)
+    assert sorted(defines) == sorted([f"-DFSMPC_{d.parent.name.upper()}_EMPC_SHARED" for d in entry_dirs]
+                                     + ["-DFSMPC_REAL_IS_FLOAT=0"])
+    cc = require("cc")
+
+    def size(flags, src, name):
+        obj = tmp_path / f"{name}.o"
+        run([cc, *STRICT, "-O2", "-I", cdir, *[a for d in entry_dirs for a in ("-I", d)], *flags, "-c", "-o", obj, src])
+        return sum(int(v) for v in run(["size", obj]).stdout.splitlines()[1].split()[:2])
+    own = sum(size([], d / f"fsmpc_{d.parent.name}.c", f"own{i}") for i, d in enumerate(entry_dirs))
+    shared = sum(size(defines, d / f"fsmpc_{d.parent.name}.c", f"sh{i}") for i, d in enumerate(entry_dirs))
+    lib_c = size(defines, cdir / "fsmpc_kth_freeflyer_library.c", "lib")
+    one_table = (own - shared) / 2                   # each entry's own copy of the table
+    assert one_table > 10000 and shared + lib_c < own - 0.8 * one_table, (own, shared, lib_c)

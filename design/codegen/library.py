@@ -5,12 +5,15 @@ listing every entry's generated C (OUT/<robot>/library/entries/<case>/c/). Writt
 OUT/<robot>/library/c/. The Python reference is design/library/dispatch.py (READINGS L2).
 """
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
 
 from design import TOOL_VERSION
-from design.artifacts import StagingDir, read_json, write_atomic
+from design.artifacts import StagingDir, dumps, read_json, write_atomic
+from design.codegen.inputs import empc_context
+from design.empc.artifact import read_empc_partition
 from design.codegen.stage import RUNTIME_HEADERS, RUNTIME_SOURCES, TEMPLATES, environment
 from design.library.dispatch import Isometry
 from design.errors import DesignError
@@ -33,16 +36,37 @@ def _entry(lib_dir, e):
     vf = read_json(folder / "virtual_fault.json")
     k2 = read_json(folder / "kappa2.json")
     out.update(case=cg["case"], scenario=scenario_symbol(cg["case"]), k_w=float(k2["weights"]["k_w"]),
-               delta=float(vf["delta"]), precision=cg["precision"])
+               delta=float(vf["delta"]), precision=cg["precision"], P=f"FSMPC_{cg['case'].upper()}")
+    part = read_empc_partition(read_json(folder / "empc_partition.json"), folder / "empc_partition.json")
+    if "scale_a" in part.table:                # a normalized table: shared by content (READINGS S13.3)
+        out.update(empc=empc_context(part, cg["precision"]), scale=part.table["scale_a"],
+                   table_sha=hashlib.sha256(dumps(read_json(folder / "empc_partition.json")["law_table"] | {"scale_a": 1.0})
+                                            .encode()).hexdigest())
     return out
 
 
 def scenario_symbol(case):
-    """The one place where an entry's tables are chosen: today the entry's own generated scenario
-    (fsmpc_<case>_scenario, its eMPC partition included). A table shared by several entries (the
-    normalized eMPC table of the compact-eMPC issue, for entries whose state box is inactive) is
-    to be referenced here once codegen emits it."""
+    """An entry's scenario: its own generated fsmpc_<case>_scenario. Where its eMPC table is a
+    normalized one, the library defines that scenario's fsmpc_<case>_empc on the one shared copy of
+    the table with the entry's scale (shared_tables; the entry's C is compiled with
+    FSMPC_<CASE>_EMPC_SHARED, READINGS S13.3)."""
     return f"&fsmpc_{case}_scenario"
+
+
+def shared_tables(robot, entries):
+    """[{t (array prefix), empc (context), key, entries}]: one C table per distinct normalized law
+    table (the stored a = 1 table, byte for byte), and each sharing entry's t, u, name."""
+    groups = {}
+    for e in entries:
+        if e.get("table_sha"):
+            groups.setdefault(e["table_sha"], []).append(e)
+    out = []
+    for k, (sha, members) in enumerate(sorted(groups.items(), key=lambda g: g[1][0]["id"])):
+        t = f"fsmpc_{robot}_empc{k}"
+        for e in members:
+            e.update(t=t, u=f"fsmpc_{robot}_e{e['id']}", name=f"fsmpc_{e['case']}_empc")
+        out.append({"t": t, "empc": members[0]["empc"], "sha256": sha, "entries": [e["id"] for e in members]})
+    return out
 
 
 def _element(g):
@@ -77,7 +101,8 @@ def library_c_files(library, lib_dir, robot):
            "micro_orbit": library["kinds"]["micro_orbit"]["classes"], "n_thrusters": robot.n,
            "thrusters": [{"name": t.name, "index": i} for i, t in enumerate(robot.thrusters)],
            "f_max": robot.f_max, "entries": entries, "elements": [_element(g) for g in library["group"]],
-           "rows": _rows(library, list(robot.f_max)), "precision": precision}
+           "rows": _rows(library, list(robot.f_max)), "precision": precision,
+           "tables": shared_tables(robot.name, entries)}
     env = environment()
     files = {f"fsmpc_{robot.name}_library.h": env.get_template("library/fsmpc_robot_library.h.j2").render(ctx),
              f"fsmpc_{robot.name}_library.c": env.get_template("library/fsmpc_robot_library.c.j2").render(ctx)}
@@ -86,17 +111,19 @@ def library_c_files(library, lib_dir, robot):
     for name in RUNTIME_HEADERS + RUNTIME_SOURCES:                # issue 10's fixed runtime, once
         files[name] = (TEMPLATES / "runtime" / name).read_text(encoding="ascii")
     cases = [e["case"] for e in entries if e["case"]]
-    files["Makefile.inc"] = _makefile(robot.name, cases, precision)
+    files["Makefile.inc"] = _makefile(robot.name, cases, precision, [e["P"] for e in entries if e.get("t")])
     return files
 
 
-def _makefile(robot, cases, precision):
-    """Makefile fragment: sources and include paths of the package (relative paths only)."""
+def _makefile(robot, cases, precision, shared):
+    """Makefile fragment: sources and include paths of the package (relative paths only); the
+    entries of a shared table are compiled without their own copy (-D<P>_EMPC_SHARED)."""
     R = f"FSMPC_{robot.upper()}_LIB"
     srcs = " \\\n    ".join([f"$({R}_DIR)/{f}" for f in RUNTIME_SOURCES]
                            + [f"$({R}_DIR)/fsmpc_library.c", f"$({R}_DIR)/fsmpc_{robot}_library.c"]
                            + [f"$({R}_DIR)/../entries/{c}/c/fsmpc_{c}.c" for c in cases])
-    incs = " ".join([f"-I$({R}_DIR)"] + [f"-I$({R}_DIR)/../entries/{c}/c" for c in cases])
+    incs = " ".join([f"-I$({R}_DIR)"] + [f"-I$({R}_DIR)/../entries/{c}/c" for c in cases]
+                    + [f"-D{P}_EMPC_SHARED" for P in shared])
     flag = "1" if precision == "float" else "0"
     return (f"# Fault library of {robot}: dispatch runtime, library data and every entry's controllers.\n"
             f"# Generated by the fsmpc toolchain {TOOL_VERSION}; do not edit. Relative paths only.\n"
@@ -105,6 +132,14 @@ def _makefile(robot, cases, precision):
             f"{R}_SRCS := {srcs}\n"
             f"{R}_CPPFLAGS := {incs} -DFSMPC_REAL_IS_FLOAT={flag}\n"
             f"{R}_LDLIBS := -lm\n")
+
+
+def package_defines(c_dir):
+    """The -D flags of a written package's Makefile.inc (its CPPFLAGS), for builds without make."""
+    for line in (Path(c_dir) / "Makefile.inc").read_text().splitlines():
+        if "_CPPFLAGS :=" in line:
+            return [w for w in line.split(":=", 1)[1].split() if w.startswith("-D")]
+    raise DesignError(f"{c_dir}/Makefile.inc has no CPPFLAGS line")
 
 
 def write_library_c(library, lib_dir, robot):
