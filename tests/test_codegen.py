@@ -916,7 +916,7 @@ def test_law_tree_matches_linear_scan():
         regs = [CriticalRegion(np.array(r["A"]), np.array(r["b"]), np.array(r["F"]).reshape(nu, nx),
                                np.array(r["g"]).ravel(), np.array(r["H"]), np.array(r["f"]), r["c"], ())
                 for r in part["regions"]]
-        table = law_table(regs, with_value=False)
+        table = law_table(regs)
         rng = np.random.default_rng(seed)
         box = np.array([5.0, 1.5] if nx == 2 else [5, 5, 1.5, 1.5])
         X = rng.uniform(-1.1 * box, 1.1 * box, (2000, nx))
@@ -926,7 +926,7 @@ def test_law_tree_matches_linear_scan():
         clear = (at_first < -1e-7) | (first < 0)
         want = np.where(first >= 0, np.asarray(table["region_law"])[np.maximum(first, 0)], -1)
         assert np.array_equal(law[clear], want[clear])
-        assert again_equal(law_table(regs, with_value=False)["tree"], table["tree"])
+        assert again_equal(law_table(regs)["tree"], table["tree"])
 
 
 def again_equal(a, b):

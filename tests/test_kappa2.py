@@ -308,7 +308,7 @@ def test_thesis_literal_reproduces_5m_and_fails_inputs(orbit, tuning):
 @pytest.fixture(scope="module")
 def coarse(orbit, tuning):
     """A coarse sampling time (delta = 1 s, N_hat = 10): no quadratic Lyapunov function exists along
-    the eMPC loop (READINGS K2.7), so the scaled eMPC value cost is the terminal cost (K2.11)."""
+    the eMPC loop (READINGS K2.7), so the closed-loop eMPC cost is the terminal cost."""
     up = dict(_orbit_data(orbit), delta=1.0)
     tu = Kappa2Tuning.from_case(tuning, empc_horizon=10, polygon_sides=4)
     with pytest.warns(UserWarning, match="no quadratic terminal cost"):
@@ -316,74 +316,88 @@ def coarse(orbit, tuning):
     return d, part, up
 
 
-def test_value_cost_used_and_certified_when_no_quadratic_decreases(coarse):
+def _closed_loop(d, part):
+    from design.empc.closed_loop import closed_loop_terminal
+    from design.empc.laws import empc_table_of
+    return closed_loop_terminal(d["terminal_cost"], empc_table_of({"regions": [r.to_json() for r in part.regions]}))
+
+
+def test_closed_loop_cost_used_and_certified_when_no_quadratic_decreases(coarse):
     d, _, _ = coarse
     pb, c, tc = d["P_bar"], d["certificate"], d["terminal_cost"]
     assert not pb["decrease_certified"] and pb["quadratic_lyapunov_margin_bound"] <= 0
     assert not pb["used_online"] and "terminal_cost_alternative" not in d
-    assert tc["kind"] == "scaled_empc_value" and tc["decrease_certified"]
+    assert tc["kind"] == "empc_closed_loop_cost" and tc["decrease_certified"]
     assert np.allclose(np.asarray(tc["W"])[:4], 0.0)
-    assert tc["empc_value_scale"] == pytest.approx(14.5 ** 2 * 0.1 / 10 * (1 + 1e-6), rel=1e-12)
+    assert tc["empc_cost_scale"] == pytest.approx(14.5 ** 2 * 0.1 / 10 * (1 + 1e-6), rel=1e-12)
     vc = d["terminal_cost_certificate"]
-    assert vc["decrease"]["min_with_margin"] >= -1e-9 and vc["invariance"]["min_relative_slack"] >= 0
-    assert min(vc["terminal_set_margins"].values()) >= -1e-12
-    assert c["passed"] and set(c["must_hold"]) == {"input", "invariance", "located", "decrease"}
+    assert vc["decrease"]["min_eig_outside_X_f"] >= 0 and vc["decrease"]["min_eig_in_X_f"] >= 0
+    assert vc["invariance"]["min_relative_slack"] >= 0 and min(vc["terminal_set_margins"].values()) >= -1e-12
+    path = vc["path"]
+    assert 0 < path["sigma"] < 1 and path["T_max"] == tc["T_max"] >= 1
+    floor = (path["eps_R"] + path["delta"]) / path["sigma"] + path["delta_V"]
+    assert (1 - path["sigma"]) ** path["T_max"] * path["V_max"] + floor <= path["gamma_f"]
+    assert (1 - path["sigma"]) ** (path["T_max"] - 1) * path["V_max"] + floor > path["gamma_f"]
+    assert c["passed"] and set(c["must_hold"]) == {"input", "invariance", "located", "decrease",
+                                                   "closed_loop_identity", "path_length"}
     assert all(c["violations"][k] == 0 for k in c["must_hold"])
 
 
-def test_value_cost_exact_certificate_rejects_a_smaller_scale(coarse):
-    """The per-region quadratic of K2.11 goes negative when the scale is halved (the check can fail)."""
-    from design.geometry.quadratic_min import min_over_regions
-    from design.kappa2.value_cost import decrease_quadratics, terminal_maps
-    d, part, up = coarse
-    rs = RegionSet.from_regions(part.regions)
-    prob = part.problem
-    K = np.asarray(d["empc"]["lqr_K"])
-    AK = prob.A - prob.B @ K
-    Res = prob.P - prob.Q - K.T @ prob.R @ K - AK.T @ prob.P @ AK
-    Phi, phi = terminal_maps(part, prob)
+def test_closed_loop_certificate_rejects_a_smaller_scale(coarse):
+    """(5.58) from the identity needs the scale c: half of it makes D_out indefinite (the check can fail)."""
+    from design.kappa2.closed_loop_cost import dare_residual, decrease_matrices
+    d, part, _ = coarse
+    prob, K = part.problem, np.asarray(d["empc"]["lqr_K"])
     lam, Qs = d["P_bar"]["lambda_q"], np.asarray(d["P_bar"]["Q_s"])
-    scale = d["terminal_cost"]["empc_value_scale"]
-    ok = min_over_regions(rs, *decrease_quadratics(rs, Phi, phi, prob, Res, Qs, lam, scale, 1e-6))[0]
-    bad = min_over_regions(rs, *decrease_quadratics(rs, Phi, phi, prob, Res, Qs, lam, 0.5 * scale, 1e-6))[0]
-    assert ok.min() >= -1e-9 and bad.min() < -1e-3
+    c = d["terminal_cost"]["empc_cost_scale"]
+    assert min(decrease_matrices(prob, K, dare_residual(prob, K), Qs, lam, c, 1e-6)) >= 0
+    assert min(decrease_matrices(prob, K, dare_residual(prob, K), Qs, lam, 0.5 * c, 1e-6)) < -1e-3
 
 
-def test_value_cost_decrease_by_direct_qp_solves(coarse):
-    """Independent of the partition: V and V(x+) by the sparse reference QP at states of X_t,1,
-    x+ under the partition's law; c (V(x) - V(x+)) >= x'Q_s x + lam u^2."""
+def test_closed_loop_cost_by_direct_simulation(coarse):
+    """Independent of the law table: J by simulating the partition's own region laws (linear scan)
+    until X_f, at states of X_t,1; the table's J, its piece at x, the identity J(x) - J(x+) = l(x, u)
+    and T <= T_max (also the sigma contraction of the certificate along the path)."""
     from design.mpqp.explorer import locate
-    from design.mpqp.verification import ReferenceQP
     d, part, _ = coarse
     prob = part.problem
-    ref = ReferenceQP(prob)
+    cl = _closed_loop(d, part).cost
+    Ht, ht = prob.terminal_set
     A, b = np.asarray(d["X_t1"]["axis"]["A"]), np.asarray(d["X_t1"]["axis"]["b"])
     rng = np.random.default_rng(3)
     X = rng.uniform([-5, -1.5], [5, 1.5], size=(3000, 2))
-    X = X[np.all(X @ A.T <= b, axis=1)][:150]
-    c, lam, Qs = d["terminal_cost"]["empc_value_scale"], d["P_bar"]["lambda_q"], np.asarray(d["P_bar"]["Q_s"])
-    worst = np.inf
-    for x in X:
-        u, V = ref.solve(x, polish=True)
-        i = locate(part, x)
-        assert i >= 0 and abs(part.regions[i].u0(x)[0] - u[0]) <= 1e-6
-        y = prob.A @ x + prob.B @ u
-        _, V1 = ref.solve(y, polish=True)
-        stage = x @ Qs @ x + lam * float(u @ u)
-        worst = min(worst, (c * (V - V1) - stage) / max(stage, 1e-12))
-    assert len(X) >= 100 and worst >= -1e-6
+    X = X[np.all(X @ A.T <= b, axis=1)][:120]
+    J, T, (H, f, c0), status = cl.evaluate(X)
+    assert len(X) >= 100 and np.all(status == 0) and T.max() <= d["terminal_cost"]["T_max"] and T.max() > 0
+    for x, Jt, Tt in zip(X, J, T):
+        y, ref, k = x.copy(), 0.0, 0
+        while not np.all(Ht @ y <= ht):
+            i = locate(part, y)
+            assert i >= 0
+            u = part.regions[i].u0(y)
+            ref += y @ prob.Q @ y + u @ prob.R @ u
+            y, k = prob.A @ y + prob.B @ u, k + 1
+            assert k <= d["terminal_cost"]["T_max"]
+        ref += y @ prob.P @ y
+        assert Tt == k and Jt == pytest.approx(ref, rel=1e-9)
+    np.testing.assert_allclose(np.einsum("ki,kij,kj->k", X, H, X) + np.einsum("ki,ki->k", X, f) + c0, J, rtol=1e-11)
+    assert np.all(np.linalg.eigvalsh(H) >= -1e-9 * np.abs(H).max())      # every piece is convex
+    from design.empc.laws import table_evaluate
+    u = table_evaluate(cl.table, X)[1]
+    J1 = cl.cost(X @ prob.A.T + u @ prob.B.T)
+    ell = np.einsum("ki,ij,kj->k", X, prob.Q, X) + np.einsum("ki,ij,kj->k", u, prob.R, u)
+    np.testing.assert_allclose(J - J1, ell, rtol=1e-9, atol=1e-12 * J.max())
 
 
-def test_nmpc_uses_value_cost_region_consistently(coarse, orbit, tuning):
-    """The NMPC with the scaled eMPC value cost: the terminal state ends in the region whose
-    quadratic was used, and the reported cost is the stage cost plus the true l_N."""
-    from design.kappa2.value_cost import EmpcValue
+def test_nmpc_uses_closed_loop_cost_piece_consistently(coarse, orbit, tuning):
+    """The NMPC with the closed-loop eMPC cost: the terminal state's piece is the one used, and the
+    reported cost is the stage cost plus the true l_N."""
     from design.orbit.kappa_fb import FeedbackGains
     from design.sim.nmpc import NMPC, NMPCData
     from design.terminal.ingredients import terminal_cost
     d, part, up = coarse
     g = orbit["kappa_fb"]
-    value = EmpcValue({"axes": "separable", "regions": [r.to_json() for r in part.regions]})
+    value = _closed_loop(d, part)
     t = tuning
     nd = NMPCData(horizon=4, Q_e=t.k2_Q_e, Q_u=t.k2_Q_u, delta=1.0, mass=float(orbit["robot"]["mass"]),
                   omega0=up["omega0"], radius=up["radius"], M=np.asarray(up["M"]), U_A=np.asarray(up["A_U"]),
@@ -395,7 +409,7 @@ def test_nmpc_uses_value_cost_region_consistently(coarse, orbit, tuning):
     eN = sol.e[-1]
     Qe, Qu = np.asarray(t.k2_Q_e), np.asarray(t.k2_Q_u)
     stage = sum(x[:5] @ Qe @ x[:5] + u @ Qu @ u for x, u in zip(sol.e[:-1], sol.u_bar))
-    lN = terminal_cost(d["terminal_cost"], eN) + d["terminal_cost"]["empc_value_scale"] * value.value(eN)
+    lN = terminal_cost(d["terminal_cost"], eN) + d["terminal_cost"]["empc_cost_scale"] * value.value(eN)
     assert sol.cost == pytest.approx(stage + lN, rel=1e-9, abs=1e-9)
 
 

@@ -254,14 +254,12 @@ def test_progress_callback():
 
 
 def test_terminal_maps_match_direct_solves(appendix_b_10):
-    """The solver's terminal maps x_N = Phi_i x + phi_i (used by the value-cost certificate) equal
-    those rebuilt from each active set and the terminal state of a direct QP solve."""
-    from dataclasses import replace
-    from design.kappa2.value_cost import terminal_maps
+    """The solver's terminal maps x_N = Phi_i x + phi_i equal those rebuilt from each active set and
+    the terminal state of a direct QP solve."""
     problem, partition = appendix_b_10
     Phi, phi = partition.terminal
     assert Phi.shape == (len(partition.regions), 2, 2)
-    rebuilt = terminal_maps(replace(partition, terminal=None), problem)
+    rebuilt = _terminal_maps(partition, problem)
     np.testing.assert_array_equal(Phi, rebuilt[0])
     np.testing.assert_array_equal(phi, rebuilt[1])
     Sx, Su = prediction_matrices(problem.A, problem.B, problem.N)
@@ -271,6 +269,23 @@ def test_terminal_maps_match_direct_solves(appendix_b_10):
         centre, _ = chebyshev_ball(reg.A, reg.b)
         xN = Sx[-2:] @ centre + Su[-2:] @ _direct_sequence(problem, centre)
         np.testing.assert_allclose(Phi[i] @ centre + phi[i], xN, atol=1e-4)   # x_N is ~1e-5 accurate
+
+
+def _terminal_maps(part, prob):
+    """Reference: per region (the partition's order) Phi_i (n x n) and phi_i (n,) with x_N = Phi_i x + phi_i:
+    the solver's own (`part.terminal`, the same basis_law algebra), else from each active set."""
+    from design.mpqp.kkt import basis_law
+    qp, N, n = part.qp, prob.N, prob.n
+    Sx, Su = prediction_matrices(prob.A, prob.B, N)
+    SxN, SuN = Sx[N * n:], Su[N * n:]
+    to_qp = {int(r): i for i, r in enumerate(qp.rows)}
+    Phi, phi = np.empty((len(part.regions), n, n)), np.empty((len(part.regions), n))
+    for k, reg in enumerate(part.regions):
+        law = basis_law(qp, tuple(sorted(to_qp[int(a)] for a in reg.active_set)))
+        if law is None:
+            raise AssertionError(f"region {k} has a linearly dependent active set")
+        Phi[k], phi[k] = SxN + SuN @ law.FU, SuN @ law.gU
+    return Phi, phi
 
 
 def _direct_sequence(problem, x):

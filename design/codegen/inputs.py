@@ -5,13 +5,11 @@ the file and the field), and the eMPC law table (design/empc/laws.py, memoised).
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import re
 
 import numpy as np
 
-from design.empc.laws import law_table
+from design.empc.laws import empc_table_of
 from design.mpqp.partition import CriticalRegion
 from design.errors import DesignError, InputError
 from design.terminal.artifact import terminal_from_json
@@ -24,11 +22,10 @@ MAX_THRUSTERS = 20        # FSMPC_MAX_THRUSTERS of templates/runtime/fsmpc_runti
 NULL_TOL = 1e-12          # design/orbit/allocator.py: null-space components below this are ignored
 
 
-_TREES = {}               # memo of the law tables built in this process (e.g. float and double of one case)
-
-
 def clear_cache():
-    _TREES.clear()
+    """Forget the law tables built in this process (design/empc/laws.py empc_table_of memo)."""
+    from design.empc.laws import clear_tables
+    clear_tables()
 
 
 # --- reading and checking the JSON --------------------------------------------------------------
@@ -168,28 +165,42 @@ def kappa2_context(d):
         raise DesignError(f"codegen: {w} terminal_set.A has no rows")
     return {"cost": _terminal_cost(d, w), "A": A, "b": _mat(ts, "b", (len(A),), f"{w} terminal_set"),
             "rows": len(A), "e5_max": _num(ts, "e5_max", f"{w} terminal_set"),
-            "empc_value_scale": _value_scale(d["terminal_cost"], w),
+            **dict(zip(("empc_cost_scale", "path"), _closed_loop(d["terminal_cost"], w))),
             "P_bar": _square(_section(d, "P_bar", w), "matrix", (4, 5), f"{w} P_bar"),
             "k_w": _num(_section(d, "weights", w), "k_w", f"{w} weights"),
             "u3_max": _num(_section(d, "cylinder", w), "u3_max", f"{w} cylinder"),
             "r_empc": _num(_section(d, "cylinder", w), "r_empc", f"{w} cylinder")}
 
 
-def _value_scale(tc, where):
-    """c of l_N = c V_eMPC + (5.48) for the certified value cost (READINGS K2.11), 0 for a quadratic;
-    the runtime evaluates V on the blocks (e1, e3), (e2, e4) of a separable partition (fsmpc_rt_empc_mu)."""
+def _closed_loop(tc, where):
+    """(c, path data) of l_N = c (J(e1, e3) + J(e2, e4)) + (5.48) for the closed-loop eMPC cost
+    (design/empc/closed_loop.py), (0, None) for a quadratic; the runtime evaluates J on the blocks
+    (e1, e3), (e2, e4) of a separable table (fsmpc_empc_path.c)."""
     kind = tc.get("kind", "quadratic")
     if kind == "quadratic":
-        return 0.0
-    if kind != "scaled_empc_value":
+        return 0.0, None
+    if kind != "empc_closed_loop_cost":
         raise DesignError(f"codegen: {where} terminal_cost.kind {kind!r} has no C implementation")
-    if tc.get("empc_value_blocks") not in ([[0, 2], [1, 3]], [[0, 1, 2, 3]]):
-        raise DesignError(f"codegen: {where} terminal_cost.empc_value_blocks {tc.get('empc_value_blocks')!r}: "
-                          "the runtime evaluates V on (e1, e3) + (e2, e4) or on e1..e4")
-    scale = _num(tc, "empc_value_scale", f"{where} terminal_cost")
+    if tc.get("empc_cost_blocks") != [[0, 2], [1, 3]]:
+        raise DesignError(f"codegen: {where} terminal_cost.empc_cost_blocks {tc.get('empc_cost_blocks')!r}: "
+                          "the runtime evaluates J on (e1, e3) + (e2, e4) of the separable table")
+    w = f"{where} terminal_cost"
+    scale, T = _num(tc, "empc_cost_scale", w), tc.get("T_max")
     if not scale > 0:
-        raise DesignError(f"codegen: {where} terminal_cost.empc_value_scale must be > 0, got {scale!r}")
-    return scale
+        raise DesignError(f"codegen: {w}.empc_cost_scale must be > 0, got {scale!r}")
+    if not isinstance(T, int) or not 1 <= T <= PATH_LIMIT:
+        raise DesignError(f"codegen: {w}.T_max must be an integer in 1..{PATH_LIMIT}, got {T!r}")
+    cl = _section(tc, "closed_loop", w)
+    path = {k: _mat(cl, k, shape, f"{w}.closed_loop") for k, shape in
+            (("A", (2, 2)), ("B", (2, 1)), ("Q", (2, 2)), ("R", (1, 1)), ("P", (2, 2)), ("Xf_A", (None, 2)))}
+    path["Xf_b"] = _mat(cl, "Xf_b", (len(path["Xf_A"]),), f"{w}.closed_loop")
+    if not len(path["Xf_b"]):
+        raise DesignError(f"codegen: {w}.closed_loop.Xf_A has no rows")
+    path.update(T_max=T, xf_rows=len(path["Xf_b"]))
+    return scale, path
+
+
+PATH_LIMIT = 65536          # FSMPC_EMPC_PATH_LIMIT of templates/runtime/fsmpc_runtime.h
 
 
 def _section(d, key, where):
@@ -199,9 +210,9 @@ def _section(d, key, where):
     return d[key]
 
 
-def empc_context(d, precision, with_value=False):
-    """Law table (design/empc/laws.py) of empc_partition.json ``d``: merged laws of u0, the value
-    pieces only if ``with_value`` (kappa2's terminal cost "scaled_empc_value"), the law tree."""
+def empc_context(d, precision):
+    """Law table (design/empc/laws.py, through its one adapter ``empc_table_of``) of
+    empc_partition.json ``d``: merged laws of u0 and the law tree."""
     w = "empc_partition.json"
     axes = d.get("axes")
     if axes not in ("separable", "coupled"):
@@ -217,18 +228,12 @@ def empc_context(d, precision, with_value=False):
     u_b = _mat(uc, "b", (len(u_A),), f"{w} problem.input_constraints") if len(u_A) else np.zeros(0)
     if len(u_b) and not np.all(u_b > 0):
         raise DesignError(f"codegen: {w} problem.input_constraints does not contain u = 0 in its interior")
-    key = (hashlib.sha256(json.dumps(d["regions"]).encode()).hexdigest(), bool(with_value))
-    if key not in _TREES:                 # float and double of one case share the table
-        if len(_TREES) >= 8:
-            _TREES.clear()
-        _TREES[key] = law_table(_regions(d["regions"], nx, nu, w), with_value)
-    t = _TREES[key]
+    _regions(d["regions"], nx, nu, w)         # every field checked before the table is built
+    t = empc_table_of(d)
     tree = t["tree"]
     return {"axes": axes, "nx": nx, "nu": nu, "n_regions": len(d["regions"]), "horizon": int(prob["horizon"]),
             "table": t, "tree": tree, "n_laws": len(t["law_g"]), "law_F": t["law_F"], "law_g": t["law_g"],
-            "label_law": t["label_law"], "label_piece": t["label_piece"],
-            "n_pieces": len(t.get("piece_c", ())), "piece_H": t.get("piece_H"), "piece_f": t.get("piece_f"),
-            "piece_c": t.get("piece_c"), "u_rows": len(u_b), "u_A": u_A, "u_b": u_b,
+            "label_law": t["label_law"], "u_rows": len(u_b), "u_A": u_A, "u_b": u_b,
             "tol": TOLERANCES[precision]["empc"] * t["scale"], "eps": tree["eps"],
             "planes": np.column_stack([tree["planes_d"], tree["planes_h"]]).reshape(-1, nx + 1),
             "n_planes": len(tree["planes_d"]),

@@ -21,7 +21,8 @@ import numpy as np
 from design.codegen.nmpc_table import ELLIPSOID, RUNTIME, VERSION, nmpc_table, work_len
 from design.codegen.runtime import RUNTIME_SOURCES
 from design.errors import DesignError
-from design.kappa2.value_cost import EmpcValue
+from design.empc.closed_loop import closed_loop_terminal
+from design.empc.laws import empc_table_of
 from design.orbit.artifact import orbit_from_json
 from design.sim.nmpc import nmpc_data
 
@@ -52,13 +53,14 @@ def example_start(table, omega0):
 
 
 def _terminal_value(terminal_cost, upstream):
-    """The eMPC value function of a "scaled_empc_value" terminal cost (READINGS K2.11, N9), else None."""
-    if terminal_cost.get("kind") != "scaled_empc_value":
+    """The closed-loop eMPC cost of an "empc_closed_loop_cost" terminal cost (design/empc/closed_loop.py),
+    else None."""
+    if terminal_cost.get("kind") != "empc_closed_loop_cost":
         return None
     if "empc" not in upstream:
-        raise DesignError("codegen: kappa2.json terminal_cost.kind is scaled_empc_value but there is no "
-                          "empc_partition.json (its value function)")
-    return EmpcValue(upstream["empc"])
+        raise DesignError("codegen: kappa2.json terminal_cost.kind is empc_closed_loop_cost but there is no "
+                          "empc_partition.json (its law table)")
+    return closed_loop_terminal(terminal_cost, empc_table_of(upstream["empc"]))
 
 
 def controllers(case, upstream, precision):

@@ -13,8 +13,9 @@ from design.errors import DesignError
 
 RUNTIME = Path(__file__).resolve().parents[2] / "templates" / "runtime"
 ELLIPSOID, POLYTOPE_INTERVAL = 0, 1
-VERSION = 1
-MAX_REGION_SOLVES = 16    # READINGS N9: solves of one region-consistent solve (<= FSMPC_NMPC_REGION_SOLVE_LIMIT)
+VERSION = 2               # FSMPC_NMPC_VERSION (2: the value term is the closed-loop eMPC cost)
+MAX_REGION_SOLVES = 16    # READINGS N9: solves of one piece-consistent solve (<= FSMPC_NMPC_REGION_SOLVE_LIMIT)
+PIECE_LEN = 6             # FSMPC_EMPC_PIECE_LEN(2): a one-axis piece (H upper triangle, f, c) per axis
 NJ = 17                   # FSMPC_NMPC_NJ: reals of a stage's compact Jacobian of (5.10) (fsmpc_nmpc_model.h)
 # READINGS N5: KKT tolerance 1e-9 (tighter than IPOPT's 1e-8, so that agreement measures
 # IPOPT's error); a warm-started solve gets 60 iterations, a cold one 300.
@@ -29,7 +30,7 @@ def nmpc_table(d, precision="double"):
                           "use --runtime python")
     ts, tc = d.terminal_set, d.terminal_cost
     kind = tc.get("kind", "quadratic")
-    if not all(k in tc for k in ("W", "e5_abs", "e5_poly")) or kind not in ("quadratic", "scaled_empc_value"):
+    if not all(k in tc for k in ("W", "e5_abs", "e5_poly")) or kind not in ("quadratic", "empc_closed_loop_cost"):
         raise DesignError(f"the C NMPC runtime evaluates the terminal cost e'We + a1|e5| + a2 e5^2 + a3 e5^3 + "
                           f"a4 e5^4 (fsmpc_nmpc_terminal_cost); this design's terminal cost "
                           f"({tc.get('kind', sorted(tc))}) needs that one function extended")
@@ -47,16 +48,16 @@ def nmpc_table(d, precision="double"):
          "W": sym(tc["W"]), "e5_abs": float(tc["e5_abs"]), "e5_poly": [float(v) for v in tc["e5_poly"]],
          "P": [0.0] * 25, "beta": 0.0, "T_A": [], "T_b": [], "e5_max": 0.0,
          "tol": opts["tol"], "mu_warm": opts["mu_warm"], "value": 0, "value_scale": 0.0, "max_region_solves": 1}
-    if kind == "scaled_empc_value":                      # READINGS K2.11, N9
+    if kind == "empc_closed_loop_cost":                  # design/empc/closed_loop.py, READINGS N9
         if precision == "float":
-            raise DesignError("the C NMPC runtime supports the scaled_empc_value terminal cost in double only "
+            raise DesignError("the C NMPC runtime supports the empc_closed_loop_cost terminal cost in double only "
                               "(READINGS N9: in float the interior point misses its tolerance on many cold "
                               "solves); set tuning.precision: double")
         v = d.terminal_value
         if v is None or [list(b) for b in v.blocks] != [[0, 2], [1, 3]]:
-            raise DesignError("the C NMPC runtime evaluates the eMPC value term on the separable one-axis "
-                              "partition ((e1, e3), (e2, e4)); this design's value term has other blocks")
-        t.update(value=1, value_scale=float(tc["empc_value_scale"]), max_region_solves=MAX_REGION_SOLVES)
+            raise DesignError("the C NMPC runtime evaluates the closed-loop cost on the separable one-axis "
+                              "table ((e1, e3), (e2, e4)); this design's cost has other blocks")
+        t.update(value=1, value_scale=float(tc["empc_cost_scale"]), max_region_solves=MAX_REGION_SOLVES)
     if ts["kind"] == "ellipsoid":
         t.update(terminal_kind=ELLIPSOID, terminal_rows=0, P=sym(ts["P"]), beta=float(ts["beta"]))
     elif ts["kind"] == "polytope_interval":
@@ -77,4 +78,4 @@ def work_len(t):
     direction = 6 * (N + 1) + 3 * N + 1 + 6 * N + 2 * m * N + 2 * mt
     lin = NJ * N + 81 * N + 9 * N + 49 + 7 + 2 * m * N + mt + 7 * mt + 9 * N + 7 + 6 * N
     ric = 36 * (N + 1) + 6 * (N + 1) + 18 * N + 3 * N
-    return plan + 3 * N + plan + trial + direction + lin + ric + (2 if t["value"] else 0)
+    return plan + 3 * N + plan + trial + direction + lin + ric + (2 * PIECE_LEN + 2 if t["value"] else 0)

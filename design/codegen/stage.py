@@ -11,7 +11,7 @@ From ``case`` only the name and ``tuning.precision`` are used; everything else c
 
 Outputs (relative to the case's artifact folder):
   c/fsmpc_types.h, c/fsmpc_runtime.h, c/fsmpc_rt_util.h, c/fsmpc_kfb.c, c/fsmpc_alloc.c,
-  c/fsmpc_alloc_qp.c, c/fsmpc_empc.c, c/fsmpc_terminal.c, c/example_main.c
+  c/fsmpc_alloc_qp.c, c/fsmpc_empc.c, c/fsmpc_empc_path.c, c/fsmpc_terminal.c, c/example_main.c
                        the fixed, hand-written runtime (templates/runtime/), copied verbatim:
                        identical bytes for every case; it holds every algorithm
   c/fsmpc_<case>.h     constants (units in comments), sizes, provenance macros, documented API
@@ -181,9 +181,11 @@ def build_context(name, precision, upstream):
                kappa1=kappa1_context(upstream["kappa1"]) if "kappa1" in upstream else None,
                kappa2=kappa2_context(upstream["kappa2"]) if "kappa2" in upstream else None,
                empc=None)
-    if "empc" in upstream:                    # the value pieces only where kappa2's terminal cost needs them
-        with_value = ctx["kappa2"] is not None and ctx["kappa2"]["empc_value_scale"] > 0
-        ctx["empc"] = empc_context(upstream["empc"], precision, with_value)
+    if "empc" in upstream:
+        ctx["empc"] = empc_context(upstream["empc"], precision)
+    if ctx["kappa2"] is not None and ctx["kappa2"]["path"] is not None and ctx["empc"] is None:
+        raise DesignError("codegen: kappa2's closed-loop terminal cost needs the eMPC law table "
+                          "(empc_partition.json)")
     ctx["alloc_tol"] = TOLERANCES[precision]["alloc"]
     ctx["symbols"] = _symbols(ctx["p"], ctx)
     ctx["test_symbols"] = _test_symbols(ctx["p"], ctx)
@@ -232,7 +234,8 @@ def codegen_stage(case, upstream, progress=None):
         "point_location": None if ctx["empc"] is None else {
             "method": "law tree over facet planes, labels = merged laws (design/empc/, issue 14)",
             "regions": ctx["empc"]["n_regions"], "laws": ctx["empc"]["n_laws"],
-            "labels": len(ctx["empc"]["label_law"]), "value_pieces": ctx["empc"]["n_pieces"],
+            "labels": len(ctx["empc"]["label_law"]),
+            "closed_loop_T_max": (ctx["kappa2"] or {}).get("path", {}) and ctx["kappa2"]["path"]["T_max"],
             "nodes": ctx["empc"]["n_nodes"], "planes": ctx["empc"]["n_planes"],
             "max_depth": ctx["empc"]["tree"]["depth"], "eps": ctx["empc"]["eps"],
             "candidate_planes": ctx["empc"]["tree"]["candidate_planes"]},

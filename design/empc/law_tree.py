@@ -4,9 +4,7 @@ eMPC partition whose leaves are labels, not regions.
 Labels. The first input's affine laws u0 = F x + g of the critical regions are grouped (laws.py):
 regions whose (F, g) agree to LAW_TOL (relative to the data scale, far above solver rounding and far
 below the published membership tolerance) share one law (appendix_b: 13 429 regions, ~1 700 laws;
-11 738 regions have F = 0, saturated at +-u_max). Where the published terminal cost needs the value
-function online (kappa2 terminal cost "scaled_empc_value") a label is a (law, value piece) pair.
-One more label, OUTSIDE, covers the complement of the feasible set inside the root box.
+11 738 regions have F = 0, saturated at +-u_max); a label is a law. One more label, OUTSIDE, covers the complement of the feasible set inside the root box.
 
 Exactness. The root cell is the box B (the feasible set's bounding box, widened by BOX_MARGIN; a
 state outside B is "outside" before the walk). B is tiled exactly by the regions and the convex

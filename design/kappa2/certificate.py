@@ -27,6 +27,8 @@ from design.errors import DesignError
 from design.geometry.polygons import polygon_vertices
 from design.orbit.orbit_model import euler_step, f_e5
 
+CLOSED_LOOP_KIND = "empc_closed_loop_cost"
+
 CERT_TOL = 1e-9
 DEFAULT_SAMPLES = 100_000
 DEFAULT_SEED = 20240406
@@ -36,7 +38,10 @@ MARGIN_SCALES = {"input": "min_i (b_i - a_i F) / b_i",
                  "decrease": "(l_N(e) - l_N(e+) - stage) / stage, stage = e'Q_e e + F'Q_u F",
                  "bound": "(x'P_bar x - V_eMPC(x)) / V_eMPC(x), x = (e1..e4)",
                  "located": "0 if the eMPC partition contains the sample, -1 otherwise",
-                 "decrease_alternative": "(5.58) with l_N = scale V_eMPC(e1..e4) + T(e5), relative to stage"}
+                 "decrease_alternative": "(5.58) with l_N = scale V_eMPC(e1..e4) + T(e5), relative to stage",
+                 "closed_loop_identity": "-|J(x) - J(x+) - l(x, mu)| / max(J(x), 1e-300) per axis block (J the "
+                                         "closed-loop eMPC cost; on X_f the difference is x'Res x)",
+                 "path_length": "(T_max - max(T(x), T(x+))) / T_max per axis block (-1 outside)"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -262,11 +267,12 @@ def emc_law(E, axes, locator):
 
 def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
                        n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, raise_on=None, tc_alt=None,
-                       raise_on_violation=None):
+                       raise_on_violation=None, closed_loop=None):
     """The sampled certificate (module docstring). `orbit`: dict with M, omega0, radius, delta,
     A_U, b_U (as kappa1.upstream_inputs). `raise_on`: the conditions whose violation raises
     DesignError (default: all; () for none). `tc_alt`: the scaled eMPC value terminal cost (kappa2
-    READINGS K2.7), checked as "decrease_alternative". Returns the certificate dict."""
+    READINGS K2.7), checked as "decrease_alternative". `closed_loop`: the design.empc.closed_loop
+    ClosedLoopTerminal of an "empc_closed_loop_cost" terminal cost. Returns the certificate dict."""
     if raise_on_violation is not None:
         raise_on = None if raise_on_violation else ()
     M, om, r, dl = (orbit[k] for k in ("M", "omega0", "radius", "delta"))
@@ -282,15 +288,17 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
     inp = np.min((b_U - F @ A_U.T) / b_U, axis=1)
     inv = np.minimum(np.min((b_t - E1[:, :4] @ A_t.T) / b_t, axis=1), (e5m - np.abs(E1[:, 4])) / e5m)
     l0, l1 = terminal_cost_batch(tc, S), terminal_cost_batch(tc, E1)
-    value_cost = tc.get("kind") == "scaled_empc_value"
-    if value_cost:       # l_N = generic part + scale V_eMPC (design/kappa2/value_cost.py)
-        _, V1, found1 = emc_law(E1, axes, locator)
-        l0 = l0 + float(tc["empc_value_scale"]) * V
-        l1 = np.where(found1, l1 + float(tc["empc_value_scale"]) * np.where(found1, V1, 0.0), np.inf)
+    closed = tc.get("kind") == CLOSED_LOOP_KIND
+    if closed:           # l_N = generic part + scale sum_b J(e_b) (design/empc/closed_loop.py)
+        cl_values = closed_loop_checks(closed_loop, S, E1, mu0)
+        l0 = l0 + float(tc["empc_cost_scale"]) * cl_values.pop("J0")
+        l1 = np.where(np.isfinite(cl_values["J1"]), l1 + float(tc["empc_cost_scale"]) * cl_values.pop("J1"), np.inf)
     stage = np.einsum("pi,ij,pj->p", S[:, :5], Q_e, S[:, :5]) + np.einsum("pi,ij,pj->p", F, Q_u, F)
     dec = (l0 - l1 - stage) / np.maximum(stage, 1e-300)
     values = {"input": inp, "invariance": inv, "decrease": dec, "located": np.where(found, 0.0, -1.0)}
-    if not value_cost:   # the quadratic's bound of l_eMPC (5.48)
+    if closed:
+        values.update(cl_values)
+    else:   # the quadratic's bound of l_eMPC (5.48)
         W4 = np.asarray(tc["W"], float)[:4, :4]
         xPx = np.einsum("pi,ij,pj->p", S[:, :4], W4, S[:, :4])
         values["bound"] = (xPx - V) / np.maximum(V, 1e-300)
@@ -306,7 +314,7 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
     for k in values:
         if k != "located":
             values[k] = np.where(found, values[k], -np.inf)
-    _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, axes, locator)
+    _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, closed_loop)
     report = cert.margin_report([cert.Margin(k, v, MARGIN_SCALES[k]) for k, v in values.items()],
                                 S, CERT_TOL)
     # The input margin is 0 in exact arithmetic on whole faces (the cylinder touches U), so the argmin
@@ -330,7 +338,7 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
                         f"orientations"}
 
 
-def _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, axes, locator, n=64):
+def _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, closed_loop, n=64):
     """The vectorised model and cost must agree with orbit_model.euler_step and terminal.py."""
     for i in np.linspace(0, len(S) - 1, n).astype(int):
         if not np.isfinite(values["decrease"][i]):
@@ -339,10 +347,28 @@ def _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, axes, lo
         if np.max(np.abs(e1 - E1[i])) > 1e-12 * max(1.0, np.abs(e1).max()):
             raise DesignError(f"kappa2 certificate: vectorised Euler step disagrees at {list(S[i])}")
         l0, l1 = terminal.terminal_cost(tc, S[i]), terminal.terminal_cost(tc, e1)
-        if tc.get("kind") == "scaled_empc_value":
-            (_, v0, _), (_, v1, _) = (emc_law(x[None], axes, locator) for x in (S[i], e1))
-            l0, l1 = l0 + float(tc["empc_value_scale"]) * v0[0], l1 + float(tc["empc_value_scale"]) * v1[0]
+        if tc.get("kind") == CLOSED_LOOP_KIND:
+            l0 += float(tc["empc_cost_scale"]) * closed_loop.value(S[i])
+            l1 += float(tc["empc_cost_scale"]) * closed_loop.value(e1)
         stage = S[i, :5] @ Q_e @ S[i, :5] + F[i] @ Q_u @ F[i]
         ref = (l0 - l1 - stage) / max(stage, 1e-300)
         if abs(ref - values["decrease"][i]) > 1e-8 * max(1.0, abs(ref)):
             raise DesignError(f"kappa2 certificate: vectorised cost disagrees at {list(S[i])}")
+
+
+def closed_loop_checks(closed_loop, S, E1, mu):
+    """Per sample: J0 = sum_b J(x_b), J1 = sum_b J(x_b+) (NaN when a path fails), the identity
+    J(x) - J(x+) = l(x, mu) per block and the path length T <= T_max (MARGIN_SCALES)."""
+    cost, blocks = closed_loop.cost, closed_loop.blocks
+    p, nb = len(S), len(blocks)
+    X = np.vstack([S[:, list(b)] for b in blocks] + [E1[:, list(b)] for b in blocks])
+    J, T, _, status = cost.evaluate(X)
+    J, T = J.reshape(2, nb, p), np.where(status == 0, T, 2 * cost.T_max).reshape(2, nb, p)
+    U = mu.reshape(p, nb, -1).transpose(1, 0, 2)
+    Xb = X[:nb * p].reshape(nb, p, -1)
+    ell = np.einsum("bpi,ij,bpj->bp", Xb, cost.Q, Xb) + np.einsum("bpi,ij,bpj->bp", U, cost.R, U)
+    ident = -np.abs(J[0] - J[1] - ell) / np.maximum(J[0], 1e-300)
+    length = (cost.T_max - np.maximum(T[0], T[1])) / cost.T_max
+    return {"J0": J[0].sum(axis=0), "J1": J[1].sum(axis=0),
+            "closed_loop_identity": np.where(np.isfinite(ident), ident, -np.inf).min(axis=0),
+            "path_length": np.maximum(length.min(axis=0), -1.0)}

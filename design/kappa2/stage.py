@@ -19,9 +19,10 @@ Pipeline (every step checks itself; DesignError otherwise):
   4. Terminal cost (5.48) re-derived (READINGS K2.4-K2.6; design/kappa2/cost.py): x'P_bar x with
      P_bar certified per region, exactly, to bound the eMPC cost AND to decrease along the eMPC
      closed loop by at least the MPC's own stage cost; the e5 terms summed in closed form. Where
-     no quadratic can decrease (READINGS K2.7) the terminal cost is c V_eMPC + T(e5) instead
-     ("kind": "scaled_empc_value"), its decrease and the invariance certified exactly per region
-     (READINGS K2.11; design/kappa2/value_cost.py); the NMPC then needs the partition online.
+     no quadratic can decrease (READINGS K2.7) the terminal cost is c J + T(e5) instead, J the
+     closed-loop cost of the eMPC law ("kind": "empc_closed_loop_cost"), its decrease, the path bound
+     T_max and the invariance certified exactly (design/kappa2/closed_loop_cost.py); the NMPC then
+     needs the law table online (design/empc/closed_loop.py).
   5. Certificate (READINGS K2.8; design/kappa2/certificate.py): >= 100 000 samples of X_term, all
      alpha, terminal controller (5.43) on the Euler model (5.10), decrease of the published cost.
 
@@ -242,11 +243,11 @@ def _P_bar(rs, prob, Qs, lam, geo, tu, eps, progress):
         why = (f"best relative decrease of any quadratic (trace 1) at the region vertices is {theta:.3g} "
                f"<= 0")
     if pb is None:
-        # READINGS K2.7, K2.11: no quadratic decreases along the eMPC closed loop on X_t,1; the
-        # terminal cost is then the scaled eMPC value (certified exactly in design/kappa2/value_cost.py);
+        # READINGS K2.7: no quadratic decreases along the eMPC closed loop on X_t,1; the terminal
+        # cost is then the closed-loop eMPC cost (certified exactly in design/kappa2/closed_loop_cost.py);
         # the bound-only P_bar is still published (the quadratic upper bound of l_eMPC, not used).
         warnings.warn(f"kappa2: no quadratic terminal cost can satisfy the decrease (5.58) on X_t,1 "
-                      f"(N_hat = {tu.empc_horizon}; {why}): using the scaled eMPC value cost", stacklevel=3)
+                      f"(N_hat = {tu.empc_horizon}; {why}): using the closed-loop eMPC cost", stacklevel=3)
         pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=eps, conditions=("bound",), progress=rep,
                           geometry=geo)
         decrease_certified = False
@@ -303,8 +304,8 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
     pb, decrease_certified, why, theta = _P_bar(rs, prob, Qs, lam, geo, tu, P_eps, progress)
     P4, e5t, coef = _terminal_costs(pb["P_bar"], axes, Qt, Q_e, orbit, tu, cy["r_empc"])
     locator = Locator(rs, geometry=geo)
-    tc, tc_alt, value_cert = _terminal_cost(decrease_certified, P4, coef, part, prob, lq, rs, (Af, bf), Qs, lam,
-                                            locator, geo, axes, P_eps)
+    tc, tc_alt, value_cert = _terminal_cost(decrease_certified, P4, coef, prob, lq, rs, (Af, bf), Qs, lam,
+                                            geo, axes, P_eps)
     ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": cy["e5_max"]}
     out = {
         "input_set": {"space": "u_check = M F (local frame; m/s^2, m/s^2, rad/s^2)",
@@ -337,37 +338,43 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
         "terminal_set": ts,
     }
     if certify:
-        out["certificate"] = _certify(orbit, tu, out, axes, locator, (Af, bf), value_cert is None,
+        closed_loop = None
+        if value_cert is not None:          # the closed-loop cost on the law table (design/empc/closed_loop.py)
+            from design.empc.closed_loop import closed_loop_terminal
+            from design.empc.laws import empc_table_of
+            closed_loop = closed_loop_terminal(tc, empc_table_of({"regions": [r.to_json() for r in part.regions]}))
+        out["certificate"] = _certify(orbit, tu, out, axes, locator, (Af, bf), closed_loop,
                                       n_samples, seed, progress)
     return out, part
 
 
-def _certify(orbit, tu, out, axes, locator, axis_poly, quadratic, n_samples, seed, progress):
+def _certify(orbit, tu, out, axes, locator, axis_poly, closed_loop, n_samples, seed, progress):
     """Step 5: the sampled certificate (READINGS K2.8) of the terminal ingredients in ``out``."""
     tc, ts, tc_alt = out["terminal_cost"], out["terminal_set"], out.get("terminal_cost_alternative")
     _progress(progress, f"kappa2: certificate on {n_samples} samples")
     # what the design claims must hold (READINGS K2.8, K2.11) under the adopted reading: the decrease
     # of the published terminal cost; for a quadratic also its bound and the recorded alternative
     must = ("input", "invariance", "located", "decrease")
-    must += ("bound", "decrease_alternative") if quadratic else ()
+    must += ("bound", "decrease_alternative") if closed_loop is None else ("closed_loop_identity", "path_length")
     c = kappa2_certificate(orbit, tu.k_w, tc, ts, axes, locator, axis_poly, np.asarray(tu.Q_e, float),
                            np.asarray(tu.Q_u, float), n_samples, seed,
-                           raise_on=must if tu.interpretation == "adopted" else (), tc_alt=tc_alt)
+                           raise_on=must if tu.interpretation == "adopted" else (), tc_alt=tc_alt,
+                           closed_loop=closed_loop)
     c["passed"] = not any(c["violations"].values())
     c["must_hold"] = list(must)
     return c
 
 
-def _terminal_cost(quadratic_ok, P4, coef, part, prob, lq, rs, axis_poly, Qs, lam, locator, geo, axes, eps):
+def _terminal_cost(quadratic_ok, P4, coef, prob, lq, rs, axis_poly, Qs, lam, geo, axes, eps):
     """The published terminal cost (design/terminal.py form) and, when no quadratic certifies the
-    decrease, the exactly certified scaled eMPC value cost instead (READINGS K2.7, K2.11).
-    Returns (terminal_cost, alternative or None, value-cost certificate or None)."""
-    from design.kappa2.value_cost import certify_value_cost, value_scale
+    decrease, the exactly certified closed-loop cost of the eMPC law instead (READINGS K2.7, "Issue 11/14
+    (closed-loop terminal cost)"). Returns (terminal_cost, alternative or None, its certificate or None)."""
+    from design.kappa2.closed_loop_cost import KIND, certify_closed_loop_cost, value_scale
     a1, a2, a3, a4 = coef
     blocks = [AX1, AX2] if axes == "separable" else [[0, 1, 2, 3]]
-    formula = ("l_N(e) = e'We + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4) + empc_value_scale * "
-               "sum over blocks b of V_eMPC(e_b), V_eMPC(x) = x'H_i x + f_i'x + c_i on the region i of "
-               "empc_partition.json containing x")
+    formula = ("l_N(e) = e'We + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4) + empc_cost_scale * "
+               "sum over blocks b of J(e_b), J(x) = sum_{k < T(x)} (x_k'Q x_k + u_k'R u_k) + x_T'P x_T along "
+               "x_{k+1} = A x_k + B u_k, u_k = the law table's u0 at x_k, T(x) = first k with Xf_A x_k <= Xf_b")
     if quadratic_ok:
         W = np.zeros((5, 5))
         W[:4, :4], W[4, 4] = P4, a2
@@ -379,16 +386,21 @@ def _terminal_cost(quadratic_ok, P4, coef, part, prob, lq, rs, axis_poly, Qs, la
                "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
                       + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else "")}
         return tc, alt, None
-    vc = certify_value_cost(part, prob, lq["lqr_K"], rs, *axis_poly, Qs, lam, locator, eps=eps, geometry=geo)
+    vc = certify_closed_loop_cost(prob, lq["lqr_K"], rs, *axis_poly, Qs, lam, eps=eps, geometry=geo)
     W = np.zeros((5, 5))
     W[4, 4] = a2
-    tc = {"kind": "scaled_empc_value", "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4],
-          "empc_value_scale": vc["scale"], "empc_value_blocks": blocks, "partition": "empc_partition.json",
-          "formula": formula, "decrease_certified": True,
-          "needs_online": "the eMPC value function: point location in empc_partition.json and the region's "
-                          "(H, f, c) per block (gradient 2 H x + f, Hessian 2 H)",
-          "certified": "decrease (5.58) at e5 = 0 and invariance of X_t,1 on every region, exactly "
-                       "(design/kappa2/value_cost.py, READINGS K2.11); e5 terms as K2.5"}
+    Ht, ht = prob.terminal_set
+    tc = {"kind": KIND, "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4],
+          "empc_cost_scale": vc["scale"], "empc_cost_blocks": blocks, "T_max": vc["path"]["T_max"],
+          "closed_loop": {"A": prob.A, "B": prob.B, "Q": prob.Q, "R": prob.R, "P": prob.P,
+                          "Xf_A": Ht, "Xf_b": ht},
+          "law_table": "empc_partition.json", "formula": formula, "decrease_certified": True,
+          "needs_online": "the eMPC law table (point location, u0 = F x + g) and closed_loop: each block's "
+                          "path to X_f, at most T_max steps, and its quadratic piece (gradient 2 H x + f, "
+                          "Hessian 2 H)",
+          "certified": "J(x) - J(x+) = l(x, kappa(x)) (x'Res x on X_f), (5.58) at e5 = 0, T(x) <= T_max and "
+                       "invariance of X_t,1, exactly (design/kappa2/closed_loop_cost.py, READINGS "
+                       "'Issue 11/14 (closed-loop terminal cost)'); e5 terms as K2.5"}
     return tc, None, vc
 
 
@@ -416,9 +428,11 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
         "P_bar": d["P_bar"]["matrix"],
         "certificate": {k: c[k] for k in ("samples", "seed", "worst_input_margin", "worst_invariance_margin",
                                           "worst_decrease_margin", "worst_bound_margin",
-                                          "worst_decrease_alternative_margin", "passed") if k in c},
+                                          "worst_decrease_alternative_margin", "worst_closed_loop_identity_margin",
+                                          "worst_path_length_margin", "passed") if k in c},
         "decrease_certified": d["terminal_cost"]["decrease_certified"],
         "terminal_cost_kind": d["terminal_cost"]["kind"],
+        **({"terminal_cost_T_max": d["terminal_cost"]["T_max"]} if "T_max" in d["terminal_cost"] else {}),
         "interpretation": t.interpretation,
     }
     prov = provenance(case.inputs_sha256)

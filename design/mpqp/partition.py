@@ -110,7 +110,7 @@ class Partition:
 
     `terminal`, when the solver provides it: (Phi, phi) with the predicted terminal state
     x_N = Phi[i] x + phi[i] on region i (the optimal sequence is affine there), for the
-    value-cost certificate (design/kappa2/value_cost.py); None for a partition read from JSON.
+    tests (tests/test_mpqp.py); None for a partition read from JSON.
     """
 
     problem: MPQPProblem

@@ -45,14 +45,16 @@ class NMPCController:
         return F, {"iterations": it, "solve_time": dt, "status": "ok" if kind is None else f"fallback_{kind}"}
 
 
-def _empc_value(folder, terminal):
-    """The eMPC value function of the partition the terminal cost names (design/kappa2/value_cost.py)."""
-    from design.kappa2.value_cost import EmpcValue
-    path = Path(folder) / str(terminal.terminal_cost.get("partition", "empc_partition.json"))
+def _closed_loop(folder, terminal):
+    """The closed-loop eMPC cost of the terminal cost on the law table it names (design/empc/closed_loop.py)."""
+    from design.empc.closed_loop import closed_loop_terminal
+    from design.empc.laws import empc_table_of
+    path = Path(folder) / str(terminal.terminal_cost.get("law_table", "empc_partition.json"))
     if not path.exists():
-        raise InputError(Path(folder) / terminal.file, "terminal_cost.partition",
-                         f"{path.name} (the eMPC value function) is missing")
-    return EmpcValue(read_json(path), where=str(path))
+        raise InputError(Path(folder) / terminal.file, "terminal_cost.law_table",
+                         f"{path.name} (the eMPC law table) is missing")
+    return closed_loop_terminal(terminal.terminal_cost, empc_table_of(read_json(path)),
+                                where=str(Path(folder) / terminal.file))
 
 
 def build_controller(kind, case, orbit, folder, state_box=None, runtime="python"):
@@ -65,8 +67,8 @@ def build_controller(kind, case, orbit, folder, state_box=None, runtime="python"
         return FeedbackController(gains, orbit.omega0, orbit.radius, orbit.M, U, case.robot.mass), None
     terminal = read_terminal(folder, case, {"k1": "kappa1", "k2": "kappa2"}[kind])
     nd = nmpc_data(kind, case, orbit, terminal.terminal_cost, terminal.terminal_set, state_box)
-    if terminal.terminal_cost.get("kind") == "scaled_empc_value":   # l_N needs V_eMPC (READINGS K2.11)
-        nd = replace(nd, terminal_value=_empc_value(folder, terminal))
+    if terminal.terminal_cost.get("kind") == "empc_closed_loop_cost":   # l_N needs J on the law table
+        nd = replace(nd, terminal_value=_closed_loop(folder, terminal))
     if runtime == "c":                       # the compiled C runtime (issue 12, READINGS N1)
         from design.sim.nmpc_c import CNMPC
         return NMPCController(kind, CNMPC(nd)), terminal

@@ -104,7 +104,7 @@ class NMPCData:
     terminal_set: dict
     gains: FeedbackGains          # kappa_fb, for the initial guess and the last fallback
     state_box: np.ndarray = None  # (5,) bounds |e_i| <= box_i on e1..e5, or None
-    terminal_value: object = None  # design.kappa2.value_cost.EmpcValue when l_N has the scaled eMPC value term
+    terminal_value: object = None  # design.empc.closed_loop.ClosedLoopTerminal when l_N has the closed-loop eMPC cost
 
 
 def nmpc_data(kind, case, orbit, terminal_cost, terminal_set, state_box=None, terminal_value=None):
@@ -135,7 +135,7 @@ class NMPC:
         self.prev_raw = None      # (x, lam_x, lam_g) of the last successful solve
         self.plan_age = 0
         self.fallback_steps = 0
-        self.region_resolves = 0  # extra solves for the eMPC value's region (READINGS K2.11)
+        self.region_resolves = 0  # extra solves for the closed-loop cost's piece (design/empc/closed_loop.py)
         self.phase1_result = None
 
     # ------------------------------------------------------------------ building
@@ -228,15 +228,15 @@ class NMPC:
     # ------------------------------------------------------------------ solving
     def _value_params(self):
         v = self.d.terminal_value
-        if self.d.terminal_cost.get("kind") != "scaled_empc_value":
+        if self.d.terminal_cost.get("kind") != "empc_closed_loop_cost":
             return 0
         if v is None:
-            raise DesignError("NMPC: the terminal cost needs the eMPC value function (terminal_value)")
+            raise DesignError("NMPC: the terminal cost needs the eMPC closed-loop cost (terminal_value)")
         return sum(len(b) ** 2 + len(b) + 1 for b in v.blocks)
 
     def _value_term(self, eN, vq):
         """scale * sum_b (x_b'H_b x_b + f_b'x_b + c_b), (H_b, f_b, c_b) = parameters vq: the
-        quadratic of the eMPC region the terminal state lies in (READINGS K2.11)."""
+        closed-loop cost's piece of the path through the terminal state (design/empc/closed_loop.py)."""
         if not vq.numel():
             return 0
         out, k = 0, 0
@@ -247,7 +247,7 @@ class NMPC:
             f = vq[k + n * n:k + n * n + n]
             out += ca.mtimes([x.T, H, x]) + ca.mtimes(f.T, x) + vq[k + n * n + n]
             k += n * n + n + 1
-        return float(self.d.terminal_cost["empc_value_scale"]) * out
+        return float(self.d.terminal_cost["empc_cost_scale"]) * out
 
     def _params(self, e0, accs, regions=None):
         v = self.d.terminal_value if self._value_params() else None
@@ -255,9 +255,9 @@ class NMPC:
         return np.concatenate([np.asarray(e0, float), np.asarray(accs, float).reshape(-1), vq])
 
     def _solve(self, solver, x0, p, lam=None):
-        """IPOPT on (5.12); with the scaled eMPC value cost, repeated (warm) until the terminal
-        state lies in the region whose quadratic was used (a region met twice ends the loop: the
-        state is then on a common facet, where the quadratics agree). Returns (res, status,
+        """IPOPT on (5.12); with the closed-loop eMPC cost, repeated (warm) until the terminal
+        state's path piece is the one used (a piece met twice ends the loop: the state is then on a
+        common boundary of the pieces, where J is continuous). Returns (res, status,
         iterations, seconds, p)."""
         v = self.d.terminal_value if self._value_params() else None
         n0 = 6 + 2 * self.d.horizon

@@ -39,41 +39,66 @@ def _struct(real):
               ("U_A", ctypes.POINTER(R)), ("U_b", ctypes.POINTER(R)),
               ("W", R * 25), ("e5_abs", R), ("e5_poly", R * 3), ("P", R * 25), ("beta", R),
               ("T_A", ctypes.POINTER(R)), ("T_b", ctypes.POINTER(R)), ("e5_max", R),
-              ("tol", R), ("mu_warm", R), ("value_empc", ctypes.c_void_p), ("value_scale", R),
+              ("tol", R), ("mu_warm", R), ("value_path", ctypes.c_void_p), ("value_scale", R),
               ("max_region_solves", ctypes.c_int)]
     return type("fsmpc_nmpc_data", (ctypes.Structure,), {"_fields_": fields})
 
 
 EMPC_FIELDS = (("nx", "i"), ("nu", "i"), ("separable", "i"), ("n_laws", "i"), ("law_F", "r*"),
-               ("law_g", "r*"), ("n_labels", "i"), ("label_law", "i*"), ("label_piece", "i*"),
-               ("n_pieces", "i"), ("piece_H", "r*"), ("piece_f", "r*"), ("piece_c", "r*"),
+               ("law_g", "r*"), ("n_labels", "i"), ("label_law", "i*"),
                ("u_rows", "i"), ("u_A", "r*"), ("u_b", "r*"), ("box_lo", "r*"), ("box_hi", "r*"),
                ("n_planes", "i"), ("planes", "r*"), ("n_nodes", "i"), ("max_depth", "i"), ("root", "i"),
                ("nodes", "i*"))
+PATH_FIELDS = (("table", "p"), ("T_max", "i"), ("A", "r*"), ("B", "r*"), ("Q", "r*"), ("R", "r*"), ("P", "r*"),
+               ("xf_rows", "i"), ("xf_A", "r*"), ("xf_b", "r*"))
 
 
-def empc_struct(partition, precision, keep, with_value=True):
-    """fsmpc_empc (templates/runtime/fsmpc_runtime.h) of an empc_partition.json, from the codegen's
-    own law table (design/codegen/inputs.py empc_context: the same numbers and tree as the
-    generated fsmpc_<case>.c); arrays are appended to ``keep`` (they must outlive the struct)."""
-    from design.codegen.inputs import empc_context
+def _c_struct(name, fields, vals, precision, keep):
+    """A ctypes struct ``name`` of ``fields`` ((name, kind): i int32, p pointer, r* / i* arrays) from
+    ``vals``; the arrays are appended to ``keep`` (they must outlive the struct)."""
     R = ctypes.c_float if precision == "float" else ctypes.c_double
     npr = np.float32 if precision == "float" else np.float64
-    e = empc_context(partition, precision, with_value)
-    vals = dict(e, separable=int(e["axes"] == "separable"), n_labels=len(e["label_law"]),
-                max_depth=int(e["tree"]["depth"]), root=int(e["tree"]["root"]))
-    vals.update({k: (vals[k] if vals[k] is not None else []) for k in ("piece_H", "piece_f", "piece_c")})
-    typ = {"i": ctypes.c_int32, "r": R, "r*": ctypes.POINTER(R), "i*": ctypes.POINTER(ctypes.c_int32)}
-    S = type("fsmpc_empc", (ctypes.Structure,), {"_fields_": [(n, typ[k]) for n, k in EMPC_FIELDS]})
+    typ = {"i": ctypes.c_int32, "p": ctypes.c_void_p, "r*": ctypes.POINTER(R), "i*": ctypes.POINTER(ctypes.c_int32)}
+    S = type(name, (ctypes.Structure,), {"_fields_": [(n, typ[k]) for n, k in fields]})
     args = {}
-    for name, k in EMPC_FIELDS:
+    for n, k in fields:
         if k.endswith("*"):
-            a = np.ascontiguousarray(np.asarray(vals[name]).reshape(-1), dtype=npr if k == "r*" else np.int32)
+            a = np.ascontiguousarray(np.asarray(vals[n]).reshape(-1), dtype=npr if k == "r*" else np.int32)
             keep.append(a)
-            args[name] = a.ctypes.data_as(typ[k]) if a.size else None
+            args[n] = a.ctypes.data_as(typ[k]) if a.size else None
         else:
-            args[name] = vals[name]
+            args[n] = vals[n]
     return S(**args)
+
+
+def table_struct(t, precision, keep, u_A=(), u_b=(), separable=True):
+    """fsmpc_empc (templates/runtime/fsmpc_runtime.h) of a law table dict (design/empc/laws.py), with
+    the codegen's arithmetic of the planes and nodes (design/codegen/inputs.py empc_context)."""
+    tree = t["tree"]
+    vals = {"nx": t["nx"], "nu": t["nu"], "separable": int(separable), "n_laws": len(t["law_g"]),
+            "law_F": t["law_F"], "law_g": t["law_g"], "n_labels": len(t["label_law"]), "label_law": t["label_law"],
+            "u_rows": len(u_b), "u_A": u_A, "u_b": u_b, "box_lo": tree["box_lo"], "box_hi": tree["box_hi"],
+            "n_planes": len(tree["planes_d"]),
+            "planes": np.column_stack([tree["planes_d"], tree["planes_h"]]).reshape(-1, t["nx"] + 1),
+            "n_nodes": len(tree["node_plane"]), "max_depth": int(tree["depth"]), "root": int(tree["root"]),
+            "nodes": np.column_stack([tree["node_plane"], tree["node_left"], tree["node_right"]]).reshape(-1)}
+    return _c_struct("fsmpc_empc", EMPC_FIELDS, vals, precision, keep)
+
+
+def empc_struct(partition, precision, keep):
+    """fsmpc_empc of an empc_partition.json, from the codegen's own law table (design/codegen/inputs.py
+    empc_context: the same numbers and tree as the generated fsmpc_<case>.c)."""
+    from design.codegen.inputs import empc_context
+    e = empc_context(partition, precision)
+    return table_struct(e["table"], precision, keep, e["u_A"], e["u_b"], e["axes"] == "separable")
+
+
+def path_struct(cost, table, precision, keep):
+    """fsmpc_empc_path of a design.empc.closed_loop.ClosedLoopCost whose law table is the ctypes
+    struct ``table`` (kept alive by the caller)."""
+    vals = {"table": ctypes.addressof(table), "T_max": cost.T_max, "A": cost.A, "B": cost.B, "Q": cost.Q,
+            "R": cost.R, "P": cost.P, "xf_rows": len(cost.Xf_b), "xf_A": cost.Xf_A, "xf_b": cost.Xf_b}
+    return _c_struct("fsmpc_empc_path", PATH_FIELDS, vals, precision, keep)
 
 
 class Memory(ctypes.Structure):
@@ -84,12 +109,12 @@ def _info(real):
     fields = [("solver", ctypes.c_int), ("source", ctypes.c_int), ("iterations", ctypes.c_int),
               ("cold", ctypes.c_int), ("regularised", ctypes.c_int), ("cost", real),
               ("kkt_stationarity", real), ("kkt_equality", real), ("kkt_inequality", real),
-              ("kkt_complementarity", real), ("region_solves", ctypes.c_int), ("region", ctypes.c_int * 2)]
+              ("kkt_complementarity", real), ("region_solves", ctypes.c_int), ("path_steps", ctypes.c_int * 2)]
     return type("fsmpc_nmpc_info", (ctypes.Structure,), {"_fields_": fields})
 
 
 def runtime_sources():
-    value = [RUNTIME / n for n in ("fsmpc_empc.c", "fsmpc_runtime.h", "fsmpc_rt_util.h")]
+    value = [RUNTIME / n for n in ("fsmpc_empc.c", "fsmpc_empc_path.c", "fsmpc_runtime.h", "fsmpc_rt_util.h")]
     return sorted(RUNTIME.glob("fsmpc_nmpc*.[ch]")) + value + [types_header()]
 
 
@@ -134,7 +159,7 @@ def runtime_library(precision="double", extra_flags=tuple(os.environ.get("FSMPC_
 class CRuntime:
     """One NMPC's data, memory and work array in the compiled runtime."""
 
-    def __init__(self, table, precision="double", partition=None):
+    def __init__(self, table, precision="double", closed_loop=None):
         self.precision = precision
         self.real = ctypes.c_float if precision == "float" else ctypes.c_double
         self.np_real = np.float32 if precision == "float" else np.float64
@@ -147,12 +172,15 @@ class CRuntime:
         S = _struct(self.real)
         ptr = lambda k: self._keep[k].ctypes.data_as(ctypes.POINTER(self.real)) if len(self._keep[k]) else None
         vals, self._arrays = {}, []
-        if table["value"] and partition is None:
-            raise DesignError("the NMPC's terminal cost has the eMPC value term: its empc_partition.json is needed")
-        self._empc = None if not table["value"] else empc_struct(partition, precision, self._arrays)
+        if table["value"] and closed_loop is None:
+            raise DesignError("the NMPC's terminal cost is the closed-loop eMPC cost: its law table is needed")
+        self._empc = self._path = None
+        if table["value"]:                  # the closed-loop cost on the law table (fsmpc_empc_path.c)
+            self._empc = table_struct(closed_loop.cost.table, precision, self._arrays)
+            self._path = path_struct(closed_loop.cost, self._empc, precision, self._arrays)
         for name, typ in S._fields_:
-            if name == "value_empc":
-                vals[name] = None if self._empc is None else ctypes.addressof(self._empc)
+            if name == "value_path":
+                vals[name] = None if self._path is None else ctypes.addressof(self._path)
             elif name in self._keep:
                 vals[name] = ptr(name)
             elif isinstance(table[name], list):
@@ -222,8 +250,8 @@ class CNMPC:
     def __init__(self, data, precision="double"):
         self.d = data
         tv = data.terminal_value
-        self.rt = CRuntime(nmpc_table(data, precision), precision, None if tv is None else tv.partition)
-        self.region_resolves = 0  # extra solves for the eMPC value's region (READINGS K2.11, N9)
+        self.rt = CRuntime(nmpc_table(data, precision), precision, tv)
+        self.region_resolves = 0  # extra solves for the closed-loop cost's piece (READINGS N9)
         self.fallback_steps = 0
         self.phase1_result = None
         self._py = None

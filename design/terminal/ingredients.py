@@ -4,9 +4,9 @@ and consumed by the simulation (NMPC) and the C code generator.
 terminal_cost  {"W": 5x5, "e5_abs": a1, "e5_poly": [a2, a3, a4]}  (kind "quadratic", or no kind)
     l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4, e = (e1, .., e5)
     (kappa1: eq. 5.23 with a1 = 0; kappa2: eq. 5.48 with x'P_bar x for l_eMPC).
-    kind "scaled_empc_value" (kappa2 where no quadratic certifies (5.58), READINGS K2.11): the
-    same generic part PLUS empc_value_scale * sum_b V_eMPC(e_b) over empc_value_blocks, V_eMPC
-    from empc_partition.json (design/kappa2/value_cost.py); terminal_cost() here evaluates the
+    kind "empc_closed_loop_cost" (kappa2 where no quadratic certifies (5.58), READINGS K2.7): the
+    same generic part PLUS empc_cost_scale * sum_b J(e_b) over empc_cost_blocks, J the closed-loop
+    cost of the eMPC law on its law table (design/empc/closed_loop.py); terminal_cost() here evaluates the
     generic part only.
 terminal_set
     {"kind": "ellipsoid", "P": 5x5, "beta": b}            {e : e'Pe <= b}   (5.37)
