@@ -137,7 +137,7 @@ def callgrind(case, kind, run, E, A, tmp):
     folder = ROOT / "artifacts" / case.name
     up = {"orbit": json.loads((folder / "virtual_fault.json").read_text())}
     up[key] = json.loads((folder / f"{key}.json").read_text())
-    if up[key]["terminal_cost"].get("kind") == "scaled_empc_value":    # READINGS N9: the case's eMPC tables
+    if up[key]["terminal_cost"].get("kind") == "empc_closed_loop_cost":    # READINGS N9: the case's law table
         up["empc"] = json.loads((folder / "empc_partition.json").read_text())
     files, _ = nmpc_files(case, up, "double", environment())
     files.update(runtime_files())

@@ -129,7 +129,7 @@ def queries(part, n, seed):
 def deepest(pkg_json, X):
     """Index of the query with the longest walk in the law tree (tables of codegen.json's context)."""
     from design.codegen.inputs import empc_context
-    ctx = empc_context(pkg_json["partition"], "double", pkg_json["with_value"])
+    ctx = empc_context(pkg_json["partition"], "double")
     tree, depth = ctx["tree"], np.zeros(len(X), int)
     ref = np.full(len(X), tree["root"])
     H, d = np.asarray(tree["planes_h"]), np.asarray(tree["planes_d"])
@@ -168,11 +168,9 @@ def main(argv=None):
         sys.exit("bench_pointloc: needs valgrind and cc on PATH")
     pkg = Path(args.package).resolve()
     part = json.loads((pkg.parent / "empc_partition.json").read_text())
-    kappa2 = json.loads((pkg.parent / "kappa2.json").read_text())
-    with_value = kappa2["terminal_cost"].get("kind") == "scaled_empc_value"
     inside, raw = queries(part, args.queries, args.seed)
-    k, dmax, dmean = deepest({"partition": part, "with_value": with_value}, inside)
-    result = {"case": args.case, "regions": len(part["regions"]), "value_pieces_stored": with_value,
+    k, dmax, dmean = deepest({"partition": part}, inside)
+    result = {"case": args.case, "regions": len(part["regions"]),
               "compiler": "cc -O2 (gcc)", "tool": "valgrind --tool=callgrind, Ir inside the function per query",
               "law_tree_depth": {"max_over_inside_queries": dmax, "mean_over_inside_queries": round(dmean, 2)}}
     with tempfile.TemporaryDirectory() as tmp:

@@ -100,9 +100,9 @@ def _sim_target(case, name, options, graph):
     cmd = (f"$(PY) pipeline.py simulate {_rel(case.path)} {options} --quiet --out {folder}/sim/{name}")
     inputs = (_rel(case.path), _rel(case.robot_path), *design, *source_closure(["design.sim.cli"], graph))
     if "--runtime c" in options:           # issue 12: the compiled NMPC runtime is an input of the run
-        rt = ROOT / "templates" / "runtime"             # (+ the point location of a value cost, N9)
-        inputs += tuple(_rel(p) for p in sorted(rt.glob("fsmpc_nmpc*")) + [rt / "fsmpc_empc.c", rt / "fsmpc_runtime.h",
-                                                                          rt / "fsmpc_rt_util.h"])
+        rt = ROOT / "templates" / "runtime"             # (+ the closed-loop eMPC cost, N9)
+        inputs += tuple(_rel(p) for p in sorted(rt.glob("fsmpc_nmpc*")) + [rt / "fsmpc_empc.c", rt / "fsmpc_empc_path.c",
+                                                                          rt / "fsmpc_runtime.h", rt / "fsmpc_rt_util.h"])
     return Target((out,), inputs, tuple(design), cmd, _stamp(out, "metrics"), SIM_EXIT_INFEASIBLE)
 
 

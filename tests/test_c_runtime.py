@@ -16,6 +16,7 @@ from __future__ import annotations
 import ctypes
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -292,23 +293,24 @@ def test_codegen_rejects_upstream_of_another_case(tmp_path):
 
 
 def kappa2_value_cost_errors(folder, build, samples=300, seed=7):
-    """Compile a case package whose kappa2 terminal cost is the scaled eMPC value (READINGS K2.11)
-    and compare its C l_N with the Python formula on states inside and outside X_t,1: returns
-    (max relative error inside, statuses outside). The library is built in ``build``, never in
-    the (committed) case folder."""
-    from design.kappa2.value_cost import EmpcValue
+    """Compile a case package whose kappa2 terminal cost is the closed-loop eMPC cost
+    (design/empc/closed_loop.py) and compare its C l_N with the Python formula on states inside and
+    outside X_t,1: returns (max relative error inside, statuses outside). The library is built in
+    ``build``, never in the (committed) case folder."""
+    from design.empc.closed_loop import closed_loop_terminal
+    from design.empc.laws import empc_table_of
     c = folder / "c"
     k2 = json.loads((folder / "kappa2.json").read_text())
     tc = k2["terminal_cost"]
-    assert tc["kind"] == "scaled_empc_value", tc["kind"]
-    value = EmpcValue(json.loads((folder / "empc_partition.json").read_text()))
+    assert tc["kind"] == "empc_closed_loop_cost", tc["kind"]
+    value = closed_loop_terminal(tc, empc_table_of(json.loads((folder / "empc_partition.json").read_text())))
     name = folder.name
     lib = Path(build) / f"lib{name}_value.so"
     run([cc(), *CFLAGS, "-O0", "-fPIC", "-shared", "-o", lib, c / f"fsmpc_{name}.c",
          *[c / f for f in RUNTIME_SOURCES], "-lm"])
     so = ctypes.CDLL(str(lib))
     rng = np.random.default_rng(seed)
-    W, a1, poly, scale = np.asarray(tc["W"]), tc["e5_abs"], tc["e5_poly"], tc["empc_value_scale"]
+    W, a1, poly, scale = np.asarray(tc["W"]), tc["e5_abs"], tc["e5_poly"], tc["empc_cost_scale"]
     worst, outside = 0.0, []
     for _ in range(samples):
         e = np.concatenate([rng.uniform(-3.0, 3.0, 2), rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.05, 0.05, 1)])
@@ -326,9 +328,10 @@ def kappa2_value_cost_errors(folder, build, samples=300, seed=7):
 
 
 def test_kappa2_value_terminal_cost_in_c(tmp_path):
-    """appendix_b_long publishes l_N = c V_eMPC + T(e5) (no quadratic certifies (5.58)): the C
-    runtime's kappa2 terminal cost includes the value term (not silently the quadratic part only)
-    and returns OUTSIDE_PARTITION outside X_t,1."""
-    worst, outside = kappa2_value_cost_errors(ROOT / "artifacts/appendix_b_long", tmp_path)
+    """appendix_b_long publishes l_N = c (J(e1, e3) + J(e2, e4)) + T(e5) (no quadratic certifies
+    (5.58)): the C runtime's kappa2 terminal cost includes the closed-loop term (not silently the
+    quadratic part only) and returns OUTSIDE_PARTITION outside X_t,1."""
+    art = Path(os.environ.get("FSMPC_NMPC_TEST_ARTIFACTS", ROOT / "artifacts"))
+    worst, outside = kappa2_value_cost_errors(art / "appendix_b_long", tmp_path)
     assert worst <= 1e-9, worst
     assert outside and all(s == 1 for s in outside), set(outside)

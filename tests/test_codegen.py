@@ -750,7 +750,7 @@ def test_exported_symbols_and_metadata(cases, name):
     assert all(s.startswith("fsmpc_rt_") for s in exported if s not in case_api)
     suffix = "_f" if _prec(g) == "float" else "_d"           # the runtime's link names carry the precision
     assert all(s.endswith(suffix) for s in exported if s not in case_api)
-    assert "fsmpc_rt_empc_locate" + suffix in exported and "fsmpc_rt_empc_value" + suffix in exported
+    assert "fsmpc_rt_empc_locate" + suffix in exported and "fsmpc_rt_empc_path_cost" + suffix in exported
     # the scenario description is exported const data (in a PIC library, const data holding
     # pointers lives in .data.rel.ro, read-only after relocation: nm shows D)
     assert re.search(rf" [RD] fsmpc_{name}_scenario$", nm, re.M)

@@ -41,28 +41,6 @@ def _nmpc(case_name, kind):
     return ctrl.nmpc
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_empc_struct():
-    """CRuntime's fsmpc_empc of a value partition built once per (partition, precision, value) in
-    this module (~3 CPU s each; the bad-data tests make a dozen runtimes on the same partition). The
-    struct is const data for the runtime; the one test that corrupts it restores it; the arrays stay
-    alive here."""
-    import design.sim.nmpc_c as nc
-    memo, build = {}, nc.empc_struct
-
-    def shared(partition, precision, keep, with_value=True):
-        key = (id(partition), precision, with_value)
-        if key not in memo:
-            arrays = []
-            memo[key] = (partition, arrays, build(partition, precision, arrays, with_value))
-        keep.extend(memo[key][1])
-        return memo[key][2]
-    mp = pytest.MonkeyPatch()
-    mp.setattr(nc, "empc_struct", shared)
-    yield
-    mp.undo()
-
-
 @pytest.fixture(scope="module", params=[("appendix_b", "k1"), ("appendix_b", "k2"), ("appendix_b_long", "k2")],
                 ids=lambda p: f"{p[0]}-{p[1]}")
 def pair(request):
@@ -189,108 +167,149 @@ def test_model_derivatives_against_casadi(pair):
 
 
 def _value_case():
-    """appendix_b_long's kappa2, whose terminal cost is the scaled eMPC value (READINGS K2.11)."""
+    """appendix_b_long's kappa2, whose terminal cost is the closed-loop eMPC cost (design/empc/closed_loop.py)."""
     py = _nmpc("appendix_b_long", "k2")
-    assert py.d.terminal_cost.get("kind") == "scaled_empc_value", \
-        f"{ARTIFACTS}/appendix_b_long/kappa2.json: terminal cost is not scaled_empc_value (stale artifacts?)"
+    assert py.d.terminal_cost.get("kind") == "empc_closed_loop_cost", \
+        f"{ARTIFACTS}/appendix_b_long/kappa2.json: terminal cost is not empc_closed_loop_cost (stale artifacts?)"
     return py
 
 
-def _pieces(partition, regions):
-    """The C runtime's value pieces (the law table's, design/empc/laws.py) of Python's regions."""
-    from design.codegen.inputs import empc_context
-    rp = empc_context(partition, "double", True)["table"]["region_piece"]
-    return tuple(int(rp[r]) for r in regions)
+def _axis_states(py, n, seed):
+    """n states of one axis of X_t,1 (uniform in its bounding box, rejected outside), plus a few vertices."""
+    from design.geometry.polygons import polygon_vertices
+    ax = py.d.terminal_set
+    A4, b4 = np.asarray(ax["A"], float), np.asarray(ax["b"], float)
+    rows = np.all(A4[:, [1, 3]] == 0, axis=1)           # the rows of axis (e1, e3)
+    A, b = A4[rows][:, [0, 2]], b4[rows]
+    V = polygon_vertices(A, b)
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(V.min(axis=0), V.max(axis=0), size=(4 * n, 2))
+    X = X[np.all(X @ A.T <= b, axis=1)][:n - 8]
+    return np.vstack([X, V[:8] * (1 - 1e-12)])
+
+
+def _path_fn(rt):
+    R = rt.real
+    f = rt.fn("fsmpc_rt_empc_path_cost")
+    P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
+
+    def call(x, path=None):
+        x = np.ascontiguousarray(x, dtype=float)
+        J, piece, steps = np.zeros(1), np.zeros(6), ctypes.c_int32(-1)
+        st = f(ctypes.byref(path or rt._path), P(x), P(J), P(piece), ctypes.byref(steps))
+        return st, J[0], piece, steps.value
+    return call
+
+
+def test_path_cost_c_against_python():
+    """fsmpc_rt_empc_path_cost (templates/runtime/fsmpc_empc_path.c) equals the Python reference
+    (design/empc/closed_loop.py) at 1 200 states of X_t,1: J and its piece to 1e-12 relative, the same
+    path length; outside the feasible set OUTSIDE_PARTITION, non-finite input NONFINITE_INPUT, a
+    path longer than the stored T_max CORRUPT_TABLE."""
+    py = _value_case()
+    c = CNMPC(py.d)
+    cost = py.d.terminal_value.cost
+    X = _axis_states(py, 1200, 11)
+    J, T, (H, f, c0), status = cost.evaluate(X)
+    assert np.all(status == 0)
+    call = _path_fn(c.rt)
+    iu = np.triu_indices(2)
+    for x, Jp, Tp, Hp, fp, cp in zip(X, J, T, H, f, c0):
+        st, Jc, piece, steps = call(x)
+        assert st == 0 and steps == Tp
+        assert abs(Jc - Jp) <= 1e-12 * max(1.0, Jp)
+        ref = np.concatenate([Hp[iu], fp, [cp]])
+        assert np.max(np.abs(piece - ref)) <= 1e-12 * max(1.0, np.abs(ref).max())
+        assert abs(piece[:3] @ [x[0] ** 2, 2 * x[0] * x[1], x[1] ** 2] + piece[3:5] @ x + piece[5] - Jc) \
+            <= 1e-11 * max(1.0, Jc)
+    assert call([7.0, 0.0])[0] == 1 and call([np.nan, 0.0])[0] == 3
+    worst = int(np.argmax(T))
+    saved = c.rt._path.T_max
+    c.rt._path.T_max = int(T[worst])
+    assert call(X[worst])[0] == 0
+    c.rt._path.T_max = int(T[worst]) - 1
+    assert call(X[worst])[0] == 6                       # FSMPC_CORRUPT_TABLE
+    c.rt._path.T_max = saved
 
 
 def test_value_terminal_cost_against_python():
-    """The C terminal cost with the eMPC value term (READINGS N9): regions located by the runtime's
-    point location equal the Python locator's, value equals l_N of the design (T(e5) + c sum V),
-    gradient equals central differences, Hessian equals the regions' (H + H') scaled, on 300 points."""
+    """The C terminal cost with the closed-loop cost term: the pieces at e_N (fsmpc_nmpc_value_pieces)
+    equal Python's (ClosedLoopTerminal.regions) to 1e-12, the value equals l_N of the design
+    (T(e5) + c sum J), the gradient central differences, the Hessian the pieces' 2H scaled, on 300 points."""
     py = _value_case()
     c = CNMPC(py.d)
     rt, R = c.rt, c.rt.real
     v, tc = py.d.terminal_value, py.d.terminal_cost
-    scale, W, a = float(tc["empc_value_scale"]), np.asarray(tc["W"], float), tc["e5_poly"]
-    locate, cost = rt.fn("fsmpc_nmpc_value_regions"), rt.fn("fsmpc_nmpc_terminal_cost")
+    scale, W, a = float(tc["empc_cost_scale"]), np.asarray(tc["W"], float), tc["e5_poly"]
+    pieces_fn, cost = rt.fn("fsmpc_nmpc_value_pieces"), rt.fn("fsmpc_nmpc_terminal_cost")
     cost.restype = R
+    iu = np.triu_indices(2)
 
-    def l_py(e, reg):                   # l_N without a1 |e5| on the fixed regions reg
+    def l_py(e, pieces):                # l_N without a1 |e5| on the fixed pieces
         out = float(e[:5] @ W @ e[:5]) + a[0] * e[4] ** 2 + a[1] * e[4] ** 3 + a[2] * e[4] ** 4
-        return out + scale * sum(v.rs.value(i, e[list(b)]) for i, b in zip(reg, v.blocks))
+        for pc, b in zip(pieces, v.blocks):
+            y, H = e[list(b)], np.reshape(pc[:4], (2, 2))
+            out += scale * (y @ H @ y + np.dot(pc[4:6], y) + pc[6])
+        return out
 
-    # the runtime's pieces are stored to 13 digits and merged to VALUE_TOL scale^2 per coefficient
-    # (design/empc/laws.py, READINGS L14.2): the tolerances below allow exactly that
-    from design.codegen.inputs import empc_context
-    from design.empc.laws import VALUE_TOL
-    table = empc_context(v.partition, "double", True)["table"]
-    merge = VALUE_TOL * table["scale"] ** 2
-    region_piece = table["region_piece"]       # the law table once (not per point: 28 541 regions)
+    X1, X2 = _axis_states(py, 300, 9), _axis_states(py, 300, 10)
     rng = np.random.default_rng(9)
-    n = 0
-    while n < 300:
-        e = np.concatenate([rng.uniform(-5, 5, 2), rng.uniform(-0.5, 0.5, 2), rng.uniform(-0.07, 0.07, 2)])
-        if not np.isfinite(v.value(e)):
-            continue
-        n += 1
-        reg = np.full(2, -1.0)
+    P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
+    for k in range(300):
+        e = np.array([X1[k, 0], X2[k, 0], X1[k, 1], X2[k, 1], *rng.uniform(-0.07, 0.07, 2)])
+        pieces = v.regions(e)
+        reg = np.zeros(14)
         x = np.ascontiguousarray(e, dtype=float)
-        P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
-        assert locate(ctypes.byref(rt.data), P(x), P(reg)) == 0
-        assert tuple(int(r) for r in reg) == tuple(int(region_piece[r]) for r in v.regions(e))
+        assert pieces_fn(ctypes.byref(rt.data), P(x), P(reg)) == 0
+        for j, pc in enumerate(pieces):
+            ref = np.concatenate([np.reshape(pc[:4], (2, 2))[iu], pc[4:]])
+            assert np.max(np.abs(reg[6 * j:6 * j + 6] - ref)) <= 1e-12 * max(1.0, np.abs(ref).max())
         g, H = np.zeros(6), np.zeros(36)
         val = cost(ctypes.byref(rt.data), P(reg), P(x), P(g), P(H))
-        ref = l_py(e, v.regions(e))
-        assert abs(val - ref) <= 1e-12 * max(1.0, abs(ref)) + 2 * scale * merge * (1 + np.abs(e[:4]).sum()) ** 2
+        ref = l_py(e, pieces)
+        assert abs(val - ref) <= 1e-11 * max(1.0, abs(ref))
         h = 1e-6
-        fd = [(l_py(e + h * np.eye(6)[i], v.regions(e)) - l_py(e - h * np.eye(6)[i], v.regions(e))) / (2 * h)
-              for i in range(6)]
+        fd = [(l_py(e + h * np.eye(6)[i], pieces) - l_py(e - h * np.eye(6)[i], pieces)) / (2 * h) for i in range(6)]
         np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6 * max(1.0, np.abs(fd).max()))
         Href = np.zeros((6, 6))
         Href[:5, :5] = 2 * W
         Href[4, 4] += 2 * a[0] + 6 * a[1] * e[4] + 12 * a[2] * e[4] ** 2
-        for i, b in zip(v.regions(e), v.blocks):
-            Href[np.ix_(b, b)] += scale * (v.rs.H[i] + v.rs.H[i].T)
-        np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-12, atol=1e-12 + 4 * scale * merge)
+        for pc, b in zip(pieces, v.blocks):
+            Href[np.ix_(b, b)] += 2 * scale * np.reshape(pc[:4], (2, 2))
+        np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-11, atol=1e-11 * np.abs(Href).max())
 
 
 def test_region_solve_bound_and_bad_value_data():
-    """A region-consistent solve is bounded by max_region_solves (1 solve: MAX_ITER whenever the
-    regions change, reported in info); inconsistent value data are refused as corrupted."""
+    """A piece-consistent solve is bounded by max_region_solves (1 solve: MAX_ITER whenever the
+    pieces change, reported in info); inconsistent path data are refused as corrupted."""
     py = _value_case()
     t = nmpc_table(py.d)
+    tv = py.d.terminal_value
     e, accs = np.array([2.0, -1.5, 0.1, 0.05, 0.02, 0.4]), np.zeros((py.d.horizon, 2))
-    rt = CRuntime(t, partition=py.d.terminal_value.partition)
+    rt = CRuntime(t, closed_loop=tv)
     st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
     assert st == 0 and info.solver == 0 and info.region_solves >= 1
-    tv = py.d.terminal_value
-    assert tuple(info.region) == _pieces(tv.partition, tv.regions(rt.plan()[0][-1]))
-    rt = CRuntime(t, partition=py.d.terminal_value.partition)   # fresh: regions unset
+    eN = rt.plan()[0][-1]
+    T = tv.cost.evaluate(np.array([eN[[0, 2]], eN[[1, 3]]]))[1]
+    assert tuple(info.path_steps) == tuple(int(x) for x in T)
+    rt = CRuntime(t, closed_loop=tv)   # fresh: pieces unset
     rt.data.max_region_solves = 1
     st, F, info, _ = rt.call("fsmpc_nmpc_solve", e, accs, 1)
     assert st == 0 and info.solver == 1 and info.region_solves == 0
     for field, value in (("max_region_solves", 0), ("max_region_solves", 65), ("value_scale", -1.0),
                          ("value_scale", float("inf"))):
-        rt = CRuntime(t, partition=py.d.terminal_value.partition)
+        rt = CRuntime(t, closed_loop=tv)
         setattr(rt.data, field, value)
         assert rt.call("fsmpc_nmpc_step", e, accs)[0] == BAD_DATA, field
-    # a non-finite value entry is found where the regions' data are read (not by a scan of the
-    # whole table at every step): refused as corrupted, nothing applied; the plan is kept
-    for field, stride in (("piece_H", 3), ("piece_f", 2), ("piece_c", 1)):
-        rt = CRuntime(t, partition=py.d.terminal_value.partition)
+    # corrupted path data are found where the path is computed: refused, nothing applied, plan kept
+    for field, value in (("T_max", 1), ("T_max", 0), ("xf_rows", 0)):
+        rt = CRuntime(t, closed_loop=tv)
         assert rt.call("fsmpc_nmpc_step", e, accs)[0] == 0
         plan = rt.plan_arrays()
-        arr, n = getattr(rt._empc, field), rt._empc.n_pieces
-        saved = [arr[stride * r] for r in range(n)]      # the struct is shared in this module: restore
-        try:
-            for r in range(n):
-                arr[stride * r] = float("nan")
-            st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
-            assert st == BAD_DATA and info.source == 3 and not F.any(), field
-            assert rt.mem.has_plan == 1 and all(np.array_equal(v, rt.plan_arrays()[k]) for k, v in plan.items())
-        finally:
-            for r, v in enumerate(saved):
-                arr[stride * r] = v
+        setattr(rt._path, field, value)
+        st, F, info, _ = rt.call("fsmpc_nmpc_step", e, accs)
+        assert st == BAD_DATA and info.source == 3 and not F.any(), field
+        assert rt.mem.has_plan == 1 and all(np.array_equal(v, rt.plan_arrays()[k]) for k, v in plan.items())
 
 
 def test_work_len_and_bad_data(pair):
@@ -298,7 +317,7 @@ def test_work_len_and_bad_data(pair):
     t = nmpc_table(py.d)
     tv = py.d.terminal_value
     def make_rt(t):
-        return CRuntime(t, partition=None if tv is None else tv.partition)
+        return CRuntime(t, closed_loop=tv)
     assert c.rt.n_work == work_len(t)
     e, accs = np.zeros(6), np.zeros((py.d.horizon, 2))
     e_bad = e.copy()
@@ -356,8 +375,8 @@ def generated(tmp_path_factory):
         a = ARTIFACTS / name
         up = {k: json.loads((a / f).read_text()) for k, f in
               (("orbit", "virtual_fault.json"), ("kappa1", "kappa1.json"), ("kappa2", "kappa2.json"))}
-        value = up["kappa2"]["terminal_cost"].get("kind") == "scaled_empc_value"
-        if value:                       # the value term lives in the case's eMPC tables (READINGS N9)
+        value = up["kappa2"]["terminal_cost"].get("kind") == "empc_closed_loop_cost"
+        if value:                       # the value term is the closed-loop cost on the case's law table
             up["empc"] = json.loads((a / "empc_partition.json").read_text())
         for prec in ("double", "float"):
             if value and prec == "float":   # READINGS N9: refused, with a clear error
@@ -368,7 +387,7 @@ def generated(tmp_path_factory):
             files, _ = nmpc_files(case, up, prec, environment())
             files.update(runtime_files())
             files.update({k: v for k, v in case_runtime().items()                   # fsmpc_runtime.h,
-                          if k.endswith(".h") or k == "c/fsmpc_empc.c"})                # point location
+                          if k.endswith(".h") or k in ("c/fsmpc_empc.c", "c/fsmpc_empc_path.c")})
             if value:                   # the case package: fsmpc_<case>.c and the fixed runtime
                 files.update({k: v for k, v in case_runtime().items() if k != "c/example_main.c"})
                 files.update(_committed_case_data(case, a))
