@@ -16,7 +16,7 @@ Piece. Along the fixed law sequence l_0 .. l_{T-1} of the path through x the sta
 x_k = M_k x + m_k (M_0 = I, m_0 = 0, M_{k+1} = (A + B F_k) M_k, m_{k+1} = (A + B F_k) m_k + B g_k), so
 J restricted to that sequence is the quadratic x'Hx + f'x + c with H, f, c accumulated along the path
 (H PSD: a sum of PSD forms of affine maps). The NMPC freezes this piece during one solve, as it froze
-the value pieces before (READINGS K2.11, N9). The C runtime (templates/runtime/fsmpc_empc.c
+the value pieces before (READINGS N9). The C runtime (templates/runtime/fsmpc_empc_path.c
 fsmpc_rt_empc_path_cost) does the same arithmetic.
 """
 from __future__ import annotations

@@ -9,7 +9,7 @@ Euler model (5.10) and must give
   input        F in U                               min_i (b_i - a_i F) / b_i
   invariance   e+ in X_term                         min of the relative slacks of X_t,1 and |e5| <= e5_max
   decrease     (5.58) with kappa2's Q_e, Q_u        (l_N(e) - l_N(e+) - e'Q_e e - F'Q_u F) / stage
-               (l_N the published terminal cost: quadratic, or scaled eMPC value, READINGS K2.11)
+               (l_N the published terminal cost: quadratic, or the closed-loop eMPC cost)
   bound        x'P_bar x >= l_eMPC(x) = V(x)        (x'P_bar x - V(x)) / V(x)   (quadratic cost only)
   located      the partition covers the sample      0 (found) or -1
 Margins below -CERT_TOL are violations. The terminal cost and set are taken in the generic form of

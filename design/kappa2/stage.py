@@ -441,7 +441,7 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
                           "empc": {"horizon": t.empc_horizon, "Q": t.empc_Q, "R": t.empc_R,
                                    "state_box": t.empc_state_box, "polygon_sides": t.polygon_sides}},
               **d,
-              "readings": "READINGS K2.1-K2.11",
+              "readings": "READINGS K2.1-K2.12, 'Issue 11/14 (closed-loop terminal cost)'",
               "summary": {"kappa2": summary},
               "provenance": prov}
     partition = {"axes": d["empc"]["axes"], "table": {k: d["empc"]["table"][k] for k in ("kind", "scale")},

@@ -257,7 +257,7 @@ void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], c
     fsmpc_nmpc_point_hessian(d, z, &p, y, lam, H);
 }
 
-/* the two axes (e1, e3), (e2, e4) of the separable value term (READINGS K2.11) */
+/* the two axes (e1, e3), (e2, e4) of the separable value term (the closed-loop eMPC cost) */
 static const int nmpc_axis[2][2] = {{0, 2}, {1, 3}};
 
 #define NMPC_PIECE FSMPC_EMPC_PIECE_LEN(2)      /* reals of one axis' closed-loop piece */
