@@ -32,7 +32,7 @@ PROV = {"inputs_sha256": "test", "tool_version": "test"}
 def solved():
     prob = one_axis_problem(5, u_max=U_MAX)
     part = solve_mpqp(prob)
-    table = law_table(part.regions, True)
+    table = law_table(part.regions)
     text = dumps(partition_json("separable", {"kind": "own", "scale": U_MAX}, prob.to_json(), table, PROV))
     return prob, part, table, text
 
@@ -40,16 +40,16 @@ def solved():
 def test_round_trip_is_exact_and_deterministic(solved):
     prob, part, table, text = solved
     again = dumps(partition_json("separable", {"kind": "own", "scale": U_MAX}, prob.to_json(),
-                                 law_table(part.regions, True), PROV))
+                                 law_table(part.regions), PROV))
     assert again == text                                      # same inputs, same bytes
     read = read_empc_partition(json.loads(text), "x.json")
-    assert read.n_regions == len(part.regions) and read.has_value
+    assert read.n_regions == len(part.regions)
     t = read.table
-    for k in ("law_F", "law_g", "piece_H", "piece_f", "piece_c"):
+    for k in ("law_F", "law_g"):
         assert np.array_equal(np.asarray(t[k]), np.asarray(table[k])), k
     for k in ("planes_h", "planes_d", "node_plane", "node_left", "node_right", "box_lo", "box_hi"):
         assert np.array_equal(np.asarray(t["tree"][k]), np.asarray(table["tree"][k])), k
-    assert t["label_law"] == table["label_law"] and t["label_piece"] == table["label_piece"]
+    assert t["label_law"] == table["label_law"]
     X = np.random.default_rng(0).uniform(-3, 3, (3000, 2))
     for a, b in zip(table_evaluate(table, X), table_evaluate(empc_table_of(json.loads(text)), X)):
         assert np.array_equal(a, b, equal_nan=True)
@@ -60,7 +60,7 @@ def test_round_trip_is_exact_and_deterministic(solved):
     assert any(sat for _, _, sat in read.laws)
     # no per-region polytope in the file: one line per law, label, piece, plane, node
     lines = text.count("\n")
-    assert lines < 80 + len(t["law_g"]) + len(t["label_law"]) + len(t["piece_c"]) + len(t["tree"]["planes_d"]) \
+    assert lines < 80 + len(t["law_g"]) + len(t["label_law"]) + len(t["tree"]["planes_d"]) \
         + len(t["tree"]["node_plane"])
 
 
@@ -106,11 +106,11 @@ def test_verify_law_table_passes_and_catches_errors(solved):
     prob, part, table, _ = solved
     rep = verify_law_table(prob, table, samples=600, seed=1)
     assert rep["ok"] and rep["feasible"] > 60 and rep["holes"] == 0 and rep["max_law_error"] <= 1e-8, rep
-    assert rep["origin_unconstrained"] is True and rep["cost_failures"] == 0
+    assert rep["origin_unconstrained"] is True
     wrong = dict(table, law_g=np.asarray(table["law_g"]) + 1e-4)              # every law shifted
     assert verify_law_table(prob, wrong, samples=300, seed=2)["law_failures"] > 0
     t = copy.deepcopy(table)                     # every leaf of some law says "outside": holes
-    law0 = int(np.bincount(np.asarray(t["region_law"])).argmax())
+    law0 = int(table_evaluate(table, np.zeros((1, 2)))[0][0])     # the LQR law of the central region
     out = t["tree"]["outside_label"]
     for side in ("node_left", "node_right"):
         t["tree"][side] = [(-out - 1) if c < 0 and t["label_law"][-c - 1] == law0 else c for c in t["tree"][side]]
@@ -121,7 +121,7 @@ def test_synthetic_partitions_read_back():
     for nx in (2, 4):
         d = json.loads(dumps(voronoi_partition(nx, 40, seed=5)))
         regs = voronoi_regions(nx, 40, seed=5)[0]
-        t = law_table(regs, False)
+        t = law_table(regs)
         X = np.random.default_rng(nx).uniform(-6, 6, (2000, nx))
         assert np.array_equal(table_evaluate(t, X)[0], table_evaluate(empc_table_of(d), X)[0])
         assert jsonable(read_empc_partition(d).table["law_F"]) == jsonable(t["law_F"])

@@ -158,28 +158,42 @@ def kappa2_context(d):
         raise DesignError(f"codegen: {w} terminal_set.A has no rows")
     return {"cost": _terminal_cost(d, w), "A": A, "b": _mat(ts, "b", (len(A),), f"{w} terminal_set"),
             "rows": len(A), "e5_max": _num(ts, "e5_max", f"{w} terminal_set"),
-            "empc_value_scale": _value_scale(d["terminal_cost"], w),
+            **dict(zip(("empc_cost_scale", "path"), _closed_loop(d["terminal_cost"], w))),
             "P_bar": _square(_section(d, "P_bar", w), "matrix", (4, 5), f"{w} P_bar"),
             "k_w": _num(_section(d, "weights", w), "k_w", f"{w} weights"),
             "u3_max": _num(_section(d, "cylinder", w), "u3_max", f"{w} cylinder"),
             "r_empc": _num(_section(d, "cylinder", w), "r_empc", f"{w} cylinder")}
 
 
-def _value_scale(tc, where):
-    """c of l_N = c V_eMPC + (5.48) for the certified value cost (READINGS K2.11), 0 for a quadratic;
-    the runtime evaluates V on the blocks (e1, e3), (e2, e4) of a separable partition (fsmpc_rt_empc_mu)."""
+def _closed_loop(tc, where):
+    """(c, path data) of l_N = c (J(e1, e3) + J(e2, e4)) + (5.48) for the closed-loop eMPC cost
+    (design/empc/closed_loop.py), (0, None) for a quadratic; the runtime evaluates J on the blocks
+    (e1, e3), (e2, e4) of a separable table (fsmpc_empc_path.c)."""
     kind = tc.get("kind", "quadratic")
     if kind == "quadratic":
-        return 0.0
-    if kind != "scaled_empc_value":
+        return 0.0, None
+    if kind != "empc_closed_loop_cost":
         raise DesignError(f"codegen: {where} terminal_cost.kind {kind!r} has no C implementation")
-    if tc.get("empc_value_blocks") not in ([[0, 2], [1, 3]], [[0, 1, 2, 3]]):
-        raise DesignError(f"codegen: {where} terminal_cost.empc_value_blocks {tc.get('empc_value_blocks')!r}: "
-                          "the runtime evaluates V on (e1, e3) + (e2, e4) or on e1..e4")
-    scale = _num(tc, "empc_value_scale", f"{where} terminal_cost")
+    if tc.get("empc_cost_blocks") != [[0, 2], [1, 3]]:
+        raise DesignError(f"codegen: {where} terminal_cost.empc_cost_blocks {tc.get('empc_cost_blocks')!r}: "
+                          "the runtime evaluates J on (e1, e3) + (e2, e4) of the separable table")
+    w = f"{where} terminal_cost"
+    scale, T = _num(tc, "empc_cost_scale", w), tc.get("T_max")
     if not scale > 0:
-        raise DesignError(f"codegen: {where} terminal_cost.empc_value_scale must be > 0, got {scale!r}")
-    return scale
+        raise DesignError(f"codegen: {w}.empc_cost_scale must be > 0, got {scale!r}")
+    if not isinstance(T, int) or not 1 <= T <= PATH_LIMIT:
+        raise DesignError(f"codegen: {w}.T_max must be an integer in 1..{PATH_LIMIT}, got {T!r}")
+    cl = _section(tc, "closed_loop", w)
+    path = {k: _mat(cl, k, shape, f"{w}.closed_loop") for k, shape in
+            (("A", (2, 2)), ("B", (2, 1)), ("Q", (2, 2)), ("R", (1, 1)), ("P", (2, 2)), ("Xf_A", (None, 2)))}
+    path["Xf_b"] = _mat(cl, "Xf_b", (len(path["Xf_A"]),), f"{w}.closed_loop")
+    if not len(path["Xf_b"]):
+        raise DesignError(f"codegen: {w}.closed_loop.Xf_A has no rows")
+    path.update(T_max=T, xf_rows=len(path["Xf_b"]))
+    return scale, path
+
+
+PATH_LIMIT = 65536          # FSMPC_EMPC_PATH_LIMIT of templates/runtime/fsmpc_runtime.h
 
 
 def _section(d, key, where):
@@ -189,15 +203,11 @@ def _section(d, key, where):
     return d[key]
 
 
-def empc_context(d, precision, with_value=False):
+def empc_context(d, precision):
     """Template context of the eMPC law table of empc_partition.json ``d`` (parsed JSON or an
-    EmpcPartition, design/empc/artifact.py): rendered from the stored table, nothing recomputed.
-    ``with_value``: kappa2's terminal cost is "scaled_empc_value" and needs the value pieces."""
+    EmpcPartition, design/empc/artifact.py): rendered from the stored table, nothing recomputed."""
     part = d if isinstance(d, EmpcPartition) else read_empc_partition(d, "empc_partition.json")
     w = f"codegen: {part.where}"
-    if bool(with_value) != part.has_value:
-        raise DesignError(f"{w}: law_table.value_pieces is {part.has_value}, but kappa2.json's terminal cost "
-                          f"{'needs' if with_value else 'does not use'} the eMPC value: rerun the kappa2 stage")
     nx, nu = part.nx, part.nu
     uc = part.problem["input_constraints"]
     u_A = _mat(uc, "A", (None, nu), f"{part.where} problem.input_constraints") if uc.get("A") else np.zeros((0, nu))
@@ -208,9 +218,7 @@ def empc_context(d, precision, with_value=False):
     tree = t["tree"]
     return {"axes": part.axes, "nx": nx, "nu": nu, "n_regions": part.n_regions, "horizon": part.horizon,
             "table": t, "tree": tree, "n_laws": len(t["law_g"]), "law_F": t["law_F"], "law_g": t["law_g"],
-            "label_law": t["label_law"], "label_piece": t["label_piece"],
-            "n_pieces": len(t.get("piece_c", ())), "piece_H": t.get("piece_H"), "piece_f": t.get("piece_f"),
-            "piece_c": t.get("piece_c"), "u_rows": len(u_b), "u_A": u_A, "u_b": u_b,
+            "label_law": t["label_law"], "u_rows": len(u_b), "u_A": u_A, "u_b": u_b,
             "tol": TOLERANCES[precision]["empc"] * t["scale"], "eps": tree["eps"],
             "planes": np.column_stack([tree["planes_d"], tree["planes_h"]]).reshape(-1, nx + 1),
             "n_planes": len(tree["planes_d"]),

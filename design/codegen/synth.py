@@ -68,7 +68,7 @@ def voronoi_regions(nx, cells, seed=0, box=None):
     return regions, problem, "separable" if nx == 2 else "coupled"
 
 
-def voronoi_partition(nx, cells, seed=0, box=None, provenance=None, with_value=False):
+def voronoi_partition(nx, cells, seed=0, box=None, provenance=None):
     """empc_partition.json (design/empc/artifact.py) of the law table of ``voronoi_regions``."""
     from design import TOOL_VERSION
     from design.artifacts import jsonable
@@ -76,7 +76,7 @@ def voronoi_partition(nx, cells, seed=0, box=None, provenance=None, with_value=F
     from design.empc.laws import law_table
     regions, problem, axes = voronoi_regions(nx, cells, seed, box)
     prov = provenance if provenance is not None else {"inputs_sha256": "synthetic", "tool_version": TOOL_VERSION}
-    out = partition_json(axes, {"kind": "own", "scale": None}, problem, law_table(regions, with_value), prov)
+    out = partition_json(axes, {"kind": "own", "scale": None}, problem, law_table(regions), prov)
     return dict(jsonable(out), synthetic=f"voronoi_partition(nx={nx}, cells={cells}, seed={seed})")
 
 

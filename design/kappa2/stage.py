@@ -19,9 +19,10 @@ Pipeline (every step checks itself; DesignError otherwise):
   4. Terminal cost (5.48) re-derived (READINGS K2.4-K2.6; design/kappa2/cost.py): x'P_bar x with
      P_bar certified per region, exactly, to bound the eMPC cost AND to decrease along the eMPC
      closed loop by at least the MPC's own stage cost; the e5 terms summed in closed form. Where
-     no quadratic can decrease (READINGS K2.7) the terminal cost is c V_eMPC + T(e5) instead
-     ("kind": "scaled_empc_value"), its decrease and the invariance certified exactly per region
-     (READINGS K2.11; design/kappa2/value_cost.py); the NMPC then needs the partition online.
+     no quadratic can decrease (READINGS K2.7) the terminal cost is c J + T(e5) instead, J the
+     closed-loop cost of the eMPC law ("kind": "empc_closed_loop_cost"), its decrease, the path bound
+     T_max and the invariance certified exactly (design/kappa2/closed_loop_cost.py); the NMPC then
+     needs the law table online (design/empc/closed_loop.py).
   5. Certificate (READINGS K2.8; design/kappa2/certificate.py): >= 100 000 samples of X_term, all
      alpha, terminal controller (5.43) on the Euler model (5.10), decrease of the published cost.
 
@@ -32,6 +33,7 @@ exists to show where Sec. 6.1's "5 m" and "+-0.129 rad" come from (READINGS K2.9
 from __future__ import annotations
 
 import warnings
+import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -67,9 +69,7 @@ def _progress(progress, msg):
         progress(msg)
 
 
-# --------------------------------------------------------------------------------------------
-# eMPC problem (5.40)-(5.42)
-# --------------------------------------------------------------------------------------------
+# --- eMPC problem (5.40)-(5.42) --------------------------------------------------------------
 def separable(Q, R, box, Q_e4, sides):
     """True when the 4-state eMPC (5.42) is two copies of one 2-state problem."""
     Q, R, box, Q_e4 = (np.asarray(v, float) for v in (Q, R, box, Q_e4))
@@ -242,11 +242,11 @@ def _P_bar(rs, prob, Qs, lam, geo, tu, eps, progress):
         why = (f"best relative decrease of any quadratic (trace 1) at the region vertices is {theta:.3g} "
                f"<= 0")
     if pb is None:
-        # READINGS K2.7, K2.11: no quadratic decreases along the eMPC closed loop on X_t,1; the
-        # terminal cost is then the scaled eMPC value (certified exactly in design/kappa2/value_cost.py);
+        # READINGS K2.7: no quadratic decreases along the eMPC closed loop on X_t,1; the terminal
+        # cost is then the closed-loop eMPC cost (certified exactly in design/kappa2/closed_loop_cost.py);
         # the bound-only P_bar is still published (the quadratic upper bound of l_eMPC, not used).
         warnings.warn(f"kappa2: no quadratic terminal cost can satisfy the decrease (5.58) on X_t,1 "
-                      f"(N_hat = {tu.empc_horizon}; {why}): using the scaled eMPC value cost", stacklevel=3)
+                      f"(N_hat = {tu.empc_horizon}; {why}): using the closed-loop eMPC cost", stacklevel=3)
         pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=eps, conditions=("bound",), progress=rep,
                           geometry=geo)
         decrease_certified = False
@@ -303,8 +303,8 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
     pb, decrease_certified, why, theta = _P_bar(rs, prob, Qs, lam, geo, tu, P_eps, progress)
     P4, e5t, coef = _terminal_costs(pb["P_bar"], axes, Qt, Q_e, orbit, tu, cy["r_empc"])
     locator = Locator(rs, geometry=geo)
-    tc, tc_alt, value_cert = _terminal_cost(decrease_certified, P4, coef, part, prob, lq, rs, (Af, bf), Qs, lam,
-                                            locator, geo, axes, P_eps)
+    tc, tc_alt, value_cert = _terminal_cost(decrease_certified, P4, coef, prob, lq, rs, (Af, bf), Qs, lam,
+                                            geo, axes, P_eps)
     ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": cy["e5_max"]}
     out = {
         "input_set": {"space": "u_check = M F (local frame; m/s^2, m/s^2, rad/s^2)",
@@ -337,37 +337,38 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
         "terminal_set": ts,
     }
     if certify:
-        out["certificate"] = _certify(orbit, tu, out, axes, locator, (Af, bf), value_cert is None,
+        closed_loop = None
+        if value_cert is not None:          # the closed-loop cost on the law table (design/empc/closed_loop.py)
+            from design.empc.closed_loop import closed_loop_terminal
+            closed_loop = closed_loop_terminal(tc, law_table_of(part))
+        out["certificate"] = _certify(orbit, tu, out, axes, locator, (Af, bf), closed_loop,
                                       n_samples, seed, progress)
     return out, part
 
 
-def _certify(orbit, tu, out, axes, locator, axis_poly, quadratic, n_samples, seed, progress):
+def _certify(orbit, tu, out, axes, locator, axis_poly, closed_loop, n_samples, seed, progress):
     """Step 5: the sampled certificate (READINGS K2.8) of the terminal ingredients in ``out``."""
     tc, ts, tc_alt = out["terminal_cost"], out["terminal_set"], out.get("terminal_cost_alternative")
     _progress(progress, f"kappa2: certificate on {n_samples} samples")
     # what the design claims must hold (READINGS K2.8, K2.11) under the adopted reading: the decrease
     # of the published terminal cost; for a quadratic also its bound and the recorded alternative
     must = ("input", "invariance", "located", "decrease")
-    must += ("bound", "decrease_alternative") if quadratic else ()
+    must += ("bound", "decrease_alternative") if closed_loop is None else ("closed_loop_identity", "path_length")
     c = kappa2_certificate(orbit, tu.k_w, tc, ts, axes, locator, axis_poly, np.asarray(tu.Q_e, float),
                            np.asarray(tu.Q_u, float), n_samples, seed,
-                           raise_on=must if tu.interpretation == "adopted" else (), tc_alt=tc_alt)
+                           raise_on=must if tu.interpretation == "adopted" else (), tc_alt=tc_alt,
+                           closed_loop=closed_loop)
     c["passed"] = not any(c["violations"].values())
     c["must_hold"] = list(must)
     return c
 
 
-def _terminal_cost(quadratic_ok, P4, coef, part, prob, lq, rs, axis_poly, Qs, lam, locator, geo, axes, eps):
+def _terminal_cost(quadratic_ok, P4, coef, prob, lq, rs, axis_poly, Qs, lam, geo, axes, eps):
     """The published terminal cost (design/terminal.py form) and, when no quadratic certifies the
-    decrease, the exactly certified scaled eMPC value cost instead (READINGS K2.7, K2.11).
-    Returns (terminal_cost, alternative or None, value-cost certificate or None)."""
-    from design.kappa2.value_cost import certify_value_cost, value_scale
+    decrease, the exactly certified closed-loop cost of the eMPC law instead (READINGS K2.7, "Issue 11/14
+    (closed-loop terminal cost)"). Returns (terminal_cost, alternative or None, its certificate or None)."""
+    from design.kappa2.closed_loop_cost import closed_loop_terminal_cost, value_scale
     a1, a2, a3, a4 = coef
-    blocks = [AX1, AX2] if axes == "separable" else [[0, 1, 2, 3]]
-    formula = ("l_N(e) = e'We + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4) + empc_value_scale * "
-               "sum over blocks b of V_eMPC(e_b), V_eMPC(x) = x'H_i x + f_i'x + c_i on the region i of "
-               "empc_partition.json containing x")
     if quadratic_ok:
         W = np.zeros((5, 5))
         W[:4, :4], W[4, 4] = P4, a2
@@ -379,17 +380,20 @@ def _terminal_cost(quadratic_ok, P4, coef, part, prob, lq, rs, axis_poly, Qs, la
                "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
                       + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else "")}
         return tc, alt, None
-    vc = certify_value_cost(part, prob, lq["lqr_K"], rs, *axis_poly, Qs, lam, locator, eps=eps, geometry=geo)
-    W = np.zeros((5, 5))
-    W[4, 4] = a2
-    tc = {"kind": "scaled_empc_value", "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4],
-          "empc_value_scale": vc["scale"], "empc_value_blocks": blocks, "partition": "empc_partition.json",
-          "formula": formula, "decrease_certified": True,
-          "needs_online": "the eMPC value function: point location in empc_partition.json and the region's "
-                          "(H, f, c) per block (gradient 2 H x + f, Hessian 2 H)",
-          "certified": "decrease (5.58) at e5 = 0 and invariance of X_t,1 on every region, exactly "
-                       "(design/kappa2/value_cost.py, READINGS K2.11); e5 terms as K2.5"}
+    blocks = [AX1, AX2] if axes == "separable" else [[0, 1, 2, 3]]
+    tc, vc = closed_loop_terminal_cost(prob, lq["lqr_K"], rs, axis_poly, Qs, lam, eps, geo, coef, blocks)
     return tc, None, vc
+
+
+_LAW_TABLES = weakref.WeakKeyDictionary()
+
+
+def law_table_of(part):
+    """The law table (design/empc/laws.py) of ``part``, built once (certificate and JSON share it)."""
+    if part not in _LAW_TABLES:
+        from design.empc.laws import law_table
+        _LAW_TABLES[part] = law_table(part.regions)
+    return _LAW_TABLES[part]
 
 
 def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED):
@@ -416,9 +420,11 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
         "P_bar": d["P_bar"]["matrix"],
         "certificate": {k: c[k] for k in ("samples", "seed", "worst_input_margin", "worst_invariance_margin",
                                           "worst_decrease_margin", "worst_bound_margin",
-                                          "worst_decrease_alternative_margin", "passed") if k in c},
+                                          "worst_decrease_alternative_margin", "worst_closed_loop_identity_margin",
+                                          "worst_path_length_margin", "passed") if k in c},
         "decrease_certified": d["terminal_cost"]["decrease_certified"],
         "terminal_cost_kind": d["terminal_cost"]["kind"],
+        **({"terminal_cost_T_max": d["terminal_cost"]["T_max"]} if "T_max" in d["terminal_cost"] else {}),
         "interpretation": t.interpretation,
     }
     prov = provenance(case.inputs_sha256)
@@ -427,7 +433,7 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
                           "empc": {"horizon": t.empc_horizon, "Q": t.empc_Q, "R": t.empc_R,
                                    "state_box": t.empc_state_box, "polygon_sides": t.polygon_sides}},
               **d,
-              "readings": "READINGS K2.1-K2.11",
+              "readings": "READINGS K2.1-K2.12, 'Issue 11/14 (closed-loop terminal cost)'",
               "summary": {"kappa2": summary},
               "provenance": prov}
     return {"kappa2.json": kappa2, "empc_partition.json": _law_partition(d, part, prov, progress)}
@@ -435,12 +441,9 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
 
 def _law_partition(d, part, prov, progress):
     """empc_partition.json: the law partition (design/empc/artifact.py), its law table built once here
-    from the in-memory partition; value pieces only where the published terminal cost needs them."""
+    from the in-memory partition."""
     from design.empc.artifact import partition_json
-    from design.empc.laws import law_table
-    with_value = d["terminal_cost"]["kind"] == "scaled_empc_value"
-    _progress(progress, f"kappa2: law table of {len(part.regions)} regions"
-                        + (" with the value pieces" if with_value else ""))
-    table = law_table(part.regions, with_value)
+    _progress(progress, f"kappa2: law table of {len(part.regions)} regions")
+    table = law_table_of(part)
     return partition_json(d["empc"]["axes"], {k: d["empc"]["table"][k] for k in ("kind", "scale")},
                           part.problem.to_json(), table, prov)
