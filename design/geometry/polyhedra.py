@@ -162,30 +162,35 @@ def _polygon(A, b, box, radius_tol, source, exact_ball=True, start=None):
     most violated row first (the clipping itself is plain float arithmetic: a polygon has a few
     vertices, for which numpy's per-call overhead dominates)."""
     (x0, y0), (x1, y1) = (tuple(float(v) for v in corner) for corner in box)
-    V = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)] if start is None else [tuple(v) for v in start]
+    V = [(x0, y0, 1.0), (x1, y0, 1.0), (x1, y1, 1.0), (x0, y1, 1.0)] if start is None \
+        else [(float(x), float(y), 1.0) for x, y in start]     # homogeneous (x, y, 1)
     edge = [-1] * len(V)                  # edge i joins V[i] and V[i+1]; -1 = side of box or start
-    live, A_live, b_live = np.arange(len(b)), A, b      # the rows that still cut, and theirs
+    # the rows that still cut, as columns (a, -b): a vertex-by-row product, reduced over its short
+    # first axis (numpy reduces fast along the outer axis of a 2-D array, slowly along a short inner one)
+    live, Ab = np.arange(len(b)), np.vstack([A.T, -b])
     tol = 1e-13 * max(1.0, abs(x0), abs(y0), abs(x1), abs(y1))
     while live.size:
-        worst = (A_live @ np.array(V).T).max(axis=1) - b_live     # = max over vertices of a v - b
-        cut = np.flatnonzero(worst > tol)
-        if not cut.size:
+        worst = (np.array(V) @ Ab).max(axis=0)     # per row, max over vertices of a v - b
+        j = int(worst.argmax())
+        if not worst[j] > tol:
             break
-        j = cut[np.argmax(worst[cut])]
         i = int(live[j])
         V, edge = _clip(V, edge, float(A[i, 0]), float(A[i, 1]), float(b[i]), i, tol)
         if len(V) < 3:
             return None
-        cut = cut[cut != j]
-        live, A_live, b_live = live[cut], A_live[cut], b_live[cut]
+        worst[j] = -np.inf
+        cut = np.flatnonzero(worst > tol)
+        live, Ab = live[cut], Ab[:, cut]
     if min(edge) < 0:
         raise ValueError("polygon touches the bounding box: box too small or set unbounded")
-    return _polygon_result(A, b, np.array(V), np.array(edge, dtype=int), radius_tol, source, exact_ball)
+    return _polygon_result(A, b, np.array(V)[:, :2].copy(), edge, radius_tol, source, exact_ball)
 
 
 def _clip(V, edge, a0, a1, b, row, tol):
-    """Sutherland-Hodgman step: V ∩ {a x <= b}, tracking which row made each edge."""
-    d = [a0 * x + a1 * y - b for x, y in V]
+    """Sutherland-Hodgman step: V (homogeneous vertices) ∩ {a x <= b}, tracking which row made
+    each edge; then vertices joined by edges shorter than tol are merged (the shorter edge's row
+    is redundant)."""
+    d = [a0 * x + a1 * y - b for x, y, _ in V]
     n = len(V)
     out_V, out_e = [], []
     for i in range(n):
@@ -196,39 +201,38 @@ def _clip(V, edge, a0, a1, b, row, tol):
             out_e.append(edge[i])
         if inside_i != inside_j:
             t = d[i] / (d[i] - d[j])
-            (xi, yi), (xj, yj) = V[i], V[j]
-            out_V.append((xi + t * (xj - xi), yi + t * (yj - yi)))
+            (xi, yi, _), (xj, yj, _) = V[i], V[j]
+            out_V.append((xi + t * (xj - xi), yi + t * (yj - yi), 1.0))
             out_e.append(row if inside_i else edge[i])
-    if len(out_V) >= 3:
-        return _drop_short_edges(out_V, out_e, tol)
-    return out_V, out_e
-
-
-def _drop_short_edges(V, e, tol):
-    """Merge vertices joined by edges shorter than tol (the shorter edge's row is redundant)."""
-    n = len(V)
-    keep = [math.hypot(V[(i + 1) % n][0] - V[i][0], V[(i + 1) % n][1] - V[i][1]) > tol
-            for i in range(n)]
-    return [v for v, k in zip(V, keep) if k], [r for r, k in zip(e, keep) if k]
+    n = len(out_V)
+    if n < 3:
+        return out_V, out_e
+    keep = [math.hypot(Q[0] - P[0], Q[1] - P[1]) > tol for P, Q in zip(out_V, out_V[1:] + out_V[:1])]
+    if all(keep):
+        return out_V, out_e
+    return [v for v, k in zip(out_V, keep) if k], [r for r, k in zip(out_e, keep) if k]
 
 
 def _polygon_result(A, b, V, edge, radius_tol, source, exact_ball=True):
-    """Polytope record of a clipped polygon, with its Chebyshev ball from the tight rows. With
-    exact_ball=False the ball about the vertex centroid is returned when its radius exceeds
-    radius_tol (the Chebyshev radius is then larger still, so the same polygons are kept)."""
-    rows = np.array(sorted(set(edge.tolist())))
-    remap = {int(r): k for k, r in enumerate(rows)}
-    k = len(V)
-    vrows = tuple(tuple(sorted({remap[int(edge[i - 1])], remap[int(edge[i])]})) for i in range(k))
+    """Polytope record of a clipped polygon (edge[i]: the row of the edge V[i] -> V[i+1]), with
+    its Chebyshev ball from the tight rows. With exact_ball=False the ball about the vertex
+    centroid is returned when its radius exceeds radius_tol (the Chebyshev radius is then larger
+    still, so the same polygons are kept)."""
+    rows = sorted(set(edge))
+    remap = {r: k for k, r in enumerate(rows)}
+    e = [remap[r] for r in edge]
+    vrows = tuple((p, q) if p < q else (q, p) if q < p else (p,) for p, q in zip(e[-1:] + e[:-1], e))
+    rows = np.array(rows)
+    Ar, br = A[rows], b[rows]
     if not exact_ball and radius_tol >= 0:
         center = V.mean(axis=0)
-        radius = float(np.min(b[rows] - A[rows] @ center))
+        radius = float(np.min(br - Ar @ center))
         if radius > radius_tol:
-            return Polytope(A[rows], b[rows], V, vrows, center, radius, source[rows])
-    center, radius = _polygon_chebyshev(A[rows], b[rows])
+            return Polytope(Ar, br, V, vrows, center, radius, source[rows])
+    center, radius = _polygon_chebyshev(Ar, br)
     if radius <= radius_tol:
         return None
-    return Polytope(A[rows], b[rows], V, vrows, center, radius, source[rows])
+    return Polytope(Ar, br, V, vrows, center, radius, source[rows])
 
 
 def _polygon_chebyshev(A, b):

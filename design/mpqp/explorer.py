@@ -359,7 +359,7 @@ class _Explorer:
         s = np.array(law.S, dtype=int)
         if not s.size:
             return []
-        alpha = np.linalg.lstsq(self.qp.M[np.ix_(s, s)], self.qp.M[s, j], rcond=None)[0]
+        alpha = self.law(law.S).solve(self.qp.M[s, j])    # M_SS alpha = M_Sj (S independent)
         mu = law.Lmu @ c + law.lmu
         pos = alpha > 1e-9 * np.abs(alpha).max()
         if not pos.any():

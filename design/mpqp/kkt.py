@@ -35,11 +35,11 @@ import math
 from dataclasses import dataclass, replace
 
 import clarabel
+import highspy
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import cho_factor, cho_solve
 from scipy.linalg.lapack import dpotrf, dpotrs
-from scipy.optimize import linprog
 
 from design.geometry.polyhedra import LP_OPTIONS, ZERO_ROW
 
@@ -236,28 +236,17 @@ def region_rows(qp, law):
     """
     s = np.asarray(law.S, dtype=int)
     n, ns = qp.n_params, s.size
-    out = np.ones(qp.G.shape[0], bool)
-    out[s] = False
-    out = np.flatnonzero(out)
     if ns:
-        GtL = law.GtL if law.GtL is not None else qp.G[s].T @ law.mu
-        R = (qp.Tw + qp.GHi @ GtL)[out]    # [T_j + M_jS Lmu | w_j + M_jS lmu], j not in S
-        sq = np.einsum("ij,ij->j", law.mu, law.mu)
-        data = math.sqrt(qp.T_norm[s] @ qp.T_norm[s]) + math.sqrt(qp.w[s] @ qp.w[s])
-        n_mu = math.sqrt(sq[:n].sum()) + math.sqrt(sq[n])
-        base = qp.T_norm[out] + np.abs(qp.w[out])
-        # magnitudes with |M_jS| bounded by |M_j|; exact (|M_jS|) only where the bound cannot decide
-        mag = np.concatenate([np.full(ns, law.inv_norm * data), base + qp.M_norm[out] * n_mu])
-        X = np.vstack([law.mu, R])         # multiplier rows (mu >= 0), then slack rows
+        out = np.ones(qp.G.shape[0], bool)
+        out[s] = False
+        out = np.flatnonzero(out)
+        X, mag, base, n_mu = _affine_rows(qp, law, s, out)
     else:
-        X, mag = qp.Tw, qp.T_norm + np.abs(qp.w)
+        out, X, mag = np.arange(qp.G.shape[0]), qp.Tw, qp.T_norm + np.abs(qp.w)
     anorm = np.sqrt(np.einsum("ij,ij->i", X[:, :n], X[:, :n]))
     const = anorm <= AFFINE_ZERO * np.maximum(mag, 1e-300)
     if ns and const[ns:].any():
-        c = np.flatnonzero(const[ns:])
-        Mc = qp.M[np.ix_(out[c], s)]
-        mag[ns + c] = base[c] + np.sqrt(np.einsum("ij,ij->i", Mc, Mc)) * n_mu
-        const[ns + c] = anorm[ns + c] <= AFFINE_ZERO * np.maximum(mag[ns + c], 1e-300)
+        _exact_magnitudes(qp, X, anorm, mag, const, s, out, base, n_mu)
     ci = np.flatnonzero(const)             # rows a'x <= b read -X_i,:n x <= X_i,n
     if ci.size:
         bc, thr = X[ci, n], AFFINE_ZERO * np.maximum(mag[ci], 1.0)
@@ -268,8 +257,9 @@ def region_rows(qp, law):
                                 else _slack_lex_coef(qp.M[out[i - ns], s], law, s, out[i - ns])):
                 return None
     keep = np.flatnonzero(~const)
-    A = np.vstack([qp.par_A, -X[keep, :n]])
-    b = np.concatenate([qp.par_b, X[keep, n]])
+    Xk = X.take(keep, axis=0)
+    A = np.concatenate([qp.par_A, -Xk[:, :n]])
+    b = np.concatenate([qp.par_b, Xk[:, n]])
     nrm = np.concatenate([np.sqrt(np.einsum("ij,ij->i", qp.par_A, qp.par_A)), anorm[keep]])
     ok = nrm > ZERO_ROW * max(1.0, np.abs(b).max(initial=0.0))
     if not ok.all():
@@ -278,8 +268,43 @@ def region_rows(qp, law):
         A, b, nrm, keep = A[ok], b[ok], nrm[ok], keep[ok[len(qp.par_b):]]
     npar = len(b) - keep.size
     kind = np.concatenate([np.zeros(npar, int), np.where(keep < ns, 1, 2)])
-    index = np.concatenate([np.flatnonzero(ok[:len(qp.par_b)]), np.concatenate([s, out])[keep]])
+    index = np.concatenate([np.flatnonzero(ok[:len(qp.par_b)]), np.concatenate([s, out]).take(keep)])
     return A / nrm[:, None], b / nrm, kind, index
+
+
+def _affine_rows(qp, law, s, out):
+    """Region rows [x-part | constant] of basis S: the multipliers mu_S, then the slacks of the
+    rows `out` (all slack rows in one product M_:S [Lmu | lmu] = G H^-1 (G_S' [Lmu | lmu])), and
+    their magnitudes (the scale of the test for a vanishing x-part), with |M_jS| bounded by
+    |M_j| in the slack rows. Also returns `base` and the multiplier scale n_mu of the slack
+    magnitudes (base + |M_jS| n_mu)."""
+    n, ns = qp.n_params, s.size
+    GtL = law.GtL if law.GtL is not None else qp.G[s].T @ law.mu
+    X = np.concatenate([law.mu, (qp.Tw + qp.GHi @ GtL).take(out, axis=0)])
+    sq = np.einsum("ij,ij->j", law.mu, law.mu)
+    data = math.sqrt(qp.T_norm[s] @ qp.T_norm[s]) + math.sqrt(qp.w[s] @ qp.w[s])
+    n_mu = math.sqrt(sq[:n].sum()) + math.sqrt(sq[n])
+    base = qp.T_norm[out] + np.abs(qp.w[out])
+    mag = np.concatenate([np.full(ns, law.inv_norm * data), base + qp.M_norm[out] * n_mu])
+    return X, mag, base, n_mu
+
+
+def _exact_magnitudes(qp, X, anorm, mag, const, s, out, base, n_mu):
+    """Decide the slack rows that the bound |M_jS| <= |M_j| calls constant (`const`, updated in
+    place with `mag`) by their exact magnitude base + |M_jS| n_mu, where it matters: a row whose
+    x-part vanishes against the lower bound `base` is constant for every magnitude, and when its
+    constant also exceeds twice the upper bound's threshold it is satisfied (dropped) whichever
+    magnitude is used; only the others need |M_jS| (few rows: the gather M_jS is the costly part)."""
+    n, ns = qp.n_params, s.size
+    c = np.flatnonzero(const[ns:])
+    r = ns + c
+    sure = (anorm[r] <= AFFINE_ZERO * np.maximum(base[c], 1e-300)) \
+        & (X[r, n] > 2.0 * AFFINE_ZERO * np.maximum(mag[r], 1.0))
+    c, r = c[~sure], r[~sure]
+    if c.size:
+        Mc = qp.M.take(out[c], axis=0).take(s, axis=1)
+        mag[r] = base[c] + np.sqrt(np.einsum("ij,ij->i", Mc, Mc)) * n_mu
+        const[r] = anorm[r] <= AFFINE_ZERO * np.maximum(mag[r], 1e-300)
 
 
 def _slack_lex_coef(M_js, law, s, j):
@@ -332,31 +357,55 @@ class PointQP:
 
 class SupportLP:
     """Support function h(a) = max {a'x : G U <= w + E x, par_A x <= par_b} of the feasible
-    parameter set, by one LP (HiGHS) per direction, cached by direction (rounded to 1e-12).
+    parameter set, by one LP per direction, cached by direction (rounded to 1e-12).
 
     A facet {a'x = b} of a critical region lies on the boundary of the feasible set exactly when
     h(a) <= b: the region is inside the feasible set, so the hyperplane then supports it. Facets
-    of one edge of the feasible set share their direction, so most tests cost no LP.
+    of one edge of the feasible set share their direction, so most tests cost no LP. The LPs differ
+    only in the objective: one HiGHS model (highspy, dual simplex) is kept and re-solved from the
+    previous optimal basis (about 10x faster than a fresh `linprog`; the optimum is the same to
+    ~1e-12, READINGS S2); a solve that does not end optimal is repeated from scratch.
     """
 
     def __init__(self, qp):
         n, nu = qp.n_params, qp.G.shape[1]
         self.n = n
-        self.A_ub = np.vstack([np.hstack([-qp.E, qp.G]),
-                               np.hstack([qp.par_A, np.zeros((len(qp.par_b), nu))])])
-        self.b_ub = np.concatenate([qp.w, qp.par_b])
-        self.bounds = [(None, None)] * (n + nu)
+        A = sp.csr_matrix(np.vstack([np.hstack([-qp.E, qp.G]),
+                                     np.hstack([qp.par_A, np.zeros((len(qp.par_b), nu))])]))
+        b = np.concatenate([qp.w, qp.par_b])
+        h = self.highs = highspy.Highs()
+        for name, value in (("output_flag", False), ("threads", 1), ("parallel", "off"),
+                            ("solver", "simplex"),
+                            ("primal_feasibility_tolerance", LP_OPTIONS["primal_feasibility_tolerance"]),
+                            ("dual_feasibility_tolerance", LP_OPTIONS["dual_feasibility_tolerance"])):
+            h.setOptionValue(name, value)
+        inf = highspy.kHighsInf
+        h.addVars(n + nu, np.full(n + nu, -inf), np.full(n + nu, inf))
+        h.addRows(len(b), np.full(len(b), -inf), b, A.nnz, A.indptr[:-1].astype(np.int32),
+                  A.indices.astype(np.int32), A.data)
+        h.changeObjectiveSense(highspy.ObjSense.kMaximize)
+        self.cols = np.arange(n, dtype=np.int32)
         self.cache = {}
         self.solves = 0
 
     def max(self, a):
         key = tuple(np.round(np.asarray(a, float), 12).tolist())
         if key not in self.cache:
-            c = np.concatenate([-np.asarray(key), np.zeros(self.A_ub.shape[1] - self.n)])
-            res = linprog(c, A_ub=self.A_ub, b_ub=self.b_ub, bounds=self.bounds, method="highs",
-                          options=LP_OPTIONS)
+            self.cache[key] = self._solve(np.asarray(key))
             self.solves += 1
-            if res.status == 2:
-                raise ValueError("the mpQP has an empty feasible set")
-            self.cache[key] = np.inf if res.status != 0 else float(-res.fun)
         return self.cache[key]
+
+    def _solve(self, a):
+        h = self.highs
+        h.changeColsCost(self.n, self.cols, a)
+        h.run()
+        status = h.getModelStatus()
+        if status != highspy.HighsModelStatus.kOptimal:     # cold restart before judging
+            h.clearSolver()
+            h.run()
+            status = h.getModelStatus()
+        if status == highspy.HighsModelStatus.kInfeasible:
+            raise ValueError("the mpQP has an empty feasible set")
+        if status != highspy.HighsModelStatus.kOptimal:
+            return np.inf
+        return float(h.getInfo().objective_function_value)
