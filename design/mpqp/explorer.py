@@ -58,7 +58,8 @@ from __future__ import annotations
 
 import time
 from collections import Counter, OrderedDict, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from operator import mul
 
 import numpy as np
 
@@ -83,6 +84,20 @@ class _Region:
     poly: Polytope
     labels: list
     facet_verts: list     # per facet, the indices of its vertices in poly.vertices
+    rows: list = field(default=None)    # poly's rows as Python floats [(a, b)] (point tests)
+
+    def __post_init__(self):
+        self.rows = list(zip(self.poly.A.tolist(), self.poly.b.tolist()))
+
+    def excess(self, r, points):
+        """max over `points` (lists of floats) of a_r p - b_r (row r of poly)."""
+        a, b = self.rows[r]
+        return max(sum(map(mul, a, p)) for p in points) - b
+
+    def holds(self, x, tol):
+        """x (a list of floats) satisfies every row within tol (plain floats: a polygon has a
+        few rows, for which numpy's per-call overhead dominates)."""
+        return all(sum(map(mul, a, x)) <= b + tol for a, b in self.rows)
 
     def on_boundary(self, k):
         """Facet k lies on a parameter-only row (boundary of the parameter set)."""
@@ -196,8 +211,7 @@ class _Explorer:
         return idx
 
     def holds(self, idx, x, tol):
-        reg = self.regions[idx].poly
-        return bool(np.all(reg.A @ x <= reg.b + tol))
+        return self.regions[idx].holds(x.tolist(), tol)
 
     # --- regions at points ------------------------------------------------------------------
     def region_at_point(self, x):
@@ -376,30 +390,29 @@ class _Explorer:
 
     def cover(self, ri, k, extra, depth, verts, j):
         """Queue the pieces of the facet that neighbour j does not contain (step 4)."""
-        nb = self.regions[j].poly
-        bad = np.flatnonzero((nb.A @ verts.T - nb.b[:, None]).max(axis=1) > 2 * self.tol)
-        if bad.size == 0:
+        nreg, pts = self.regions[j], verts.tolist()
+        bad = [r for r in range(len(nreg.rows)) if nreg.excess(r, pts) > 2 * self.tol]
+        if not bad:
             if extra is None:
                 self.mark_reverse(ri, k, j)
             return
         if depth >= MAX_COVER_DEPTH:
             self.stats["cover_depth_exceeded"] += 1
             return
-        self.stats["cover_pieces"] += bad.size
+        self.stats["cover_pieces"] += len(bad)
+        nb = nreg.poly
         for r in bad:
             self.queue.append((ri, k, (extra or ()) + ((-nb.A[r], -nb.b[r]),), depth + 1, (j, r)))
 
     def mark_reverse(self, ri, k, j):
         """Facet k of ri lies in j; if j's facet on the same hyperplane lies in ri, it is done."""
-        reg, nb = self.regions[ri].poly, self.regions[j].poly
-        match = np.flatnonzero((np.abs(nb.A + reg.A[k]).max(axis=1) < 1e-9)
-                               & (np.abs(nb.b + reg.b[k]) < 1e-9 * max(1.0, abs(reg.b[k]))))
-        for kk in match:
-            if self.regions[j].on_boundary(kk):
-                continue
-            verts = self.facet_vertices(j, kk, None)
-            if np.all(reg.A @ verts.T <= reg.b[:, None] + 2 * self.tol):
-                self.done.add((j, int(kk)))
+        reg, nb = self.regions[ri], self.regions[j]
+        a_k, b_k = reg.rows[k]
+        for kk, (a, b) in enumerate(nb.rows):
+            if max(abs(x + y) for x, y in zip(a, a_k)) < 1e-9 \
+                    and abs(b + b_k) < 1e-9 * max(1.0, abs(b_k)) and not nb.on_boundary(kk) \
+                    and all(reg.holds(v, 2 * self.tol) for v in self.facet_vertices(j, kk, None).tolist()):
+                self.done.add((j, kk))
 
 
 def solve_mpqp(problem, progress=None):
