@@ -167,7 +167,8 @@ def _polygon(A, b, box, radius_tol, source, exact_ball=True, start=None):
     edge = [-1] * len(V)                  # edge i joins V[i] and V[i+1]; -1 = side of box or start
     # the rows that still cut, as columns (a, -b): a vertex-by-row product, reduced over its short
     # first axis (numpy reduces fast along the outer axis of a 2-D array, slowly along a short inner one)
-    live, Ab = np.arange(len(b)), np.vstack([A.T, -b])
+    live, Ab = np.arange(len(b)), np.empty((3, len(b)))
+    Ab[:2], Ab[2] = A.T, -b
     tol = 1e-13 * max(1.0, abs(x0), abs(y0), abs(x1), abs(y1))
     while live.size:
         worst = (np.array(V) @ Ab).max(axis=0)     # per row, max over vertices of a v - b

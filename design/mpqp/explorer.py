@@ -58,15 +58,13 @@ from __future__ import annotations
 
 import time
 from collections import Counter, OrderedDict, deque
-from dataclasses import dataclass, field
-from operator import mul
 
 import numpy as np
 
-from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, minimal_polytope,
+from design.geometry.polyhedra import (bounding_box, chebyshev_ball, minimal_polytope,
                                        normalize_rows)
-from design.mpqp.facets import facet_labels, facet_piece, facet_vertex_lists, outer_polygon
-from design.mpqp.kkt import (BasisLaw, PointQP, SupportLP, basis_law, condense, prediction_matrices,
+from design.mpqp.facets import ExploredRegion, facet_labels, facet_piece, outer_polygon
+from design.mpqp.kkt import (PointQP, SupportLP, basis_law, condense, prediction_matrices,
                              region_rows, value_function)
 # the problem and partition types live in design/mpqp/partition.py; re-exported for the callers
 from design.mpqp.partition import (CriticalRegion, MPQPProblem, Partition, feasible_set,  # noqa: F401
@@ -76,32 +74,6 @@ INFEASIBLE = -2
 MAX_COVER_DEPTH = 30
 MAX_BASIS_TRIES = 400
 LAW_CACHE = 256
-
-
-@dataclass(eq=False)
-class _Region:
-    law: BasisLaw         # without its Cholesky factor
-    poly: Polytope
-    labels: list
-    facet_verts: list     # per facet, the indices of its vertices in poly.vertices
-    rows: list = field(default=None)    # poly's rows as Python floats [(a, b)] (point tests)
-
-    def __post_init__(self):
-        self.rows = list(zip(self.poly.A.tolist(), self.poly.b.tolist()))
-
-    def excess(self, r, points):
-        """max over `points` (lists of floats) of a_r p - b_r (row r of poly)."""
-        a, b = self.rows[r]
-        return max(sum(map(mul, a, p)) for p in points) - b
-
-    def holds(self, x, tol):
-        """x (a list of floats) satisfies every row within tol (plain floats: a polygon has a
-        few rows, for which numpy's per-call overhead dominates)."""
-        return all(sum(map(mul, a, x)) <= b + tol for a, b in self.rows)
-
-    def on_boundary(self, k):
-        """Facet k lies on a parameter-only row (boundary of the parameter set)."""
-        return any(kind == 0 for kind, _ in self.labels[k])
 
 
 class _Explorer:
@@ -205,7 +177,7 @@ class _Explorer:
 
     def add(self, law, poly, labels):
         idx = len(self.regions)
-        self.regions.append(_Region(law, poly, labels, facet_vertex_lists(poly)))
+        self.regions.append(ExploredRegion(law, poly, labels))
         self.queue.extend((idx, k, None, 0) for k, lab in enumerate(labels)
                           if all(kind != 0 for kind, _ in lab))
         return idx
@@ -409,8 +381,8 @@ class _Explorer:
         reg, nb = self.regions[ri], self.regions[j]
         a_k, b_k = reg.rows[k]
         for kk, (a, b) in enumerate(nb.rows):
-            if max(abs(x + y) for x, y in zip(a, a_k)) < 1e-9 \
-                    and abs(b + b_k) < 1e-9 * max(1.0, abs(b_k)) and not nb.on_boundary(kk) \
+            if abs(b + b_k) < 1e-9 * max(1.0, abs(b_k)) \
+                    and max(abs(x + y) for x, y in zip(a, a_k)) < 1e-9 and not nb.on_boundary(kk) \
                     and all(reg.holds(v, 2 * self.tol) for v in self.facet_vertices(j, kk, None).tolist()):
                 self.done.add((j, kk))
 

@@ -1,14 +1,48 @@
-"""Facets of the explorer's critical regions (design/mpqp/explorer.py): their labels, vertices and,
-in the 2-D parameter space of the eMPC, the exact pieces of a facet segment cut out by
-halfplanes (no LP: a facet is a segment and a piece is a sub-interval of it).
+"""Facets of the explorer's critical regions (design/mpqp/explorer.py): the explored region record,
+facet labels, vertices and, in the 2-D parameter space of the eMPC, the exact pieces of a facet
+segment cut out by halfplanes (no LP: a facet is a segment and a piece is a sub-interval of it).
 """
 from __future__ import annotations
+
+from dataclasses import dataclass, field
+from operator import mul
 
 import numpy as np
 
 from design.geometry.polyhedra import ZERO_ROW, minimal_polytope
 
 SAME_ROW = 1e-9     # two unit-norm rows (a, b) on the same hyperplane: |a - a'| and |b - b'| below this
+
+
+@dataclass(eq=False)
+class ExploredRegion:
+    """A critical region as the explorer keeps it: the basis law (without its Cholesky factor),
+    the polytope, per facet its labels (facet_labels) and the indices of its vertices, and the
+    polytope's rows as plain floats for the point tests (a polygon has a few rows, for which
+    numpy's per-call overhead dominates)."""
+
+    law: object
+    poly: object
+    labels: list
+    facet_verts: list = field(default=None)
+    rows: list = field(default=None)     # [(a, b)], a as a list of floats
+
+    def __post_init__(self):
+        self.facet_verts = facet_vertex_lists(self.poly)
+        self.rows = list(zip(self.poly.A.tolist(), self.poly.b.tolist()))
+
+    def excess(self, r, points):
+        """max over `points` (lists of floats) of a_r p - b_r (row r of poly)."""
+        a, b = self.rows[r]
+        return max(sum(map(mul, a, p)) for p in points) - b
+
+    def holds(self, x, tol):
+        """x (a list of floats) satisfies every row within tol."""
+        return all(sum(map(mul, a, x)) <= b + tol for a, b in self.rows)
+
+    def on_boundary(self, k):
+        """Facet k lies on a parameter-only row (boundary of the parameter set)."""
+        return any(kind == 0 for kind, _ in self.labels[k])
 
 
 def facet_labels(A, b, kind, index, poly):
