@@ -95,12 +95,15 @@ bench: bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc
 bench-library: | $(STAMP)
 	$(PY) bench/bench_library.py --library artifacts/kth_freeflyer
 
+# issue 11 item 2: ours vs PPOPT on the same condensed QP at N = 10 (appendix_b_long's input bound;
+# PPOPT needs ~140 s CPU there, hence the cap); EMPC_BENCH_HORIZONS=5,10,20,50 for the wider table
 bench-empc: $(STAMP)
-	bash bench/run_empc.sh
+	EMPC_BENCH_HORIZONS=$${EMPC_BENCH_HORIZONS:-10} EMPC_BENCH_UMAX=$${EMPC_BENCH_UMAX:-0.0581454369664313} \
+	EMPC_BENCH_PPOPT_TIMEOUT=$${EMPC_BENCH_PPOPT_TIMEOUT:-2400} bash bench/run_empc.sh
 
-# our mpQP solver against its pre-issue-11 revision (same run; partitions compared)
+# our mpQP solver against its pre-issue-11 revision at N = 50 and 89 (same run; partitions compared)
 bench-mpqp: $(STAMP)
-	$(PY) bench/bench_mpqp.py
+	$(PY) bench/bench_mpqp.py --horizons 50,89
 
 bench-pointloc: artifacts/appendix_b/empc_partition.json | $(STAMP)
 	$(PY) bench/bench_pointloc.py --package artifacts/appendix_b/c
