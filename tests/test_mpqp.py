@@ -281,3 +281,53 @@ def _direct_sequence(problem, x):
     U = cp.Variable(H.shape[0])
     cp.Problem(cp.Minimize(cp.quad_form(U, H) + 2 * (C @ x) @ U), [G @ U <= w + E @ x]).solve()
     return U.value
+
+
+def test_support_lp_matches_a_fresh_lp():
+    """The warm-started support LP (one HiGHS model re-solved, READINGS S2(c)) gives the value of a
+    fresh LP per direction, in any order of the directions."""
+    from design.mpqp.kkt import SupportLP, condense
+    qp = condense(one_axis_problem(10, u_max=0.0581454369664313))
+    n, nu = qp.n_params, qp.G.shape[1]
+    A_ub = np.vstack([np.hstack([-qp.E, qp.G]), np.hstack([qp.par_A, np.zeros((len(qp.par_b), nu))])])
+    b_ub = np.concatenate([qp.w, qp.par_b])
+    support = SupportLP(qp)
+    ang = np.random.default_rng(3).permutation(np.linspace(0.0, 2 * np.pi, 24, endpoint=False))
+    for t in ang:
+        a = np.array([np.cos(t), np.sin(t)])
+        res = linprog(np.concatenate([-a, np.zeros(nu)]), A_ub=A_ub, b_ub=b_ub,
+                      bounds=[(None, None)] * (n + nu), method="highs")
+        assert abs(support.max(a) - (-res.fun)) <= 1e-9
+    assert support.solves == len(ang)
+
+
+def test_region_rows_shortcut_decides_as_exact_magnitudes(appendix_b_10, monkeypatch):
+    """region_rows decides most constant rows without |M_jS| (READINGS S2(b)); with every
+    candidate's exact magnitude (the rule of S1(b)) the rows and the empty bases are the same."""
+    import design.mpqp.kkt as kkt
+    problem, partition = appendix_b_10
+    qp = partition.qp
+    to_qp = {int(r): i for i, r in enumerate(qp.rows)}
+    bases = {tuple(sorted(to_qp[a] for a in reg.active_set)) for reg in partition.regions}
+    rng = np.random.default_rng(5)
+    for S in list(bases)[:150]:      # neighbours of regions: one row more or one row less
+        extra = int(rng.integers(qp.G.shape[0]))
+        bases |= {tuple(sorted(set(S) ^ {extra})), S[1:]}
+    laws = [law for S in sorted(bases) if (law := kkt.basis_law(qp, S)) is not None]
+    fast = [kkt.region_rows(qp, law) for law in laws]
+
+    def exact(qp, X, anorm, mag, const, s, out, base, n_mu):
+        ns = s.size
+        c = np.flatnonzero(const[ns:])
+        Mc = qp.M[np.ix_(out[c], s)]
+        mag[ns + c] = base[c] + np.sqrt(np.einsum("ij,ij->i", Mc, Mc)) * n_mu
+        const[ns + c] = anorm[ns + c] <= kkt.AFFINE_ZERO * np.maximum(mag[ns + c], 1e-300)
+
+    monkeypatch.setattr(kkt, "_exact_magnitudes", exact)
+    slow = [kkt.region_rows(qp, law) for law in laws]
+    assert sum(r is None for r in slow) > 0 and sum(r is not None for r in slow) > 100
+    for f, s in zip(fast, slow):
+        assert (f is None) == (s is None)
+        if f is not None:
+            for x, y in zip(f, s):
+                np.testing.assert_array_equal(x, y)
