@@ -250,7 +250,7 @@ def region_rows(qp, law):
     ci = np.flatnonzero(const)             # rows a'x <= b read -X_i,:n x <= X_i,n
     if ci.size:
         bc, thr = X[ci, n], AFFINE_ZERO * np.maximum(mag[ci], 1.0)
-        if np.any(bc < -thr):
+        if (bc < -thr).any():
             return None
         for i in ci[np.abs(bc) <= thr].tolist():
             if not lex_positive(law.eps_coef(i) if i < ns
