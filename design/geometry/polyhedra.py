@@ -163,7 +163,7 @@ def _polygon(A, b, box, radius_tol, source, exact_ball=True, start=None):
     vertices, for which numpy's per-call overhead dominates)."""
     (x0, y0), (x1, y1) = (tuple(float(v) for v in corner) for corner in box)
     V = [(x0, y0, 1.0), (x1, y0, 1.0), (x1, y1, 1.0), (x0, y1, 1.0)] if start is None \
-        else [(float(x), float(y), 1.0) for x, y in start]     # homogeneous (x, y, 1)
+        else [(x, y, 1.0) for x, y in np.asarray(start, float).tolist()]     # homogeneous (x, y, 1)
     edge = [-1] * len(V)                  # edge i joins V[i] and V[i+1]; -1 = side of box or start
     # the rows that still cut, as columns (a, -b): a vertex-by-row product, reduced over its short
     # first axis (numpy reduces fast along the outer axis of a 2-D array, slowly along a short inner one)
@@ -192,19 +192,16 @@ def _clip(V, edge, a0, a1, b, row, tol):
     each edge; then vertices joined by edges shorter than tol are merged (the shorter edge's row
     is redundant)."""
     d = [a0 * x + a1 * y - b for x, y, _ in V]
-    n = len(V)
     out_V, out_e = [], []
-    for i in range(n):
-        j = i + 1 if i + 1 < n else 0
-        inside_i, inside_j = d[i] <= tol, d[j] <= tol
-        if inside_i:
-            out_V.append(V[i])
-            out_e.append(edge[i])
-        if inside_i != inside_j:
-            t = d[i] / (d[i] - d[j])
-            (xi, yi, _), (xj, yj, _) = V[i], V[j]
-            out_V.append((xi + t * (xj - xi), yi + t * (yj - yi), 1.0))
-            out_e.append(row if inside_i else edge[i])
+    for P, Q, dp, dq, e in zip(V, V[1:] + V[:1], d, d[1:] + d[:1], edge):
+        inside_p = dp <= tol
+        if inside_p:
+            out_V.append(P)
+            out_e.append(e)
+        if inside_p != (dq <= tol):
+            t = dp / (dp - dq)
+            out_V.append((P[0] + t * (Q[0] - P[0]), P[1] + t * (Q[1] - P[1]), 1.0))
+            out_e.append(row if inside_p else e)
     n = len(out_V)
     if n < 3:
         return out_V, out_e
@@ -226,8 +223,8 @@ def _polygon_result(A, b, V, edge, radius_tol, source, exact_ball=True):
     rows = np.array(rows)
     Ar, br = A[rows], b[rows]
     if not exact_ball and radius_tol >= 0:
-        center = V.mean(axis=0)
-        radius = float(np.min(br - Ar @ center))
+        center = V.sum(axis=0) / len(V)          # = V.mean(axis=0), without its overhead
+        radius = float((br - Ar @ center).min())
         if radius > radius_tol:
             return Polytope(Ar, br, V, vrows, center, radius, source[rows])
     center, radius = _polygon_chebyshev(Ar, br)
