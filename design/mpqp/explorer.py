@@ -58,14 +58,13 @@ from __future__ import annotations
 
 import time
 from collections import Counter, OrderedDict, deque
-from dataclasses import dataclass
 
 import numpy as np
 
-from design.geometry.polyhedra import (Polytope, bounding_box, chebyshev_ball, minimal_polytope,
+from design.geometry.polyhedra import (bounding_box, chebyshev_ball, minimal_polytope,
                                        normalize_rows)
-from design.mpqp.facets import facet_labels, facet_piece, facet_vertex_lists, outer_polygon
-from design.mpqp.kkt import (BasisLaw, PointQP, SupportLP, basis_law, condense, prediction_matrices,
+from design.mpqp.facets import ExploredRegion, facet_labels, facet_piece, outer_polygon
+from design.mpqp.kkt import (PointQP, SupportLP, basis_law, condense, prediction_matrices,
                              region_rows, value_function)
 # the problem and partition types live in design/mpqp/partition.py; re-exported for the callers
 from design.mpqp.partition import (CriticalRegion, MPQPProblem, Partition, feasible_set,  # noqa: F401
@@ -75,18 +74,6 @@ INFEASIBLE = -2
 MAX_COVER_DEPTH = 30
 MAX_BASIS_TRIES = 400
 LAW_CACHE = 256
-
-
-@dataclass(eq=False)
-class _Region:
-    law: BasisLaw         # without its Cholesky factor
-    poly: Polytope
-    labels: list
-    facet_verts: list     # per facet, the indices of its vertices in poly.vertices
-
-    def on_boundary(self, k):
-        """Facet k lies on a parameter-only row (boundary of the parameter set)."""
-        return any(kind == 0 for kind, _ in self.labels[k])
 
 
 class _Explorer:
@@ -190,14 +177,13 @@ class _Explorer:
 
     def add(self, law, poly, labels):
         idx = len(self.regions)
-        self.regions.append(_Region(law, poly, labels, facet_vertex_lists(poly)))
+        self.regions.append(ExploredRegion(law, poly, labels))
         self.queue.extend((idx, k, None, 0) for k, lab in enumerate(labels)
                           if all(kind != 0 for kind, _ in lab))
         return idx
 
     def holds(self, idx, x, tol):
-        reg = self.regions[idx].poly
-        return bool(np.all(reg.A @ x <= reg.b + tol))
+        return self.regions[idx].holds(x.tolist(), tol)
 
     # --- regions at points ------------------------------------------------------------------
     def region_at_point(self, x):
@@ -359,7 +345,7 @@ class _Explorer:
         s = np.array(law.S, dtype=int)
         if not s.size:
             return []
-        alpha = np.linalg.lstsq(self.qp.M[np.ix_(s, s)], self.qp.M[s, j], rcond=None)[0]
+        alpha = self.law(law.S).solve(self.qp.M[s, j])    # M_SS alpha = M_Sj (S independent)
         mu = law.Lmu @ c + law.lmu
         pos = alpha > 1e-9 * np.abs(alpha).max()
         if not pos.any():
@@ -376,30 +362,29 @@ class _Explorer:
 
     def cover(self, ri, k, extra, depth, verts, j):
         """Queue the pieces of the facet that neighbour j does not contain (step 4)."""
-        nb = self.regions[j].poly
-        bad = np.flatnonzero((nb.A @ verts.T - nb.b[:, None]).max(axis=1) > 2 * self.tol)
-        if bad.size == 0:
+        nreg, pts = self.regions[j], verts.tolist()
+        bad = [r for r in range(len(nreg.rows)) if nreg.excess(r, pts) > 2 * self.tol]
+        if not bad:
             if extra is None:
                 self.mark_reverse(ri, k, j)
             return
         if depth >= MAX_COVER_DEPTH:
             self.stats["cover_depth_exceeded"] += 1
             return
-        self.stats["cover_pieces"] += bad.size
+        self.stats["cover_pieces"] += len(bad)
+        nb = nreg.poly
         for r in bad:
             self.queue.append((ri, k, (extra or ()) + ((-nb.A[r], -nb.b[r]),), depth + 1, (j, r)))
 
     def mark_reverse(self, ri, k, j):
         """Facet k of ri lies in j; if j's facet on the same hyperplane lies in ri, it is done."""
-        reg, nb = self.regions[ri].poly, self.regions[j].poly
-        match = np.flatnonzero((np.abs(nb.A + reg.A[k]).max(axis=1) < 1e-9)
-                               & (np.abs(nb.b + reg.b[k]) < 1e-9 * max(1.0, abs(reg.b[k]))))
-        for kk in match:
-            if self.regions[j].on_boundary(kk):
-                continue
-            verts = self.facet_vertices(j, kk, None)
-            if np.all(reg.A @ verts.T <= reg.b[:, None] + 2 * self.tol):
-                self.done.add((j, int(kk)))
+        reg, nb = self.regions[ri], self.regions[j]
+        a_k, b_k = reg.rows[k]
+        for kk, (a, b) in enumerate(nb.rows):
+            if abs(b + b_k) < 1e-9 * max(1.0, abs(b_k)) \
+                    and max(abs(x + y) for x, y in zip(a, a_k)) < 1e-9 and not nb.on_boundary(kk) \
+                    and all(reg.holds(v, 2 * self.tol) for v in self.facet_vertices(j, kk, None).tolist()):
+                self.done.add((j, kk))
 
 
 def solve_mpqp(problem, progress=None):
