@@ -12,6 +12,8 @@ runs:
   appendix_b_long/k2_point: --controller k2 --task point
   appendix_b_long/k2_circle: --controller k2 --task circle
   appendix_b_long/k2_circle_inside: --controller k2 --task circle --start 3.5,3.5,0.2,0.3,0.5,0
+  appendix_b_5m/k2_point: --controller k2 --task point
+  appendix_b_5m/k2_circle: --controller k2 --task circle
   appendix_b_literal/k2_point: --controller k2 --task point
   appendix_b_literal/k2_circle: --controller k2 --task circle
   # issue 12: the same runs with the NMPC solved by the compiled C runtime (READINGS N1-N8)

@@ -419,7 +419,7 @@ def test_appendix_b_5m_horizon_is_the_bisection_result(orbit):
     e1_reach >= 4.9 m; e1_reach at N_hat - 1 is below 4.9."""
     from design.case import load_case
     from design.kappa2.horizon_study import smallest_horizon_for_reach
-    t = load_case(ROOT / "design" / "studies" / "appendix_b_5m.yaml").tuning
+    t = load_case(ROOT / "design" / "cases" / "appendix_b_5m.yaml").tuning
     res = smallest_horizon_for_reach(orbit, t, 4.9)
     assert res["N_hat"] == t.empc_horizon
     assert res["tried"][t.empc_horizon] >= 4.9 > res["tried"][t.empc_horizon - 1]

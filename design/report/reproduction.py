@@ -223,7 +223,7 @@ def _five_metres(cases, reads, lines, key="appendix_b_5m"):
             ["κ2 certificate (sampled)", "none"] + [certificate_text(get(c, "certificate")) for _, c in cols]]
     lines += [f"Sec. 6.1's \"κ2 terminal set stretches over 5 m\" under the adopted M·U reading: `{key}` uses the "
               "smallest N̂ with e1_reach ≥ 4.9 m, found by bisection on the exact sets X_t,1(N̂) "
-              "(`pipeline.py horizon design/studies/appendix_b_5m.yaml --reach 4.9`, READINGS K2.12); "
+              "(`pipeline.py horizon design/cases/appendix_b_5m.yaml --reach 4.9`, READINGS K2.12); "
               "thesis_literal gets its 5 m from M⁻¹·U at N̂ = 50 (READINGS K2.9).", ""]
     lines += table(["quantity", "thesis (Sec. 6.1)"] + [f"ours (`{n}`, {c['interpretation']})" for n, c in cols],
                     rows) + [""]

@@ -1,10 +1,6 @@
-# A design study, not a committed case: `make artifacts` does not build design/studies/. Its
-# 48 351-region partition would add ~100 MB of committed artifacts and ~5 min to `pipeline.py
-# check` with today's region tables; it moves to design/cases/ with the compact law tables of
-# issue 14. Design it with `pipeline.py run design/studies/appendix_b_5m.yaml --out DIR`.
 # Thesis Appendix B / Chapter 6 with the eMPC horizon for Sec. 6.1's "kappa2 terminal set stretches over
 # 5 m" under the adopted M.U reading (issue 11): the smallest N_hat with e1_reach >= 4.9 m, found by
-# `pipeline.py horizon design/studies/appendix_b_5m.yaml --reach 4.9` (doubling, then bisection on
+# `pipeline.py horizon design/cases/appendix_b_5m.yaml --reach 4.9` (doubling, then bisection on
 # the exact backward-recursion sets X_t,1(N_hat); e1_reach is monotone in N_hat): N_hat = 138 gives
 # 4.8654 m, 139 gives 4.9172 m (READINGS K2.12). The thesis_literal reading gets 5 m from M^-1.U
 # instead (appendix_b_literal).
