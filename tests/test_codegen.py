@@ -801,7 +801,7 @@ def test_exported_symbols_and_metadata(cases, name):
     assert all(s.startswith("fsmpc_rt_") for s in exported if s not in case_api)
     suffix = "_f" if _prec(g) == "float" else "_d"           # the runtime's link names carry the precision
     assert all(s.endswith(suffix) for s in exported if s not in case_api)
-    assert "fsmpc_rt_empc_locate" + suffix in exported and "fsmpc_rt_empc_value" + suffix in exported
+    assert "fsmpc_rt_empc_locate" + suffix in exported and "fsmpc_rt_empc_path_cost" + suffix in exported
     # the scenario description is exported const data (in a PIC library, const data holding
     # pointers lives in .data.rel.ro, read-only after relocation: nm shows D)
     assert re.search(rf" [RD] fsmpc_{name}_scenario$", nm, re.M)
@@ -959,7 +959,7 @@ def test_law_tree_matches_linear_scan():
     first, by a linear scan) and "outside" where none does; rebuilding gives the same tree."""
     for nx, cells, seed in ((2, 200, 7), (4, 30, 8)):
         regs = voronoi_regions(nx, cells, seed=seed)[0]
-        table = law_table(regs, with_value=False)
+        table = law_table(regs)
         rng = np.random.default_rng(seed)
         box = np.array([5.0, 1.5] if nx == 2 else [5, 5, 1.5, 1.5])
         X = rng.uniform(-1.1 * box, 1.1 * box, (2000, nx))
@@ -969,7 +969,7 @@ def test_law_tree_matches_linear_scan():
         clear = (at_first < -1e-7) | (first < 0)
         want = np.where(first >= 0, np.asarray(table["region_law"])[np.maximum(first, 0)], -1)
         assert np.array_equal(law[clear], want[clear])
-        assert again_equal(law_table(regs, with_value=False)["tree"], table["tree"])
+        assert again_equal(law_table(regs)["tree"], table["tree"])
 
 
 def again_equal(a, b):
@@ -990,7 +990,7 @@ def _handmade_partition(split, provenance):
     problem = {"A": [[1, 0.1], [0, 1]], "B": [[0], [0.1]], "Q": [[1, 0], [0, 1]], "R": [[10]], "P": [[1, 0], [0, 1]],
                "horizon": 1, "state_constraints": {"A": [], "b": []}, "input_constraints": {"A": [], "b": []},
                "terminal_set": {"A": [], "b": []}}
-    table = law_table(regions, with_value=False)
+    table = law_table(regions)
     return _json(partition_json("separable", {"kind": "own", "scale": None}, problem, table, provenance)), table
 
 

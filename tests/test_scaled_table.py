@@ -96,15 +96,15 @@ def test_scaled_table_python_and_c_agree_and_equal_the_explicit_table(tables):
     ex = read_empc_partition(out["explicit"][0]).table
     assert sc["scale_a"] == A and "scale_a" not in ex
     X = _states(sc, np.random.default_rng(3))
-    law_s, u_s, _ = table_evaluate(sc, X)
-    law_e, u_e, _ = table_evaluate(ex, X)
-    law_w, u_w, _ = table_evaluate(scaled_table(sc), X)
+    law_s, u_s = table_evaluate(sc, X)
+    law_e, u_e = table_evaluate(ex, X)
+    law_w, u_w = table_evaluate(scaled_table(sc), X)
     assert np.array_equal(law_s, law_e) and np.array_equal(law_s, law_w)
     inside = law_s >= 0
     assert N // 4 < inside.sum() < N - N // 10           # both answers are exercised
     assert np.array_equal(u_s[inside], u_e[inside]) and np.array_equal(u_w[inside], u_e[inside])
     # the normalized table at x / a, times a: the same law (u = a k(x/a)), to rounding
-    law_n, u_n, _ = table_evaluate(read_empc_partition(d).table, X / A)
+    law_n, u_n = table_evaluate(read_empc_partition(d).table, X / A)
     away = np.abs(X @ np.asarray(sc["tree"]["planes_h"]).T - A * np.asarray(sc["tree"]["planes_d"])).min(axis=1) > 1e-12
     assert np.array_equal(law_n[away], law_s[away])
     assert np.max(np.abs(A * u_n[inside & away] - u_s[inside & away])) <= 1e-15

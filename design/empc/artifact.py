@@ -13,7 +13,7 @@ certificate uses the in-memory partition). Layout, one record per line (design/a
     problem                     the mpQP (design/mpqp/partition.py MPQPProblem.to_json)
     regions                     number of critical regions of the partition
     law_table:
-      nx, nu, scale, n_regions, merge {law_tol, value_tol}, value_pieces (bool),
+      nx, nu, scale, n_regions, merge {law_tol},
       scale_a                   optional: a of u = a k(x/a), the stored table being the normalized
                                 (a = 1) one: planes h.x <= a d, box a [lo, hi], u0 = F x + a g (S13.1)
       box_lo, box_hi            root cell of the tree (outside it: "outside")
@@ -21,9 +21,7 @@ certificate uses the in-memory partition). Layout, one record per line (design/a
       root, depth, candidate_planes, outside_label
       laws    [{F (nu*nx, row-major), g (nu), regions (how many merged), constant (F = 0),
                 saturated (constant and on the boundary of the input set)}]
-      labels  [{law (-1: outside), piece (only with value pieces; -1 outside)}]; the last is outside
-      pieces  [{H (upper triangle, row by row), f, c}]     only where kappa2's terminal cost is
-                                                           the scaled eMPC value (READINGS K2.11)
+      labels  [{law (-1: outside)}]; the last is outside
       planes  [{h (unit normal, nx), d}]                   a node tests h.x - d <= 0 (left)
       nodes   [{plane, left, right}]                       child >= 0: node; < 0: leaf label -child - 1
 
@@ -38,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from design.artifacts import check_provenance, read_json
-from design.empc.laws import LAW_TOL, VALUE_TOL
+from design.empc.laws import LAW_TOL
 from design.errors import DesignError, InputError
 
 SCHEMA = "fsmpc.empc_law_partition"
@@ -64,19 +62,14 @@ def table_json(table, problem_json):
     for k, (F, g) in enumerate(zip(np.asarray(table["law_F"]), np.asarray(table["law_g"]))):
         constant, sat = _saturated(F, g, u_A, u_b, LAW_TOL * table["scale"])
         laws.append({"F": F, "g": g, "regions": int(counts[k]), "constant": constant, "saturated": sat})
-    value = bool(table["label_piece"])
-    labels = [dict(law=int(law), **({"piece": int(p)} if value else {}))
-              for law, p in zip(table["label_law"], table["label_piece"] if value else table["label_law"])]
+    labels = [{"law": int(law)} for law in table["label_law"]]
     out = {"nx": nx, "nu": nu, "scale": table["scale"], "n_regions": table["n_regions"],
-           "merge": {"law_tol": LAW_TOL, "value_tol": VALUE_TOL}, "value_pieces": value,
+           "merge": {"law_tol": LAW_TOL},
            "box_lo": tree["box_lo"], "box_hi": tree["box_hi"], "eps": tree["eps"], "root": tree["root"],
            "depth": tree["depth"], "candidate_planes": tree["candidate_planes"],
            "outside_label": tree["outside_label"], "laws": laws, "labels": labels}
     if "scale_a" in table:
         out["scale_a"] = a
-    if value:
-        out["pieces"] = [{"H": H, "f": f, "c": c} for H, f, c in zip(table["piece_H"], table["piece_f"],
-                                                                       table["piece_c"])]
     out["planes"] = [{"h": h, "d": d} for h, d in zip(tree["planes_h"], tree["planes_d"])]
     out["nodes"] = [{"plane": int(j), "left": int(lf), "right": int(r)}
                     for j, lf, r in zip(tree["node_plane"], tree["node_left"], tree["node_right"])]
@@ -93,8 +86,7 @@ def partition_json(axes, table_kind, problem_json, table, provenance):
 @dataclass(frozen=True, eq=False)
 class EmpcPartition:
     """The checked content of one empc_partition.json. ``table`` is the in-memory law_table dict
-    (design/empc/laws.py keys: nx, nu, scale, n_regions, law_F, law_g, label_law, label_piece,
-    piece_H/f/c with value pieces, tree{planes_h, planes_d, node_plane, node_left, node_right,
+    (design/empc/laws.py keys: nx, nu, scale, n_regions, law_F, law_g, label_law, tree{planes_h, planes_d, node_plane, node_left, node_right,
     root, depth, eps, box_lo, box_hi, n_labels, outside_label, candidate_planes}) as
     design/empc/laws.py table_evaluate and the codegen take it."""
     where: str
@@ -108,10 +100,6 @@ class EmpcPartition:
     table: dict
     laws: tuple                   # the reviewer fields per law: (regions, constant, saturated)
     provenance: dict
-
-    @property
-    def has_value(self):
-        return bool(self.table["label_piece"])
 
     @property
     def blocks(self):
@@ -161,9 +149,8 @@ def _read_table(rd, lt, nx, nu):
     f = "law_table"
     if rd.get(lt, "nx", f"{f}.nx", int) != nx or rd.get(lt, "nu", f"{f}.nu", int) != nu:
         rd.fail(f"{f}.nx/nu", f"({lt['nx']}, {lt['nu']}) do not match the problem ({nx}, {nu})")
-    value = rd.get(lt, "value_pieces", f"{f}.value_pieces", bool)
     laws, n_laws = rd.records(lt, "laws", ("F", "g", "regions", "constant", "saturated"), f)
-    labels, n_labels = rd.records(lt, "labels", ("law", "piece") if value else ("law",), f)
+    labels, n_labels = rd.records(lt, "labels", ("law",), f)
     planes, n_planes = rd.records(lt, "planes", ("h", "d"), f)
     nodes, n_nodes = rd.records(lt, "nodes", ("plane", "left", "right"), f)
     if n_laws == 0 or n_labels < 2:
@@ -172,14 +159,7 @@ def _read_table(rd, lt, nx, nu):
          "n_regions": rd.get(lt, "n_regions", f"{f}.n_regions", int),
          "law_F": rd.array(laws["F"], f"{f}.laws[].F", (n_laws, nu * nx)),
          "law_g": rd.array(laws["g"], f"{f}.laws[].g", (n_laws, nu)),
-         "label_law": rd.array(labels["law"], f"{f}.labels[].law", (n_labels,), np.int64).tolist(),
-         "label_piece": rd.array(labels["piece"], f"{f}.labels[].piece", (n_labels,), np.int64).tolist()
-         if value else []}
-    if value:
-        pieces, n_pieces = rd.records(lt, "pieces", ("H", "f", "c"), f)
-        t.update(piece_H=rd.array(pieces["H"], f"{f}.pieces[].H", (n_pieces, nx * (nx + 1) // 2)),
-                 piece_f=rd.array(pieces["f"], f"{f}.pieces[].f", (n_pieces, nx)),
-                 piece_c=rd.array(pieces["c"], f"{f}.pieces[].c", (n_pieces,)))
+         "label_law": rd.array(labels["law"], f"{f}.labels[].law", (n_labels,), np.int64).tolist()}
     tree = {"planes_h": rd.array(planes["h"], f"{f}.planes[].h", (n_planes, nx)),
             "planes_d": rd.array(planes["d"], f"{f}.planes[].d", (n_planes,)),
             "node_plane": rd.array(nodes["plane"], f"{f}.nodes[].plane", (n_nodes,), np.int64).tolist(),
@@ -194,8 +174,8 @@ def _read_table(rd, lt, nx, nu):
     t["tree"] = tree
     if "scale_a" in lt:                        # a normalized table for u = a k(x/a) (READINGS S13.1)
         a = float(rd.array(lt["scale_a"], f"{f}.scale_a", ()))
-        if not a > 0 or (value and a != 1.0):
-            rd.fail(f"{f}.scale_a", f"{a!r}: must be > 0, and 1 where the table stores value pieces")
+        if not a > 0:
+            rd.fail(f"{f}.scale_a", f"{a!r}: must be > 0")
         t["scale_a"] = a
     _check_indices(rd, t, n_laws, n_planes, n_nodes)
     return t, tuple(zip(laws["regions"], laws["constant"], laws["saturated"]))
@@ -210,10 +190,6 @@ def _check_indices(rd, t, n_laws, n_planes, n_nodes):
         rd.fail(f"{f}.labels[].law", f"outside [-1, {n_laws})")
     if tree["outside_label"] != n_labels - 1 or lab[-1] != -1 or np.any(lab[:-1] < 0):
         rd.fail(f"{f}.outside_label", "the last label (and only it) must be outside (law -1)")
-    if t["label_piece"]:
-        piece = np.asarray(t["label_piece"])
-        if np.any((piece < 0) != (lab < 0)) or np.any(piece >= len(t["piece_c"])):
-            rd.fail(f"{f}.labels[].piece", f"outside [0, {len(t['piece_c'])}) or not -1 exactly outside")
     if n_nodes and (np.any(np.asarray(tree["node_plane"]) < 0) or np.any(np.asarray(tree["node_plane"]) >= n_planes)):
         rd.fail(f"{f}.nodes[].plane", f"outside [0, {n_planes})")
     kids = np.asarray(tree["node_left"] + tree["node_right"] + [tree["root"]], dtype=np.int64)

@@ -9,7 +9,7 @@ a node's plane inside the root box, pushed to either side), seeded. Per sample:
   feasible (the QP solves)  the table's law (design/empc/laws.py walk, the Python reference of the
                             C) must give u0 within LAW_TOL of the QP's; "outside" there is a hole
                             unless the sample lies within 1e-9 of the feasible set's boundary
-                            (feasible_margin); with value pieces also |V - V*| <= COST_TOL (1 + |V*|)
+                            (feasible_margin)
   infeasible                the table must not return a law more than 1e-7 scale outside the
                             feasible set (infeasible_in_table)
   compiled C (optional)     the same, counted as max_law_error_c, c_outside_when_feasible,
@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from design.empc.laws import scaled_table, table_evaluate
-from design.mpqp.verification import COST_TOL, LAW_TOL, ReferenceQP, check_c_sample, feasible_margin, state_box
+from design.mpqp.verification import LAW_TOL, ReferenceQP, check_c_sample, feasible_margin, state_box
 
 
 def table_samples(problem, table, samples, seed):
@@ -46,22 +46,13 @@ def table_samples(problem, table, samples, seed):
     return np.vstack(pts)
 
 
-def _value(table, piece, x):
-    n = table["nx"]
-    Hu = np.asarray(table["piece_H"])[piece]
-    H = np.zeros((n, n))
-    H[np.triu_indices(n)] = Hu
-    H = H + np.triu(H, 1).T
-    return float(x @ H @ x + np.asarray(table["piece_f"])[piece] @ x + np.asarray(table["piece_c"])[piece])
-
-
 def _origin_law(problem, table):
     """True/False: the law at 0 is -K x (unconstrained LQR law); None when 0 is not interior."""
     x0 = np.zeros(problem.n)
     from design.mpqp.kkt import condense
     if feasible_margin(problem, condense(problem), x0) <= 1e-9:
         return None
-    law, _, _ = table_evaluate(table, x0)
+    law, _ = table_evaluate(table, x0)
     if law[0] < 0:
         return False
     B, P = problem.B, problem.P
@@ -77,12 +68,9 @@ def verify_law_table(problem, table, samples=10000, seed=0, c_evaluate=None):
     ref, qp = ReferenceQP(problem), condense(problem)
     pts = table_samples(problem, table, samples, seed)
     scale = float(np.max(np.abs(pts)))
-    law, U, piece = table_evaluate(table, pts)
-    value = bool(table["label_piece"])
+    law, U = table_evaluate(table, pts)
     out = {"samples": len(pts), "feasible": 0, "infeasible": 0, "holes": 0, "infeasible_in_table": 0,
-           "max_law_error": 0.0, "law_failures": 0, "value_pieces": value}
-    if value:
-        out.update(cost_rel_err_max=0.0, cost_failures=0)
+           "max_law_error": 0.0, "law_failures": 0}
     c_res = None
     if c_evaluate is not None:
         c_res = c_evaluate(pts, problem.m)
@@ -105,26 +93,19 @@ def verify_law_table(problem, table, samples=10000, seed=0, c_evaluate=None):
         if law[k] < 0:
             out["holes"] += int(feasible_margin(problem, qp, x) > 1e-9)
             continue
-        _check_table(table, x, U[k], piece[k] if value else None, sol, out, lambda: ref.solve(x, polish=True))
+        _check_table(U[k], sol, out, lambda: ref.solve(x, polish=True))
     out["origin_unconstrained"] = _origin_law(problem, table)
     out["ok"] = bool(out["holes"] == 0 and out["infeasible_in_table"] == 0 and out["law_failures"] == 0
-                     and out.get("cost_failures", 0) == 0 and out["origin_unconstrained"] is not False
+                     and out["origin_unconstrained"] is not False
                      and out.get("c_law_failures", 0) == 0 and out.get("c_outside_when_feasible", 0) == 0
                      and out.get("c_inside_when_infeasible", 0) == 0)
     return out
 
 
-def _check_table(table, x, u, piece, sol, out, polished):
-    """The table's law (and value) at a feasible sample vs the direct QP (polished if it looks off)."""
-    def errors(s):
-        le = float(np.max(np.abs(u - s[0])))
-        ce = 0.0 if piece is None else abs(_value(table, piece, x) - s[1]) / max(1.0, abs(s[1]))
-        return le, ce
-    law_err, cost_err = errors(sol)
-    if law_err > 0.1 * LAW_TOL or cost_err > 0.1 * COST_TOL:
-        law_err, cost_err = errors(polished())
+def _check_table(u, sol, out, polished):
+    """The table's law at a feasible sample vs the direct QP (polished if it looks off)."""
+    law_err = float(np.max(np.abs(u - sol[0])))
+    if law_err > 0.1 * LAW_TOL:
+        law_err = float(np.max(np.abs(u - polished()[0])))
     out["max_law_error"] = max(out["max_law_error"], law_err)
     out["law_failures"] += int(law_err > LAW_TOL)
-    if piece is not None:
-        out["cost_rel_err_max"] = max(out["cost_rel_err_max"], cost_err)
-        out["cost_failures"] += int(cost_err > COST_TOL)
