@@ -8,11 +8,14 @@ certificate uses the in-memory partition). Layout, one record per line (design/a
 
     schema, schema_version      "fsmpc.empc_law_partition", SCHEMA_VERSION (checked by the reader)
     axes                        "separable" (one 2-state axis table used for (e1, e3), (e2, e4)) | "coupled"
-    table                       {kind: own | normalized, scale: a} (READINGS E1)
+    table                       {kind: own | normalized, scale: a, key (normalized tables stored
+                                with their scale: sha256 of the normalized problem)} (READINGS E1, S13.2)
     problem                     the mpQP (design/mpqp/partition.py MPQPProblem.to_json)
     regions                     number of critical regions of the partition
     law_table:
       nx, nu, scale, n_regions, merge {law_tol},
+      scale_a                   optional: a of u = a k(x/a), the stored table being the normalized
+                                (a = 1) one: planes h.x <= a d, box a [lo, hi], u0 = F x + a g (S13.1)
       box_lo, box_hi            root cell of the tree (outside it: "outside")
       eps                       boundary tolerance of the tree (state units)
       root, depth, candidate_planes, outside_label
@@ -52,7 +55,8 @@ def table_json(table, problem_json):
     """The "law_table" block of empc_partition.json from a law_table dict (design/empc/laws.py)."""
     nx, nu, tree = table["nx"], table["nu"], table["tree"]
     uc = problem_json["input_constraints"]
-    u_A, u_b = np.asarray(uc["A"], float).reshape(-1, nu), np.asarray(uc["b"], float)
+    a = float(table.get("scale_a", 1.0))                  # a normalized table: its laws are a = 1's
+    u_A, u_b = np.asarray(uc["A"], float).reshape(-1, nu), np.asarray(uc["b"], float) / a
     counts = np.bincount(np.asarray(table["region_law"]), minlength=len(table["law_g"]))
     laws = []
     for k, (F, g) in enumerate(zip(np.asarray(table["law_F"]), np.asarray(table["law_g"]))):
@@ -64,6 +68,8 @@ def table_json(table, problem_json):
            "box_lo": tree["box_lo"], "box_hi": tree["box_hi"], "eps": tree["eps"], "root": tree["root"],
            "depth": tree["depth"], "candidate_planes": tree["candidate_planes"],
            "outside_label": tree["outside_label"], "laws": laws, "labels": labels}
+    if "scale_a" in table:
+        out["scale_a"] = a
     out["planes"] = [{"h": h, "d": d} for h, d in zip(tree["planes_h"], tree["planes_d"])]
     out["nodes"] = [{"plane": int(j), "left": int(lf), "right": int(r)}
                     for j, lf, r in zip(tree["node_plane"], tree["node_left"], tree["node_right"])]
@@ -166,6 +172,11 @@ def _read_table(rd, lt, nx, nu):
             "n_labels": n_labels, "outside_label": rd.get(lt, "outside_label", f"{f}.outside_label", int),
             "candidate_planes": rd.get(lt, "candidate_planes", f"{f}.candidate_planes", int)}
     t["tree"] = tree
+    if "scale_a" in lt:                        # a normalized table for u = a k(x/a) (READINGS S13.1)
+        a = float(rd.array(lt["scale_a"], f"{f}.scale_a", ()))
+        if not a > 0:
+            rd.fail(f"{f}.scale_a", f"{a!r}: must be > 0")
+        t["scale_a"] = a
     _check_indices(rd, t, n_laws, n_planes, n_nodes)
     return t, tuple(zip(laws["regions"], laws["constant"], laws["saturated"]))
 
@@ -187,6 +198,22 @@ def _check_indices(rd, t, n_laws, n_planes, n_nodes):
     if not (tree["eps"] > 0 and np.all(tree["box_lo"] < tree["box_hi"]) and tree["depth"] >= 0
             and t["scale"] >= 1.0):
         rd.fail(f"{f}.eps/box/depth/scale", "eps > 0, box_lo < box_hi, depth >= 0, scale >= 1 required")
+
+
+def _check_normalized(rd, kind, table):
+    """A table stored normalized (law_table.scale_a) belongs to a normalized case: scale_a is the
+    case's a (table.scale) and table.key names the normalized problem (sha256, READINGS S13.2)."""
+    if "scale_a" not in table:
+        return
+    if kind["kind"] != "normalized":
+        rd.fail("law_table.scale_a", f"a scaled table in a table of kind {kind['kind']!r} (only 'normalized')")
+    if table["scale_a"] != kind.get("scale"):
+        rd.fail("law_table.scale_a", f"{table['scale_a']!r} is not the case's scale table.scale {kind.get('scale')!r}")
+    key = kind.get("key")
+    if not (isinstance(key, str) and len(key) == 64 and all(c in "0123456789abcdef" for c in key)):
+        rd.fail("table.key", f"{key!r}: the sha256 (64 hex digits) of the normalized problem is required "
+                             "with a scaled table")
+    table["key"] = key
 
 
 def read_empc_partition(data, where="empc_partition.json"):
@@ -218,6 +245,7 @@ def read_empc_partition(data, where="empc_partition.json"):
     if kind.get("kind") not in ("own", "normalized"):
         rd.fail("table.kind", f"must be 'own' or 'normalized', got {kind.get('kind')!r}")
     table, laws = _read_table(rd, rd.get(data, "law_table", "law_table", dict), nx, nu)
+    _check_normalized(rd, kind, table)
     n_regions = rd.get(data, "regions", "regions", int)
     if n_regions != table["n_regions"] or sum(r for r, _, _ in laws) != n_regions:
         rd.fail("regions", f"{n_regions} does not match law_table.n_regions {table['n_regions']} and the "

@@ -45,7 +45,7 @@ class ClosedLoopCost:
                               f"{self.nx}x{self.nu}")
         nu, nx = self.nu, self.nx
         self.F = np.asarray(table["law_F"], float).reshape(-1, nu, nx)
-        self.g = np.asarray(table["law_g"], float).reshape(-1, nu)
+        self.g = float(table.get("scale_a", 1.0)) * np.asarray(table["law_g"], float).reshape(-1, nu)   # a g (S13.1)
 
     def in_terminal_set(self, X):
         return np.all(X @ self.Xf_A.T <= self.Xf_b, axis=1)

@@ -389,10 +389,12 @@ _LAW_TABLES = weakref.WeakKeyDictionary()
 
 
 def law_table_of(part):
-    """The law table (design/empc/laws.py) of ``part``, built once (certificate and JSON share it)."""
+    """The law table (design/empc/laws.py) of ``part``, built once (certificate and JSON share it);
+    of a scaled normalized partition, the a = 1 table with scale_a = a (READINGS S13.2)."""
     if part not in _LAW_TABLES:
         from design.empc.laws import law_table
-        _LAW_TABLES[part] = law_table(part.regions)
+        hat = part.normalized                # (a = 1 partition, a) or None
+        _LAW_TABLES[part] = law_table(part.regions) if hat is None else dict(law_table(hat[0].regions), scale_a=hat[1])
     return _LAW_TABLES[part]
 
 
@@ -440,10 +442,9 @@ def kappa2_stage(case, upstream, progress=None, n_samples=DEFAULT_SAMPLES, seed=
 
 
 def _law_partition(d, part, prov, progress):
-    """empc_partition.json: the law partition (design/empc/artifact.py), its law table built once here
-    from the in-memory partition."""
+    """empc_partition.json: the law partition (design/empc/artifact.py) with law_table_of(part)."""
     from design.empc.artifact import partition_json
     _progress(progress, f"kappa2: law table of {len(part.regions)} regions")
-    table = law_table_of(part)
-    return partition_json(d["empc"]["axes"], {k: d["empc"]["table"][k] for k in ("kind", "scale")},
-                          part.problem.to_json(), table, prov)
+    rec = d["empc"]["table"]                 # key: the normalized problem's, with a scaled table (S13.2)
+    table, kind = law_table_of(part), {k: rec[k] for k in ("kind", "scale", "key") if k in rec}
+    return partition_json(d["empc"]["axes"], kind, part.problem.to_json(), table, prov)

@@ -48,7 +48,7 @@ EMPC_FIELDS = (("nx", "i"), ("nu", "i"), ("separable", "i"), ("n_laws", "i"), ("
                ("law_g", "r*"), ("n_labels", "i"), ("label_law", "i*"),
                ("u_rows", "i"), ("u_A", "r*"), ("u_b", "r*"), ("box_lo", "r*"), ("box_hi", "r*"),
                ("n_planes", "i"), ("planes", "r*"), ("n_nodes", "i"), ("max_depth", "i"), ("root", "i"),
-               ("nodes", "i*"))
+               ("nodes", "i*"), ("scale", "r"))
 PATH_FIELDS = (("table", "p"), ("T_max", "i"), ("A", "r*"), ("B", "r*"), ("Q", "r*"), ("R", "r*"), ("P", "r*"),
                ("xf_rows", "i"), ("xf_A", "r*"), ("xf_b", "r*"))
 
@@ -58,7 +58,7 @@ def _c_struct(name, fields, vals, precision, keep):
     ``vals``; the arrays are appended to ``keep`` (they must outlive the struct)."""
     R = ctypes.c_float if precision == "float" else ctypes.c_double
     npr = np.float32 if precision == "float" else np.float64
-    typ = {"i": ctypes.c_int32, "p": ctypes.c_void_p, "r*": ctypes.POINTER(R), "i*": ctypes.POINTER(ctypes.c_int32)}
+    typ = {"i": ctypes.c_int32, "p": ctypes.c_void_p, "r": R, "r*": ctypes.POINTER(R), "i*": ctypes.POINTER(ctypes.c_int32)}
     S = type(name, (ctypes.Structure,), {"_fields_": [(n, typ[k]) for n, k in fields]})
     args = {}
     for n, k in fields:
@@ -75,7 +75,7 @@ def table_struct(t, precision, keep, u_A=(), u_b=(), separable=True):
     """fsmpc_empc (templates/runtime/fsmpc_runtime.h) of a law table dict (design/empc/laws.py), with
     the codegen's arithmetic of the planes and nodes (design/codegen/inputs.py empc_context)."""
     tree = t["tree"]
-    vals = {"nx": t["nx"], "nu": t["nu"], "separable": int(separable), "n_laws": len(t["law_g"]),
+    vals = {"nx": t["nx"], "nu": t["nu"], "separable": int(separable), "n_laws": len(t["law_g"]), "scale": float(t.get("scale_a", 1.0)),
             "law_F": t["law_F"], "law_g": t["law_g"], "n_labels": len(t["label_law"]), "label_law": t["label_law"],
             "u_rows": len(u_b), "u_A": u_A, "u_b": u_b, "box_lo": tree["box_lo"], "box_hi": tree["box_hi"],
             "n_planes": len(tree["planes_d"]),

@@ -94,8 +94,8 @@ static void fsmpc_rt_empc_path_step(const fsmpc_empc_path *p, int32_t r, fsmpc_r
     int32_t i, j, k;
     for (i = 0; i < nu; ++i) {
         const fsmpc_real *F = &t->law_F[(r * nu + i) * nx];
-        u[i] = t->law_g[r * nu + i];
-        gu[i] = t->law_g[r * nu + i];
+        u[i] = t->scale * t->law_g[r * nu + i];          /* u = F x + a g (READINGS S13.1) */
+        gu[i] = t->scale * t->law_g[r * nu + i];
         for (j = 0; j < nx; ++j) {
             u[i] += F[j] * x[j];
             gu[i] += F[j] * m[j];

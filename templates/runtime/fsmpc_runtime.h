@@ -76,7 +76,11 @@ typedef struct {
  *  (planes[p (nx + 1) ..] = d_p, h_p); s <= 0 goes to left, else right; a child >= 0 is a node, a
  *  child < 0 is label -child - 1.
  *  Label l names law label_law[l] (-1: outside the feasible set). States outside [box_lo, box_hi]
- *  are outside. */
+ *  are outside.
+ *  Scale (READINGS S13.1): a table stored normalized (a = 1) serves the scaled problem
+ *  u = a k(x/a) with scale = a: planes h_p . x <= a d_p, box a [box_lo, box_hi], laws
+ *  u0 = F_l x + a g_l (scale 1: the table as stored). scale must be finite and > 0, else
+ *  FSMPC_CORRUPT_TABLE. */
 typedef struct {
     int32_t nx;                   /**< state length (2: one axis, separable; 4: coupled e1..e4) */
     int32_t nu;                   /**< input length (1 or 2) */
@@ -97,6 +101,7 @@ typedef struct {
     int32_t max_depth;            /**< internal nodes on the longest root-to-leaf path */
     int32_t root;                 /**< 0, or -label - 1 when n_nodes = 0 */
     const int32_t *nodes;         /**< [n_nodes x 3] (plane, left, right) */
+    fsmpc_real scale;             /**< a of u = a k(x/a) (1: the table as stored; see above) */
 } fsmpc_empc;
 
 /** Closed-loop cost of the eMPC law (issues 11, 14; fsmpc_rt_empc_path_cost):
