@@ -78,8 +78,10 @@ artifacts: $(ARTIFACT_TARGETS)
 test: $(STAMP)
 	$(MAKE) --no-print-directory -j2 -O test-unit test-check
 
+# all tests: the unit tests (`pytest tests`, pytest.ini deselects the end-to-end ones) and the
+# tests marked integration (-m "" selects every test)
 test-unit: $(STAMP)
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q tests -m ""
 
 test-check: $(STAMP)
 	$(PY) pipeline.py check

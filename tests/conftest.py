@@ -85,3 +85,33 @@ def quick_library(tmp_path_factory):
               if c.representative in (((0, 1.75), (2, 1.75)), ((0, 1.75), (4, 1.75)))}
     run_jobs([j for j in jobs if j[0].stem in wanted], workers=2)
     return plan, lib, tuning
+
+
+# --- CPU time per test (wall-clock durations mean little on a loaded machine) -----------------
+# FSMPC_TEST_CPU=N prints the N tests with the most CPU seconds (this process and its children:
+# compilers, command lines), setup and call together, at the end of the run.
+_CPU = {}
+
+
+def _cpu_now():
+    import resource
+    import time
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    start = _cpu_now()
+    yield
+    _CPU[item.nodeid] = _cpu_now() - start
+
+
+def pytest_terminal_summary(terminalreporter):
+    import os
+    n = int(os.environ.get("FSMPC_TEST_CPU", "0") or 0)
+    if n <= 0 or not _CPU:
+        return
+    terminalreporter.write_sep("=", f"most CPU seconds per test (of {sum(_CPU.values()):.1f} in {len(_CPU)} tests)")
+    for nodeid, cpu in sorted(_CPU.items(), key=lambda kv: -kv[1])[:n]:
+        terminalreporter.write_line(f"{cpu:8.2f}s cpu  {nodeid}")

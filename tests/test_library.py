@@ -185,6 +185,7 @@ def _direct(robot, faults, tuning, tmp, rep_folder):
     return vf, k1, cy, folder
 
 
+@pytest.mark.integration        # designs two library entries and the direct cases (pytest.ini)
 def test_congruent_designs_agree(quick_library, robots, tmp_path):
     """>= 5 non-representative micro_orbit scenarios (F31 = F41 = F_max among them), designed
     directly, against the dispatched representative: F_virt, omega0, beta, r_eMPC up to the
@@ -248,6 +249,7 @@ def test_congruent_designs_agree(quick_library, robots, tmp_path):
         assert v["omega0"] == pytest.approx(rv["omega0"], rel=1e-12)
 
 
+@pytest.mark.integration        # the command line over a whole artifact folder, `check` twice
 def test_k1_library_cli_and_check(tmp_path):
     """K = 1 on the KTH robot: every class is nominal, nothing to design (fast); `check` rebuilds the
     committed library and reports drift in it."""

@@ -19,6 +19,9 @@ from design.orbit.orbit_model import robot_state
 
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
 NOT_IN_LIBRARY, NOT_MICRO_ORBIT, NOT_AVAILABLE = 16, 17, 19
+# the tests on the designed quick library (two entries designed, compiled with the dispatch
+# runtime) are end-to-end: run by `make test` (pytest.ini)
+LIBRARY = pytest.mark.integration
 
 
 def require(tool):
@@ -84,6 +87,7 @@ def _dispatch_c(clib, mask, stuck):
     return st, h
 
 
+@LIBRARY
 def test_c_dispatch_equals_python_for_every_scenario(package, clib):
     plan, lib, data, _, _ = package
     robot = plan.robot
@@ -105,6 +109,7 @@ def test_c_dispatch_equals_python_for_every_scenario(package, clib):
     assert st == 0
 
 
+@LIBRARY
 def test_c_controllers_equal_python_reference(package, clib):
     """kappa_fb and the eMPC terminal controller through the dispatch (isometry in and out), for every
     member of the designed classes (rotations and reflections), against design/library/dispatch.py."""
@@ -155,6 +160,7 @@ def _state_out(iso, x_rep):
     return np.array([p[0], p[1], d * (x_rep[2] - iso.psi), v[0], v[1], d * x_rep[5]])
 
 
+@LIBRARY
 def test_c_package_under_valgrind_and_sanitizers(package, tmp_path):
     cc, vg = require("cc"), require("valgrind")
     plan, lib, data, cdir, entry_dirs = package
@@ -171,6 +177,7 @@ def test_c_package_under_valgrind_and_sanitizers(package, tmp_path):
         assert "fails 0" in res.stdout and f"rows {data['scenarios']}" in res.stdout, res.stdout
 
 
+@LIBRARY
 def test_c_refuses_fast_math(package, tmp_path):
     cc = require("cc")
     _, _, _, cdir, _ = package

@@ -98,17 +98,26 @@ def test_problem_json_round_trip():
     assert again.N == 3 and np.array_equal(again.terminal_set[0], problem.terminal_set[0])
 
 
+@pytest.fixture(scope="module")
+def appendix_b_2():
+    """N = 2 with the LQR output-admissible terminal set (58 QP rows), solved once with a progress
+    callback: (problem, partition, the callback's calls)."""
+    calls = []
+    problem = one_axis_problem(2, u_max=0.1)
+    return problem, solve_mpqp(problem, progress=lambda *a: calls.append(a)), calls
+
+
 @pytest.mark.parametrize("N", [2, 3])
-def test_small_horizon_matches_enumeration(N):
+def test_small_horizon_matches_enumeration(N, appendix_b_2):
     """N = 2 with the LQR output-admissible terminal set (58 QP rows); N = 3 with a box
     terminal set, small enough to enumerate all subsets of up to 3 rows."""
     if N == 2:
-        problem = one_axis_problem(2, u_max=0.1)
+        problem, partition, _ = appendix_b_2
     else:
         base = one_axis_problem(3, u_max=0.3)
         problem = MPQPProblem(base.A, base.B, base.Q, base.R, base.P, 3, base.state_constraints,
                               base.input_constraints, box([1.0, 0.2]))
-    partition = solve_mpqp(problem)
+        partition = solve_mpqp(problem)
     brute = assert_matches_brute_force(problem, partition)
     assert len(brute) == len(partition.regions) > 5
     json = partition.regions[0].to_json()
@@ -247,9 +256,8 @@ def test_two_axis_hexagon_small_horizon():
     assert report["ok"], report
 
 
-def test_progress_callback():
-    calls = []
-    solve_mpqp(one_axis_problem(2), progress=lambda *a: calls.append(a))      # N = 2: the same callback path
+def test_progress_callback(appendix_b_2):
+    calls = appendix_b_2[2]                     # N = 2: the same callback path as N = 10
     assert calls and all(len(c) == 3 for c in calls) and calls[-1][1] == 0
 
 

@@ -63,7 +63,13 @@ def _one_empc_struct():
     mp.undo()
 
 
-@pytest.fixture(scope="module", params=[("appendix_b", "k1"), ("appendix_b", "k2"), ("appendix_b_long", "k2")],
+# appendix_b_long's kappa2 NMPC carries the 28 541-region value table (its law table alone is ~50
+# CPU s): end-to-end on the whole committed case, run by `make test` (pytest.ini)
+LONG = pytest.mark.integration
+
+
+@pytest.fixture(scope="module", params=[("appendix_b", "k1"), ("appendix_b", "k2"),
+                                        pytest.param(("appendix_b_long", "k2"), marks=LONG)],
                 ids=lambda p: f"{p[0]}-{p[1]}")
 def pair(request):
     py = _nmpc(*request.param)
@@ -203,6 +209,7 @@ def _pieces(partition, regions):
     return tuple(int(rp[r]) for r in regions)
 
 
+@LONG
 def test_value_terminal_cost_against_python():
     """The C terminal cost with the eMPC value term (READINGS N9): regions located by the runtime's
     point location equal the Python locator's, value equals l_N of the design (T(e5) + c sum V),
@@ -254,6 +261,7 @@ def test_value_terminal_cost_against_python():
         np.testing.assert_allclose(H.reshape(6, 6), Href, rtol=1e-12, atol=1e-12 + 4 * scale * merge)
 
 
+@LONG
 def test_region_solve_bound_and_bad_value_data():
     """A region-consistent solve is bounded by max_region_solves (1 solve: MAX_ITER whenever the
     regions change, reported in info); inconsistent value data are refused as corrupted."""
@@ -341,42 +349,59 @@ def test_fallback_chain():
             assert np.all(py.U.A @ F <= py.U.b + 1e-12)
 
 
+class _Generated(dict):
+    """(case, precision) -> (folder, files) or None, each case rendered on first use (a test of
+    appendix_b alone does not pay for appendix_b_long's value table)."""
+
+    def __init__(self, tmp_path_factory):
+        super().__init__()
+        self.tmp = tmp_path_factory
+
+    def __missing__(self, key):
+        self.update(_generate(key[0], self.tmp))
+        return self[key]
+
+
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
     """The NMPC C of appendix_b (kappa1 ellipsoid, kappa2 polytope) and appendix_b_long (384 rows),
     rendered by the codegen stage's environment, double and float."""
+    return _Generated(tmp_path_factory)
+
+
+def _generate(name, tmp_path_factory):
+    """{(name, precision): (folder, files) or None} of one case (see ``generated``)."""
     import json
     from design.codegen.stage import environment
     from design.codegen.nmpc import nmpc_files, runtime_files
     from design.sim.nmpc_c import types_header
     from design.codegen.stage import runtime_files as case_runtime
     out = {}
-    for name in ("appendix_b", "appendix_b_long"):
-        case = load_case(ROOT / "design" / "cases" / f"{name}.yaml")
-        a = ARTIFACTS / name
-        up = {k: json.loads((a / f).read_text()) for k, f in
-              (("orbit", "virtual_fault.json"), ("kappa1", "kappa1.json"), ("kappa2", "kappa2.json"))}
-        value = up["kappa2"]["terminal_cost"].get("kind") == "scaled_empc_value"
-        if value:                       # the value term lives in the case's eMPC tables (READINGS N9)
-            up["empc"] = json.loads((a / "empc_partition.json").read_text())
-        for prec in ("double", "float"):
-            if value and prec == "float":   # READINGS N9: refused, with a clear error
-                with pytest.raises(DesignError, match="double only"):
-                    nmpc_files(case, up, prec, environment())
-                out[name, prec] = None
-                continue
-            files, _ = nmpc_files(case, up, prec, environment())
-            files.update(runtime_files())
-            files.update({k: v for k, v in case_runtime().items()                   # fsmpc_runtime.h,
-                          if k.endswith(".h") or k == "c/fsmpc_empc.c"})                # point location
-            if value:                   # the case package: fsmpc_<case>.c and the fixed runtime
-                files.update({k: v for k, v in case_runtime().items() if k != "c/example_main.c"})
-                files.update(_committed_case_data(case, a))
-            d = tmp_path_factory.mktemp(f"{name}_{prec}")
-            for rel, text in files.items():
-                (d / Path(rel).name).write_text(text)
-            (d / "fsmpc_types.h").write_text(types_header().read_text())
-            out[name, prec] = (d, files)
+    case = load_case(ROOT / "design" / "cases" / f"{name}.yaml")
+    a = ARTIFACTS / name
+    up = {k: json.loads((a / f).read_text()) for k, f in
+          (("orbit", "virtual_fault.json"), ("kappa1", "kappa1.json"), ("kappa2", "kappa2.json"))}
+    value = up["kappa2"]["terminal_cost"].get("kind") == "scaled_empc_value"
+    if value:                       # the value term lives in the case's eMPC tables (READINGS N9)
+        up["empc"] = json.loads((a / "empc_partition.json").read_text())
+    for prec in ("double", "float"):
+        if value and prec == "float":   # READINGS N9: refused, with a clear error
+            with pytest.raises(DesignError, match="double only"):
+                nmpc_files(case, up, prec, environment())
+            out[name, prec] = None
+            continue
+        files, _ = nmpc_files(case, up, prec, environment())
+        files.update(runtime_files())
+        files.update({k: v for k, v in case_runtime().items()                   # fsmpc_runtime.h,
+                      if k.endswith(".h") or k == "c/fsmpc_empc.c"})                # point location
+        if value:                   # the case package: fsmpc_<case>.c and the fixed runtime
+            files.update({k: v for k, v in case_runtime().items() if k != "c/example_main.c"})
+            files.update(_committed_case_data(case, a))
+        d = tmp_path_factory.mktemp(f"{name}_{prec}")
+        for rel, text in files.items():
+            (d / Path(rel).name).write_text(text)
+        (d / "fsmpc_types.h").write_text(types_header().read_text())
+        out[name, prec] = (d, files)
     return out
 
 
@@ -408,7 +433,7 @@ def _build(d, name, prec, extra=()):
     return exe
 
 
-@pytest.mark.parametrize("name", ["appendix_b", "appendix_b_long"])
+@pytest.mark.parametrize("name", ["appendix_b", pytest.param("appendix_b_long", marks=LONG)])
 @pytest.mark.parametrize("prec", ["double", "float"])
 def test_generated_c_builds_and_closes_the_loop(generated, name, prec):
     """Strict flags in both precisions; the generated .c is data only (no loop); the example closed
@@ -428,14 +453,19 @@ def test_generated_c_builds_and_closes_the_loop(generated, name, prec):
     assert fast.returncode != 0 and "ffast-math" in fast.stderr
 
 
-def test_example_under_sanitizers_and_valgrind(generated):
-    import shutil
+@pytest.mark.parametrize("name", ["appendix_b", pytest.param("appendix_b_long", marks=LONG)])
+def test_example_under_sanitizers(generated, name):
     import subprocess
-    d, _ = generated["appendix_b_long", "double"]
-    exe = _build(d, "appendix_b_long", "double", ("-fsanitize=address,undefined", "-fno-sanitize-recover=all"))
+    d, _ = generated[name, "double"]
+    exe = _build(d, name, "double", ("-fsanitize=address,undefined", "-fno-sanitize-recover=all"))
     r = subprocess.run([str(exe)], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, r.stderr
+
+
+def test_example_under_valgrind(generated):
+    import shutil
+    import subprocess
     if shutil.which("valgrind") is None:
         pytest.skip("valgrind not installed")
     d, _ = generated["appendix_b", "double"]
