@@ -424,12 +424,19 @@ def _committed_case_data(case, folder):
 
 
 def _build(d, name, prec, extra=()):
+    """The example, each source compiled by its own compiler, two at a time (2 cores), then linked."""
     import subprocess
+    from concurrent.futures import ThreadPoolExecutor
     from design.sim.nmpc_c import STRICT
     srcs = ["nmpc_example.c"] + sorted(p.name for p in d.glob("fsmpc_*.c"))
-    exe = d / ("ex" + "".join(x.strip("-=,") for x in extra))
-    subprocess.run(["cc", *STRICT, "-O1", "-g", f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", *extra,
-                    "-o", str(exe), *srcs, "-lm"], cwd=d, check=True)
+    tag = "".join(x.strip("-=,") for x in extra)
+    flags = [*STRICT, "-O1", "-g", f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", *extra]
+    objs = [f"{Path(s).stem}.{tag or 'plain'}.o" for s in srcs]
+    with ThreadPoolExecutor(2) as pool:
+        list(pool.map(lambda so: subprocess.run(["cc", *flags, "-c", "-o", so[1], so[0]], cwd=d, check=True),
+                      zip(srcs, objs)))
+    exe = d / ("ex" + tag)
+    subprocess.run(["cc", *flags, "-o", str(exe), *objs, "-lm"], cwd=d, check=True)
     return exe
 
 
