@@ -1,5 +1,7 @@
+import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -115,3 +117,54 @@ def pytest_terminal_summary(terminalreporter):
     terminalreporter.write_sep("=", f"most CPU seconds per test (of {sum(_CPU.values()):.1f} in {len(_CPU)} tests)")
     for nodeid, cpu in sorted(_CPU.items(), key=lambda kv: -kv[1])[:n]:
         terminalreporter.write_line(f"{cpu:8.2f}s cpu  {nodeid}")
+
+
+# --- compiled C objects, once per session --------------------------------------------------
+# The fixed runtime is byte-identical in every case package: its objects are compiled once per
+# (compiler flags, source bytes, bytes of the headers beside it and in the -I folders) and linked
+# into every library that needs them; the compilers run two at a time (2 cores).
+def _object_key(cc, flags, src):
+    import hashlib
+    src = Path(src)
+    h = hashlib.sha256("\0".join([str(cc), *map(str, flags)]).encode())
+    h.update(src.read_bytes())
+    dirs = [src.parent] + [Path(flags[i + 1]) for i, f in enumerate(flags[:-1]) if f == "-I"]
+    dirs += [Path(f[2:]) for f in map(str, flags) if f.startswith("-I") and len(f) > 2]
+    for d in dirs:
+        for header in sorted(Path(d).glob("*.h")):
+            h.update(header.name.encode() + b"\0" + header.read_bytes())
+    return h.hexdigest()[:24]
+
+
+@pytest.fixture(scope="session")
+def c_build(tmp_path_factory):
+    """build(cc, flags, sources, out, libs=("-lm",), shared=True): compile each source with flags
+    (cached objects), link them into out (a shared library, or an executable); returns out.
+    A compiler error fails the test with its message."""
+    from concurrent.futures import ThreadPoolExecutor
+    objects = tmp_path_factory.mktemp("objects")
+
+    def compile_one(cc, flags, src):
+        obj = objects / f"{Path(src).stem}.{_object_key(cc, flags, src)}.o"
+        if not obj.exists():
+            tmp = obj.with_suffix(f".tmp{threading.get_ident()}.o")
+            r = subprocess.run([str(cc), *map(str, flags), "-c", "-o", str(tmp), str(src)], capture_output=True,
+                               text=True)
+            if r.returncode != 0:
+                return f"compiling {src} failed ({r.returncode}):\n{r.stdout}{r.stderr}"
+            os.replace(tmp, obj)
+        return obj
+
+    def build(cc, flags, sources, out, libs=("-lm",), shared=True):
+        flags = [str(f) for f in flags] + (["-fPIC"] if shared else [])
+        with ThreadPoolExecutor(2) as pool:
+            objs = list(pool.map(lambda s: compile_one(cc, flags, s), sources))
+        errors = [o for o in objs if isinstance(o, str)]
+        if errors:
+            pytest.fail("\n".join(errors))
+        link = [str(cc), *flags, *(["-shared"] if shared else []), "-o", str(out), *map(str, objs), *libs]
+        r = subprocess.run(link, capture_output=True, text=True)
+        if r.returncode != 0:
+            pytest.fail(f"linking {out} failed ({r.returncode}):\n{r.stdout}{r.stderr}")
+        return out
+    return build

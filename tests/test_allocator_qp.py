@@ -36,7 +36,7 @@ from design.case import load_case  # noqa: E402
 from design.codegen.stage import RUNTIME_SOURCES, render  # noqa: E402
 from design.orbit.stage import orbit_stage  # noqa: E402
 
-CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic", "-fPIC", "-shared"]
+CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]   # shared library
 OK, INFEASIBLE, ITERATION_LIMIT = 0, 4, 7
 CASES = {"appendix_b": ROOT / "design/cases/appendix_b.yaml",
          "astrobee_c2": None,
@@ -55,7 +55,7 @@ def _astrobee_case(tmp):
 
 
 class Layout:
-    def __init__(self, name, path, tmp, cc):
+    def __init__(self, name, path, tmp, cc, c_build):
         self.case = load_case(path)
         orbit = json.loads(dumps(orbit_stage(self.case)))
         self.D = np.array(orbit["robot"]["D"])
@@ -72,11 +72,8 @@ class Layout:
             d.mkdir()
             for rel, text in files.items():
                 (d / Path(rel).name).write_text(text)
-            lib = d / "lib.so"
-            res = subprocess.run([cc, *CFLAGS, *extra, f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", "-o", str(lib),
-                                  str(d / f"fsmpc_{name}.c"), *[str(d / f) for f in RUNTIME_SOURCES], "-lm"],
-                                 capture_output=True, text=True)
-            assert res.returncode == 0, res.stderr
+            lib = c_build(cc, [*CFLAGS, *extra, f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}"],
+                          [d / f"fsmpc_{name}.c", *[d / f for f in RUNTIME_SOURCES]], d / "lib.so")
             fn = getattr(ctypes.CDLL(str(lib)), f"fsmpc_{name}_allocate_qp")
             fn.restype = ctypes.c_int
             self.libs[prec] = (fn, np.float32 if prec == "float" else np.float64)
@@ -121,14 +118,14 @@ class Layout:
 
 
 @pytest.fixture(scope="module")
-def layouts(tmp_path_factory):
+def layouts(tmp_path_factory, c_build):
     cc = shutil.which("cc")
     if cc is None:
         pytest.fail("'cc' is not on PATH: the allocator tests compile the generated C")
     tmp = tmp_path_factory.mktemp("alloc_qp")
     out = {}
     for name, path in CASES.items():
-        out[name] = Layout(name, path if path is not None else _astrobee_case(tmp), tmp, cc)
+        out[name] = Layout(name, path if path is not None else _astrobee_case(tmp), tmp, cc, c_build)
     return out
 
 

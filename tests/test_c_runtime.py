@@ -325,6 +325,7 @@ def kappa2_value_cost_errors(folder, build, samples=300, seed=7):
     return worst, outside
 
 
+@pytest.mark.integration        # compiles the committed 28 541-region appendix_b_long package (pytest.ini)
 def test_kappa2_value_terminal_cost_in_c(tmp_path):
     """appendix_b_long publishes l_N = c V_eMPC + T(e5) (no quadratic certifies (5.58)): the C
     runtime's kappa2 terminal cost includes the value term (not silently the quadratic part only)

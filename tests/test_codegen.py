@@ -122,7 +122,7 @@ def report():
 
 
 @pytest.fixture(scope="module")
-def cases(tmp_path_factory):
+def cases(tmp_path_factory, c_build):
     cc = require("cc")
     tmp = tmp_path_factory.mktemp("codegen")
     specs = {}
@@ -140,7 +140,7 @@ def cases(tmp_path_factory):
                               "empc": voronoi_partition(4, 40, seed=3, provenance=o["provenance"])})
     ab = _temp_case(tmp, "astrobee_c2", "astrobee_planar.yaml", {"P_SIDE_F": 0.6, "P_SIDE_A": 0.6})
     specs["astrobee_c2"] = (ab, {"orbit": _json(orbit_stage(ab))})
-    out, builds = {}, []
+    out = {}
     for name, (case, upstream) in specs.items():
         files = codegen_stage(case, upstream)
         folder = tmp / name
@@ -150,11 +150,9 @@ def cases(tmp_path_factory):
         cdir = folder / "c"
         flags = CFLAGS + [f"-DFSMPC_REAL_IS_FLOAT={int(case.tuning.precision == 'float')}"]
         lib = cdir / f"libfsmpc_{name}.so"
-        builds.append([cc, *flags, TEST_API, "-O1", "-fPIC", "-shared", "-o", lib, *case_sources(cdir, name), "-lm"])
+        c_build(cc, [*flags, TEST_API, "-O1"], case_sources(cdir, name), lib)   # runtime objects shared
         out[name] = SimpleNamespace(name=name, case=case, upstream=upstream, files=files, dir=cdir,
                                     meta=files["c/codegen.json"], lib=lib, flags=flags)
-    with ThreadPoolExecutor(2) as pool:             # the compilers run side by side (2 cores)
-        list(pool.map(run, builds))
     for g in out.values():
         g.c = CLib(g.lib, g.case.tuning.precision)
     return out
