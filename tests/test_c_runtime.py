@@ -327,6 +327,7 @@ def kappa2_value_cost_errors(folder, build, samples=300, seed=7):
     return worst, outside
 
 
+@pytest.mark.integration        # compiles the committed 28 541-region appendix_b_long package (pytest.ini)
 def test_kappa2_value_terminal_cost_in_c(tmp_path):
     """appendix_b_long publishes l_N = c (J(e1, e3) + J(e2, e4)) + T(e5) (no quadratic certifies
     (5.58)): the C runtime's kappa2 terminal cost includes the closed-loop term (not silently the
