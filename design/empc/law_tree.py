@@ -18,9 +18,9 @@ facet, which may be sent across it: there the neighbouring law agrees to eps tim
 is continuous in x, Sec. 2.4), and the outside/inside answer is ambiguous only within eps of the
 feasible set's boundary (READINGS "Issue 14 (law tables)").
 
-Reproducibility (issue 14 item 5): planes are canonical unit rows keyed and ordered by their
-coefficients rounded to PLANE_DIGITS, so plane numbering and every tie break (by plane index) do not
-depend on rounding noise of the partition; vertex signs are decided with eps = 1e-10 scale, five
+Reproducibility (issue 14 item 5): planes are canonical unit rows grouped to PLANE_TOL
+(design/empc/clusters.py) and numbered in the order of their groups, so plane numbering and every
+tie break (by plane index) do not depend on rounding noise of the partition; vertex signs are decided with eps = 1e-10 scale, five
 orders above BLAS noise. Split choice: the candidate minimising (max(#labels left, #labels right),
 #labels left + right, max(#pieces left, #pieces right), plane index), with labels renumbered per
 cell so the count is a sparse product, never a dense (labels x candidates) matrix.
@@ -30,19 +30,16 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 
+from design.empc.clusters import group
 from design.empc.pieces import canonical, clip_points, clip_polygon, region_vertices
 from design.errors import DesignError
 
 CHUNK = 128           # candidate planes scored per numpy block
 MAX_CANDIDATES = 384  # at large nodes an evenly spaced subset (in canonical order) is scored
-PLANE_DIGITS = 9      # canonical plane key: coefficients (d relative to scale) rounded to this
+PLANE_TOL = 1e-9      # copies of one plane: coefficients (d relative to scale) agree to this
 STORE_DIGITS = 12     # stored plane coefficients rounded to this (d relative to scale)
 BOX_MARGIN = 0.05     # root box = feasible bounding box widened by this fraction (each side)
 OUTSIDE = -1          # label value meaning "outside the feasible set"
-
-
-def _plane_key(a, d, scale):
-    return tuple(np.round(np.append(a, d / scale), PLANE_DIGITS) + 0.0)
 
 
 def _box(lo, hi):
@@ -74,21 +71,22 @@ def _outside_pieces(hull_A, hull_b, lo, hi, scale):
 
 
 class _Planes:
-    """Canonical, deduplicated planes; indices in canonical (sorted key) order once frozen."""
+    """Canonical, deduplicated planes; indices in canonical order once frozen. Copies of one plane
+    (the shared facet of neighbouring regions, computed from different active sets) are grouped
+    to PLANE_TOL (design/empc/clusters.py, not rounded keys: no grid line to flip on noise); a
+    plane is its first copy, numbered in the order of its group's smallest copy."""
 
     def __init__(self, scale):
-        self.scale, self.rows, self.sides = scale, {}, {}
+        self.scale, self.ad, self.side = scale, [], []
 
     def add(self, A, b):
-        """Keys of the rows of {A x <= b}; records on which side(s) of each plane regions lie."""
-        keys = []
+        """Row ids of the rows of {A x <= b}; records on which side of its plane each lies."""
+        first = len(self.ad)
         for a_row, b_row in zip(np.asarray(A, float), np.asarray(b, float)):
             a, d = canonical(a_row, b_row)
-            k = _plane_key(a, d, self.scale)
-            self.rows.setdefault(k, (a, d))
-            self.sides.setdefault(k, set()).add(1 if np.dot(a, a_row) > 0 else -1)
-            keys.append(k)
-        return keys
+            self.ad.append(np.append(a, d))
+            self.side.append(1 if np.dot(a, a_row) > 0 else -1)
+        return list(range(first, len(self.ad)))
 
     def boundary(self, V, eps):
         """The feasible set (the convex union of the regions) as {A x <= b} and the plane indices
@@ -96,20 +94,24 @@ class _Planes:
         violates by more than eps; each is a supporting line of the union, and every facet of the
         union lies on one (stored values, canonical order: reproducible)."""
         rows = []
-        for k in sorted(self.rows):
-            if len(self.sides[k]) == 1:
-                j, sg = self.index[k], next(iter(self.sides[k]))
+        for j, sides in enumerate(self.sides):
+            if len(sides) == 1:
+                sg = next(iter(sides))
                 if np.max(sg * (V @ self.H[j] - self.d[j])) <= eps:
                     rows.append((j, sg))
         return (np.array([sg * self.H[j] for j, sg in rows]), np.array([sg * self.d[j] for j, sg in rows]),
                 [j for j, _ in rows])
 
     def freeze(self):
-        order = sorted(self.rows)
-        self.index = {k: i for i, k in enumerate(order)}
+        AD = np.array(self.ad)
         s = self.scale
-        self.H = np.array([np.round(self.rows[k][0], STORE_DIGITS) + 0.0 for k in order])
-        self.d = np.array([round(self.rows[k][1] / s, STORE_DIGITS) * s + 0.0 for k in order])
+        self.index, first = group(np.column_stack([AD[:, :-1], AD[:, -1] / s]), PLANE_TOL)
+        self.sides = [set() for _ in first]
+        for j, sg in zip(self.index.tolist(), self.side):
+            self.sides[j].add(sg)
+        rep = AD[first]
+        self.H = np.round(rep[:, :-1], STORE_DIGITS) + 0.0
+        self.d = np.round(rep[:, -1] / s, STORE_DIGITS) * s + 0.0
 
 
 def build_law_tree(regions, labels, scale):

@@ -5,8 +5,9 @@ where the published terminal cost needs them, labels, and the law tree (design/e
 
 ``regions`` are design.mpqp.partition.CriticalRegion objects (or anything with A, b, F, g, H, f,
 c), in the partition's order. Merging tolerance: two laws are one when (F, g) agree to
-LAW_TOL x scale coefficient by coefficient (scale = max(1, |b|_inf) of the region data), by keys
-rounded to that grid; the stored law is the one of the group's first region (in partition order),
+LAW_TOL x scale coefficient by coefficient (scale = max(1, |b|_inf) of the region data to 3
+significant digits: not on noise), linked in
+chains (design/empc/clusters.py: no grid whose lines noise could straddle); the stored law is the one of the group's first region (in partition order),
 so the stored law equals every member's to LAW_TOL scale and each region's own law to rounding for
 the first member. Value pieces (H, f, c) merge the same way with VALUE_TOL. READINGS "Issue 14".
 """
@@ -14,30 +15,27 @@ from __future__ import annotations
 
 import numpy as np
 
+from design.empc.clusters import group
 from design.empc.law_tree import build_law_tree, walk
 
 LAW_TOL = 1e-10        # relative: far below the published membership tolerance 1e-9, far above BLAS noise
 VALUE_TOL = 1e-10
 STORE_DIGITS = 13      # stored law and piece coefficients: significant digits
+NOISE_FLOOR = 1e-14    # relative: stored coefficients below this x scale are 0 (rounding noise)
 
 
-def _key(v, tol):
-    return tuple(np.round(np.asarray(v, float).ravel() / tol).astype(np.int64).tolist())
-
-
-def _stored(v):
-    return np.array([float(f"{x:.{STORE_DIGITS}g}") + 0.0 for x in np.asarray(v, float).ravel()])
+def _stored(v, floor):
+    """13 significant digits; entries below ``floor`` (far below the tolerance) are rounding noise
+    of a zero coefficient (e.g. F of a saturated region) and stored as 0."""
+    v = np.asarray(v, float).ravel()
+    return np.array([0.0 if abs(x) < floor else float(f"{x:.{STORE_DIGITS}g}") + 0.0 for x in v])
 
 
 def _group(items, tol):
-    """(index of each item's group, first item of each group), groups numbered in sorted key order."""
-    keys = [_key(v, tol) for v in items]
-    first = {}
-    for i, k in enumerate(keys):
-        first.setdefault(k, i)
-    order = sorted(first)
-    num = {k: g for g, k in enumerate(order)}
-    return [num[k] for k in keys], [first[k] for k in order]
+    """(index of each item's group, first item of each group): groups of items that agree to
+    ``tol`` (design/empc/clusters.py), numbered in the order of their smallest member."""
+    of, first = group(np.array([np.asarray(v, float).ravel() for v in items]), tol)
+    return of.tolist(), first
 
 
 def upper(H):
@@ -49,7 +47,7 @@ def upper(H):
 
 def law_table(regions, with_value):
     """Merged laws, value pieces (if ``with_value``), labels and tree of ``regions``."""
-    scale = max(1.0, max(float(np.abs(r.b).max()) for r in regions))
+    scale = float(f"{max(1.0, max(float(np.abs(r.b).max()) for r in regions)):.3g}")    # canonical: not on noise
     nu, nx = np.asarray(regions[0].F).shape
     law_of, law_first = _group([np.concatenate([np.ravel(r.F), np.ravel(r.g)]) for r in regions],
                                LAW_TOL * scale)
@@ -67,14 +65,15 @@ def law_table(regions, with_value):
     label_law.append(-1)                       # the outside label
     if with_value:
         label_piece.append(-1)
-    laws = np.array([np.concatenate([_stored(regions[i].F), _stored(regions[i].g)]) for i in law_first])
+    floor = NOISE_FLOOR * scale
+    laws = np.array([np.concatenate([_stored(regions[i].F, floor), _stored(regions[i].g, floor)]) for i in law_first])
     out = {"nx": nx, "nu": nu, "scale": scale, "n_regions": len(regions),
            "law_F": laws[:, :nu * nx], "law_g": laws[:, nu * nx:], "label_law": label_law,
            "label_piece": label_piece, "region_law": law_of, "tree": tree}
     if with_value:
-        out["piece_H"] = np.array([_stored(upper(regions[i].H)) for i in piece_first])
-        out["piece_f"] = np.array([_stored(regions[i].f) for i in piece_first])
-        out["piece_c"] = np.array([_stored([regions[i].c])[0] for i in piece_first])
+        out["piece_H"] = np.array([_stored(upper(regions[i].H), floor) for i in piece_first])
+        out["piece_f"] = np.array([_stored(regions[i].f, floor * scale) for i in piece_first])
+        out["piece_c"] = np.array([_stored([regions[i].c], floor * scale * scale)[0] for i in piece_first])
         out["region_piece"] = piece_of
     return out
 

@@ -37,11 +37,11 @@ from dataclasses import dataclass, replace
 import clarabel
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import cho_factor, cho_solve
 from scipy.linalg.lapack import dpotrf, dpotrs
 from scipy.optimize import linprog
 
 from design.geometry.polyhedra import LP_OPTIONS, ZERO_ROW
+from design.mpqp import refine
 
 ROW_ZERO = 1e-10   # |G_i| below this (relative) makes a row a parameter-only constraint
 AFFINE_ZERO = 1e-9  # relative size below which a region row's x-dependence counts as zero
@@ -74,6 +74,7 @@ class CondensedQP:
     GHi: np.ndarray = None       # G H^-1: M_:S mu_S = G H^-1 (G_S' mu_S) without gathering M_:S
     M_norm: np.ndarray = None    # row norms of M (bounds of the magnitudes in region_rows)
     Cz: np.ndarray = None        # [C | 0] (basis_law)
+    ld: dict = None              # longdouble copies of H, Cz, G, [E | w] (basis_law's refinement)
 
     @property
     def n_params(self):
@@ -83,8 +84,9 @@ class CondensedQP:
 def prediction_matrices(A, B, N):
     """S_x ((N+1)n x n) and S_u ((N+1)n x Nm) with X = S_x x_0 + S_u U, eq. (2.19)."""
     n, m = B.shape
-    Sx = np.zeros(((N + 1) * n, n))
-    Su = np.zeros(((N + 1) * n, N * m))
+    dt = np.result_type(A, B, float)      # longdouble in condense (design/mpqp/refine.py)
+    Sx = np.zeros(((N + 1) * n, n), dtype=dt)
+    Su = np.zeros(((N + 1) * n, N * m), dtype=dt)
     Sx[:n] = np.eye(n)
     for k in range(1, N + 1):
         Sx[k * n:(k + 1) * n] = A @ Sx[(k - 1) * n:k * n]
@@ -93,22 +95,22 @@ def prediction_matrices(A, B, N):
     return Sx, Su
 
 
-def raw_constraints(problem):
-    """All constraints of (2.18) as G U <= w + E x, in the documented row order."""
+def raw_constraints(problem, dt=float):
+    """All constraints of (2.18) as G U <= w + E x, in the documented row order (in dtype ``dt``)."""
     n, m, N = problem.n, problem.m, problem.N
-    Sx, Su = prediction_matrices(problem.A, problem.B, N)
-    Hx, hx = problem.state_constraints
-    Hu, hu = problem.input_constraints
-    Ht, ht = problem.terminal_set
+    Sx, Su = prediction_matrices(problem.A.astype(dt), problem.B.astype(dt), N)
+    Hx, hx = (np.asarray(v, dt) for v in problem.state_constraints)
+    Hu, hu = (np.asarray(v, dt) for v in problem.input_constraints)
+    Ht, ht = (np.asarray(v, dt) for v in problem.terminal_set)
     G, w, E = [], [], []
     for k in range(N):
         G.append(Hx @ Su[k * n:(k + 1) * n])
         E.append(-Hx @ Sx[k * n:(k + 1) * n])
         w.append(hx)
-        Gu = np.zeros((Hu.shape[0], N * m))
+        Gu = np.zeros((Hu.shape[0], N * m), dtype=dt)
         Gu[:, k * m:(k + 1) * m] = Hu
         G.append(Gu)
-        E.append(np.zeros((Hu.shape[0], n)))
+        E.append(np.zeros((Hu.shape[0], n), dtype=dt))
         w.append(hu)
     G.append(Ht @ Su[N * n:])
     E.append(-Ht @ Sx[N * n:])
@@ -117,32 +119,42 @@ def raw_constraints(problem):
 
 
 def condense(problem):
-    """Condensed QP with parameter-only rows split off and duplicate rows collapsed."""
+    """Condensed QP with parameter-only rows split off and duplicate rows collapsed.
+
+    Computed in longdouble and rounded (design/mpqp/refine.py): the same bits on every BLAS
+    kernel; H^-1 by Newton-Schulz, so M, T and G H^-1 are accurate to double rounding."""
     n, m, N = problem.n, problem.m, problem.N
-    Sx, Su = prediction_matrices(problem.A, problem.B, N)
-    Qb = np.kron(np.eye(N + 1), problem.Q)
+    LD = refine.LD
+    Sx, Su = prediction_matrices(problem.A.astype(LD), problem.B.astype(LD), N)
+    Qb = np.kron(np.eye(N + 1), problem.Q).astype(LD)
     Qb[N * n:, N * n:] = problem.P
     H = Su.T @ Qb @ Su + np.kron(np.eye(N), problem.R)
-    H = 0.5 * (H + H.T)
+    H = (H + H.T) / 2
     C = Su.T @ Qb @ Sx
     Y = Sx.T @ Qb @ Sx
-    G, w, E = raw_constraints(problem)
-    scale = np.linalg.norm(np.hstack([G, E]), axis=1)
-    gnorm = np.linalg.norm(G, axis=1)
+    G, w, E = raw_constraints(problem, LD)
+    scale = np.sqrt(np.einsum("ij,ij->i", G, G) + np.einsum("ij,ij->i", E, E))
+    gnorm = np.sqrt(np.einsum("ij,ij->i", G, G))
     is_par = gnorm <= ROW_ZERO * np.maximum(scale, 1.0)
-    par_A, par_b = -E[is_par], w[is_par]
+    par_A, par_b = refine.rounded(-E[is_par]), refine.rounded(w[is_par])
     idx = np.flatnonzero(~is_par)
     G, w, E = G[idx] / gnorm[idx, None], w[idx] / gnorm[idx], E[idx] / gnorm[idx, None]
-    keep = _tightest_of_duplicates(G, E, w)
+    keep = _tightest_of_duplicates(refine.rounded(G), refine.rounded(E), refine.rounded(w))
     G, w, E, idx = G[keep], w[keep], E[keep], idx[keep]
-    Hinv = cho_solve(cho_factor(H), np.eye(H.shape[0]))
-    GHi = G @ Hinv
-    T = E + GHi @ C
-    M = GHi @ G.T
+    H, C, Y, G, w, E = (refine.rounded(v) for v in (H, C, Y, G, w, E))
+    Hinv = refine.inverse(H)
+    GHi = refine.ld(G) @ Hinv
+    T, M = refine.rounded(refine.ld(E) + GHi @ C), refine.rounded(GHi @ G.T)
+    Hinv, GHi = refine.rounded(Hinv), refine.rounded(GHi)
     return CondensedQP(H=H, C=C, Y=Y, G=G, w=w, E=E, rows=idx, par_A=par_A, par_b=par_b,
                        n_inputs=m, Hinv=Hinv, M=M, T=T, T_norm=np.linalg.norm(T, axis=1),
                        Tw=np.hstack([T, w[:, None]]), GHi=GHi, M_norm=np.linalg.norm(M, axis=1),
-                       Cz=np.hstack([C, np.zeros((C.shape[0], 1))]))
+                       Cz=np.hstack([C, np.zeros((C.shape[0], 1))]), ld=_ld_copies(H, C, G, E, w))
+
+
+def _ld_copies(H, C, G, E, w):
+    Cz, Ew = np.hstack([C, np.zeros((C.shape[0], 1))]), np.hstack([E, w[:, None]])
+    return {k: refine.ld(v) for k, v in (("H", H), ("Cz", Cz), ("G", G), ("Ew", Ew))}
 
 
 def _tightest_of_duplicates(G, E, w, tol=1e-12):
@@ -212,9 +224,22 @@ def basis_law(qp, S):
     if diag.min() <= LI_TOL * np.sqrt(np.max(np.diag(Mss))):
         return None
     mu = -dpotrs(fac, qp.Tw[s], lower=1)[0]
-    GtL = qp.G[s].T @ mu
-    FgU = -qp.Hinv @ (qp.Cz + GtL)
+    FgU, mu, GtL = _refined_law(qp, s, fac, -qp.Hinv @ (qp.Cz + qp.G[s].T @ mu), mu)
     return BasisLaw(S, mu, FgU[:, :-1], FgU[:, -1], fac, float(diag.min() ** -2), GtL)
+
+
+def _refined_law(qp, s, fac, FgU, mu):
+    """(FgU, mu, G_S' mu) refined to double rounding (design/mpqp/refine.py): the double solution
+    of a large active set is accurate to ~1e-7 only and depends on the BLAS kernel. G_S' mu is
+    returned as -(H FgU + [C | 0]) (stationarity), free of the cancellation of mu ~ 1e8."""
+    GHi_s, G_s = qp.GHi[s], qp.G[s]
+
+    def correct(r1, r2):                   # H dU + G_S' dmu = r1, G_S dU = r2 (Schur complement)
+        dmu = dpotrs(fac, GHi_s @ r1 - r2, lower=1)[0]
+        return qp.Hinv @ (r1 - G_s.T @ dmu), dmu
+    d = qp.ld
+    U, mu, GtL, _ = refine.refine_kkt(d["H"], d["G"][s], d["Cz"], d["Ew"][s], FgU, mu, correct)
+    return refine.rounded(U), refine.rounded(mu), refine.rounded(GtL)
 
 
 def lex_positive(coef, tol=1e-9):
@@ -292,11 +317,13 @@ def _slack_lex_coef(M_js, law, s, j):
 def value_function(qp, law):
     """u_0 law (F, g) and optimal cost V(x) = x'Hv x + fv'x + cv on the region of `law`."""
     FU, gU = law.FU, law.gU
-    Hv = FU.T @ qp.H @ FU + qp.C.T @ FU + FU.T @ qp.C + qp.Y
-    fv = 2.0 * (FU.T @ qp.H @ gU + qp.C.T @ gU)
-    cv = float(gU @ qp.H @ gU)
+    FUl, gUl, H, C = refine.ld(FU), refine.ld(gU), qp.ld["H"], qp.ld["Cz"][:, :-1]   # kernel-independent
+    HF = H @ FUl
+    Hv = FUl.T @ HF + C.T @ FUl + FUl.T @ C + qp.Y
+    fv = 2.0 * (HF.T @ gUl + C.T @ gUl)
+    cv = float(gUl @ H @ gUl)
     m = qp.n_inputs
-    return FU[:m], gU[:m], 0.5 * (Hv + Hv.T), fv, cv
+    return FU[:m], gU[:m], refine.rounded((Hv + Hv.T) / 2), refine.rounded(fv), cv
 
 
 class PointQP:

@@ -11,19 +11,17 @@ inverse and the continuous-time gain R^-1 B'P); the project's reading (notes/the
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve, solve_discrete_are
 from scipy.optimize import linprog
 
 from design.geometry.polyhedra import normalize_rows, remove_redundant_lp
+from design.mpqp import refine
 
 
 def lqr_terminal(A, B, Q, R):
-    """DARE solution P and discrete LQR gain K = (R + B'PB)^-1 B'PA (control law u = -K x)."""
-    A, B, Q, R = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, Q, R))
-    P = solve_discrete_are(A, B, Q, R)
-    P = 0.5 * (P + P.T)
-    K = solve(R + B.T @ P @ B, B.T @ P @ A, assume_a="pos")
-    return P, K
+    """DARE solution P and discrete LQR gain K = (R + B'PB)^-1 B'PA (control law u = -K x),
+    refined in longdouble (design/mpqp/refine.py: the same bits on every BLAS kernel)."""
+    P, K = refine.dare(A, B, Q, R)
+    return refine.rounded(P), refine.rounded(K)
 
 
 def maximal_output_admissible_set(A_cl, Y, y, max_steps=1000, tol=1e-9):
@@ -41,10 +39,10 @@ def maximal_output_admissible_set(A_cl, Y, y, max_steps=1000, tol=1e-9):
     if np.any(y <= 0):
         raise ValueError("origin must lie in the interior of the constraint set")
     H, h = Y.copy(), y.copy()
-    Ak = np.eye(A_cl.shape[0])
+    Ak = np.eye(A_cl.shape[0], dtype=refine.LD)    # powers in longdouble: kernel-independent rows
     for _ in range(max_steps):
-        Ak = Ak @ A_cl
-        new = Y @ Ak
+        Ak = Ak @ A_cl.astype(refine.LD)
+        new = refine.rounded(Y.astype(refine.LD) @ Ak)
         if all(_row_max(H, h, row) <= yi + tol for row, yi in zip(new, y)):
             H, h, _, _ = normalize_rows(H, h)
             keep = remove_redundant_lp(H, h)
@@ -64,6 +62,6 @@ def lqr_output_admissible_set(A, B, K, state_constraints, input_constraints):
     Hx, hx = (np.asarray(v, float) for v in state_constraints)
     Hu, hu = (np.asarray(v, float) for v in input_constraints)
     A, B, K = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, K))
-    Y = np.vstack([Hx, -Hu @ K])
+    Y = np.vstack([Hx, refine.rounded(-refine.ld(Hu) @ K)])
     y = np.concatenate([hx.ravel(), hu.ravel()])
-    return maximal_output_admissible_set(A - B @ K, Y, y)
+    return maximal_output_admissible_set(refine.rounded(A - refine.ld(B) @ K), Y, y)
