@@ -13,7 +13,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc clean $(CASE_TARGETS)
+.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc check-repro clean $(CASE_TARGETS)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -101,6 +101,13 @@ bench-empc: $(STAMP)
 # our mpQP solver against its pre-issue-11 revision (same run; partitions compared)
 bench-mpqp: $(STAMP)
 	$(PY) bench/bench_mpqp.py
+
+# Issue 14 item 5: the committed cases regenerated with OPENBLAS_CORETYPE=Prescott and with two
+# BLAS threads pass `pipeline.py check` (REPRO_CASES, default appendix_b; REPRO_ARGS e.g.
+# --fresh-reference when the solver changed since the artifacts were committed).
+REPRO_CASES ?= appendix_b
+check-repro: $(STAMP)
+	$(PY) bench/check_repro.py --cases $(REPRO_CASES) $(REPRO_ARGS)
 
 bench-pointloc: artifacts/appendix_b/empc_partition.json | $(STAMP)
 	$(PY) bench/bench_pointloc.py --package artifacts/appendix_b/c

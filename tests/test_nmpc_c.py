@@ -219,12 +219,11 @@ def test_value_terminal_cost_against_python():
         out = float(e[:5] @ W @ e[:5]) + a[0] * e[4] ** 2 + a[1] * e[4] ** 3 + a[2] * e[4] ** 4
         return out + scale * sum(v.rs.value(i, e[list(b)]) for i, b in zip(reg, v.blocks))
 
-    # the runtime's pieces are stored to 13 digits and merged to VALUE_TOL scale^2 per coefficient
-    # (design/empc/laws.py, READINGS L14.2): the tolerances below allow exactly that
+    # the runtime's pieces are stored to 13 digits and merged to the table's value_tol per coefficient
+    # (design/empc/laws.py, READINGS L14.2, R14.5): the tolerances below allow exactly that
     from design.codegen.inputs import empc_context
-    from design.empc.laws import VALUE_TOL
     table = empc_context(v.partition, "double", True)["table"]
-    merge = VALUE_TOL * table["scale"] ** 2
+    merge = table["value_tol"]
     region_piece = table["region_piece"]       # the law table once (not per point: 28 541 regions)
     rng = np.random.default_rng(9)
     n = 0

@@ -9,7 +9,9 @@ LAW_TOL x scale coefficient by coefficient (scale = max(1, |b|_inf) of the regio
 significant digits: not on noise), linked in
 chains (design/empc/clusters.py: no grid whose lines noise could straddle); the stored law is the one of the group's first region (in partition order),
 so the stored law equals every member's to LAW_TOL scale and each region's own law to rounding for
-the first member. Value pieces (H, f, c) merge the same way with VALUE_TOL. READINGS "Issue 14".
+the first member. Value pieces (H, f, c) merge the same way to ``value_tol`` = VALUE_TOL x
+max(scale^2, largest |coefficient| of the pieces): relative to the coefficients, which reach 1e4-1e6
+with rounding noise ~1e-15 of that (VALUE_TOL x scale^2 alone was at the noise). READINGS "Issue 14".
 """
 from __future__ import annotations
 
@@ -52,8 +54,10 @@ def law_table(regions, with_value):
     law_of, law_first = _group([np.concatenate([np.ravel(r.F), np.ravel(r.g)]) for r in regions],
                                LAW_TOL * scale)
     if with_value:
-        piece_of, piece_first = _group([np.concatenate([upper(r.H), np.ravel(r.f), [r.c]]) for r in regions],
-                                       VALUE_TOL * scale * scale)
+        pieces = [np.concatenate([upper(r.H), np.ravel(r.f), [r.c]]) for r in regions]
+        value_tol = VALUE_TOL * max(scale * scale, max(float(np.abs(v).max()) for v in pieces))
+        value_tol = float(f"{value_tol:.3g}")           # canonical (not on noise)
+        piece_of, piece_first = _group(pieces, value_tol)
         pairs = sorted(set(zip(law_of, piece_of)))
         label_num = {p: i for i, p in enumerate(pairs)}
         labels = [label_num[p] for p in zip(law_of, piece_of)]
@@ -75,6 +79,7 @@ def law_table(regions, with_value):
         out["piece_f"] = np.array([_stored(regions[i].f, floor * scale) for i in piece_first])
         out["piece_c"] = np.array([_stored([regions[i].c], floor * scale * scale)[0] for i in piece_first])
         out["region_piece"] = piece_of
+        out["value_tol"] = value_tol
     return out
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,8 @@ from design.kappa2.controllable_sets import controllable_sets_2d
 
 MARGIN = 1e-6            # ratio must be <= 1 - MARGIN (rounding of the recursion is ~1e-12)
 ROOT = Path(__file__).resolve().parents[2]
-MEMO = ROOT / "build" / "empc_tables"      # gitignored; one file per normalized problem and solver code
+# gitignored; one file per normalized problem and solver code; FSMPC_EMPC_TABLES moves it (make check-repro)
+MEMO = Path(os.environ.get("FSMPC_EMPC_TABLES") or ROOT / "build" / "empc_tables")
 
 
 def free_feasible_set(A, B, K, N):
