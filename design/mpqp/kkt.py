@@ -46,6 +46,7 @@ from design.mpqp import refine
 ROW_ZERO = 1e-10   # |G_i| below this (relative) makes a row a parameter-only constraint
 AFFINE_ZERO = 1e-9  # relative size below which a region row's x-dependence counts as zero
 LI_TOL = 1e-9      # Cholesky pivot (relative) below which an active set is not linearly independent
+REFINE_ABOVE = 1e-14   # estimated relative error of a basis' double KKT solution above which it is refined
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,12 +150,13 @@ def condense(problem):
     return CondensedQP(H=H, C=C, Y=Y, G=G, w=w, E=E, rows=idx, par_A=par_A, par_b=par_b,
                        n_inputs=m, Hinv=Hinv, M=M, T=T, T_norm=np.linalg.norm(T, axis=1),
                        Tw=np.hstack([T, w[:, None]]), GHi=GHi, M_norm=np.linalg.norm(M, axis=1),
-                       Cz=np.hstack([C, np.zeros((C.shape[0], 1))]), ld=_ld_copies(H, C, G, E, w))
+                       Cz=np.hstack([C, np.zeros((C.shape[0], 1))]), ld=_ld_copies(H, C, G, E, w, float(np.abs(Hinv).max())))
 
 
-def _ld_copies(H, C, G, E, w):
+def _ld_copies(H, C, G, E, w, Hinv_max):
     Cz, Ew = np.hstack([C, np.zeros((C.shape[0], 1))]), np.hstack([E, w[:, None]])
-    return {k: refine.ld(v) for k, v in (("H", H), ("Cz", Cz), ("G", G), ("Ew", Ew))}
+    out = {k: refine.ld(v) for k, v in (("H", H), ("Cz", Cz), ("G", G), ("Ew", Ew))}
+    return dict(out, Hinv_max=Hinv_max)
 
 
 def _tightest_of_duplicates(G, E, w, tol=1e-12):
@@ -224,8 +226,16 @@ def basis_law(qp, S):
     if diag.min() <= LI_TOL * np.sqrt(np.max(np.diag(Mss))):
         return None
     mu = -dpotrs(fac, qp.Tw[s], lower=1)[0]
-    FgU, mu, GtL = _refined_law(qp, s, fac, -qp.Hinv @ (qp.Cz + qp.G[s].T @ mu), mu)
-    return BasisLaw(S, mu, FgU[:, :-1], FgU[:, -1], fac, float(diag.min() ** -2), GtL)
+    GtL = qp.G[s].T @ mu
+    FgU = -qp.Hinv @ (qp.Cz + GtL)
+    inv_norm = float(diag.min() ** -2)
+    # error bound of the double solution (relative): conditioning of M_SS and the cancellation of
+    # G_S' mu in U; refined where it exceeds REFINE_ABOVE (R14.5; about a third of the bases)
+    err = refine.EPS * (inv_norm * float(np.max(np.diag(Mss)))
+                        + float(np.abs(mu).max()) * qp.ld["Hinv_max"] / max(float(np.abs(FgU).max()), 1e-300))
+    if err > REFINE_ABOVE:
+        FgU, mu, GtL = _refined_law(qp, s, fac, FgU, mu)
+    return BasisLaw(S, mu, FgU[:, :-1], FgU[:, -1], fac, inv_norm, GtL)
 
 
 def _refined_law(qp, s, fac, FgU, mu):

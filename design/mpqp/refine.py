@@ -23,6 +23,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 LD = np.longdouble
+EPS = float(np.finfo(float).eps)
 CONVERGED = 2.0 ** -60   # relative size of a correction below which an iteration has converged
 QUADRATIC = 2.0 ** -30   # refine_kkt: a correction this small leaves an error ~ its square (below)
 STAGNATION = 0.125     # a correction larger than this x the previous one: the iteration has stagnated
