@@ -5,7 +5,9 @@ Strings, integers, booleans, the structure of JSON and the non-numeric text of
 generated C/Markdown must match exactly; floating-point numbers (JSON floats and
 numeric literals in text) may differ by |a - b| <= 1e-8 + 1e-6 * max(|a|, |b|)
 because solvers differ in their last digits across machines. Binary files (PNG)
-must exist in both. Simulation runs (``sim/``) are not regenerated here: they are
+must exist in both. The sha256 sums a JSON records of the files beside it (codegen.json) are checked
+against those files on each side, and only their names compared (the files are compared as above,
+so a last digit flipped by rounding noise is no drift, issue 14 item 5). Simulation runs (``sim/``) are not regenerated here: they are
 outputs of ``pipeline.py simulate`` (with wall-clock solve times) rebuilt by
 ``make artifacts``. Each drift is printed as one readable line.
 
@@ -97,9 +99,30 @@ def diff_folders(committed, regenerated, label, verified=()):
             except json.JSONDecodeError as exc:
                 out.append(f"{label}/{f}: committed file is not valid JSON ({exc})")
                 continue
-            diff_json(ja, json.loads(pb.read_text()), f"{label}/{f}", out)
+            jb = json.loads(pb.read_text())
+            if isinstance(ja, dict) and isinstance(ja.get("sha256"), dict) and isinstance(jb, dict):
+                out += _hash_drift(ja, committed, pa, f"{label}/{f} (committed)")
+                out += _hash_drift(jb, regenerated, pb, f"{label}/{f} (regenerated)")
+                ja, jb = dict(ja, sha256=sorted(ja["sha256"])), dict(jb, sha256=sorted(jb.get("sha256", {})))
+            diff_json(ja, jb, f"{label}/{f}", out)
         elif f.endswith((".png",)):
             continue
         else:
             diff_text(pa.read_text(), pb.read_text(), f"{label}/{f}", out)
+    return out
+
+
+def _hash_drift(d, root, path, where):
+    """The sha256 sums a JSON records (codegen.json) must match the files they name (relative to
+    the case folder or to the JSON's folder). Between committed and regenerated only the names
+    are compared: the files themselves are compared number by number, and a last digit flipped by
+    rounding noise changes the sum (issue 14 item 5)."""
+    import hashlib
+    out = []
+    for rel, digest in sorted(d["sha256"].items()):
+        f = next((c for c in (Path(root) / rel, Path(path).parent / rel) if c.is_file()), None)
+        if f is None:
+            out.append(f"{where}/sha256/{rel}: names no file")
+        elif hashlib.sha256(f.read_bytes()).hexdigest() != digest:
+            out.append(f"{where}/sha256/{rel}: does not match the file")
     return out

@@ -76,3 +76,23 @@ def test_artifact_json_is_compact_diffable_and_round_trips():
     assert "-0.0" not in text                            # no -0.0 churn
     with pytest.raises(ValueError):
         dumps({"x": [math.nan]})
+
+
+def test_check_recorded_hashes_follow_their_files(tmp_path):
+    """codegen.json's sha256 sums are checked against the files on each side, not compared with
+    each other: a last digit flipped by rounding noise (issue 14 item 5) is no drift, a sum that
+    does not match its file is."""
+    import hashlib
+    from design.check import diff_folders
+    for side, text in (("a", "static const double x = 1.0000000000001;\n"), ("b", "static const double x = 1.0000000000002;\n")):
+        (tmp_path / side / "c").mkdir(parents=True)
+        (tmp_path / side / "c" / "f.c").write_text(text)
+        digest = hashlib.sha256(text.encode()).hexdigest()
+        (tmp_path / side / "c" / "codegen.json").write_text(json.dumps({"sha256": {"c/f.c": digest}}))
+    assert diff_folders(tmp_path / "a", tmp_path / "b", "x") == []
+    (tmp_path / "b" / "c" / "codegen.json").write_text(json.dumps({"sha256": {"c/f.c": "0" * 64}}))
+    out = diff_folders(tmp_path / "a", tmp_path / "b", "x")
+    assert len(out) == 1 and "(regenerated)/sha256/c/f.c: does not match the file" in out[0]
+    (tmp_path / "b" / "c" / "codegen.json").write_text(json.dumps({"sha256": {"c/g.c": "0" * 64}}))
+    out = diff_folders(tmp_path / "a", tmp_path / "b", "x")
+    assert any("names no file" in o for o in out) and any("sha256" in o and "committed" in o for o in out)

@@ -155,11 +155,14 @@ def k_tilde(alpha, K, omega0, radius):
     return Kt if np.ndim(alpha) else Kt[0]
 
 
+FLAT = 1e-12       # c3_bound: relative spread below which ||K~(alpha)|| counts as constant
+
+
 def c3_bound(K, omega0, radius, n_grid=ALPHA_GRID):
     """c3 = max over alpha of ||K~(alpha)||_2 (READINGS K1.5): dense grid, then bounded
     scalar refinement around the best grid points. Returns (c3, alpha*, spread) with
     spread = max - min of the norm over the grid (0 up to rounding when K treats x and y
-    alike, but this is not assumed)."""
+    alike, but this is not assumed; then alpha* is the grid's first point, issue 14 item 5)."""
     grid = cert.alpha_grid(n_grid)
     norms = np.linalg.norm(k_tilde(grid, K, omega0, radius), ord=2, axis=(1, 2))
     h = cert.TAU / n_grid
@@ -170,7 +173,10 @@ def c3_bound(K, omega0, radius, n_grid=ALPHA_GRID):
                               options={"xatol": 1e-12})
         if -res.fun > best:
             best, best_a = float(-res.fun), float(np.mod(res.x, cert.TAU))
-    return best, best_a, float(norms.max() - norms.min())
+    spread = float(norms.max() - norms.min())
+    if spread <= FLAT * best:      # the norm does not depend on alpha: alpha* is rounding noise
+        best_a = float(grid[0])    # (it moved by 0.34 rad with the BLAS kernel), so publish grid[0]
+    return best, best_a, spread
 
 
 def c_tilde(c1, c2, c3):

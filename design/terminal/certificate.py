@@ -122,6 +122,9 @@ class Margin:
     scale: str              # how the margin is made relative, for the report
 
 
+TIE = 1e-10        # margin_report: margins this close (relative) to the worst count as the worst
+
+
 def margin_report(margins, samples, tol):
     """{name: {"worst", "worst_sample", "violations", "scale"}} for each Margin.
 
@@ -134,7 +137,11 @@ def margin_report(margins, samples, tol):
         if v.shape != (len(samples),):
             raise ValueError(f"margin {m.name}: {v.shape} values for {len(samples)} samples")
         bad = ~np.isfinite(v)
-        i = int(np.argmax(bad)) if bad.any() else int(np.argmin(v))
+        if bad.any():
+            i = int(np.argmax(bad))
+        else:       # the first sample within TIE of the minimum: ties to rounding (symmetric states
+            lo = float(v.min())     # on the boundary) must not pick the sample (issue 14 item 5)
+            i = int(np.flatnonzero(v <= lo + TIE * max(1.0, abs(lo)))[0])
         report[m.name] = {"worst": float(v[i]) if not bad.any() else float("nan"),
                           "worst_sample": [float(x) for x in samples[i]],
                           "violations": int(np.count_nonzero(bad | (v < -tol))),
