@@ -219,6 +219,12 @@ def polish_optimum(geom, u_guess, tol=1e-6):
     return best
 
 
+def _decade(x):
+    """The power of ten at or above x (published IPOPT-vs-sweep agreement: its digits are IPOPT's
+    rounding, which moves with the BLAS kernel, issue 14 item 5)."""
+    return float(10.0 ** math.ceil(math.log10(x))) if x > 0 else 0.0
+
+
 def max_volume_cylinder(geom, agree_tol=1e-6):
     """Both methods; raises DesignError when they disagree by more than agree_tol (relative)."""
     ip = solve_ipopt(geom)
@@ -237,6 +243,6 @@ def max_volume_cylinder(geom, agree_tol=1e-6):
     slack = geom.b - geom.n12 * (r + geom.rho(u)) - geom.a3 * u
     return {"u3_max": u, "r_empc": r, "e5_max": geom.e5_max(u), "rho_fblin": geom.rho(u),
             "log_volume": log_volume(r, u), "min_slack": float(slack.min()),
-            "ipopt": ip, "sweep": sw, "relative_difference": diff,
+            "ipopt": ip, "sweep": sw, "relative_difference": {k: _decade(v) for k, v in diff.items()},
             "adopted": "closed form on the sweep's active rows (READINGS L3), else the sweep; IPOPT and "
                        "the sweep agree within the tolerance"}

@@ -122,7 +122,7 @@ class Margin:
     scale: str              # how the margin is made relative, for the report
 
 
-TIE = 1e-10        # margin_report: margins this close (relative) to the worst count as the worst
+TIE = 1e-6         # margin_report: the sample named is the first this close (relative) to the worst
 
 
 def margin_report(margins, samples, tol):
@@ -139,10 +139,10 @@ def margin_report(margins, samples, tol):
         bad = ~np.isfinite(v)
         if bad.any():
             i = int(np.argmax(bad))
-        else:       # the first sample within TIE of the minimum: ties to rounding (symmetric states
-            lo = float(v.min())     # on the boundary) must not pick the sample (issue 14 item 5)
+        else:       # the first sample within TIE of the minimum: near-ties (symmetric states on
+            lo = float(v.min())     # the boundary) must not let rounding pick the sample (issue 14 item 5)
             i = int(np.flatnonzero(v <= lo + TIE * max(1.0, abs(lo)))[0])
-        report[m.name] = {"worst": float(v[i]) if not bad.any() else float("nan"),
+        report[m.name] = {"worst": float(v.min()) if not bad.any() else float("nan"),
                           "worst_sample": [float(x) for x in samples[i]],
                           "violations": int(np.count_nonzero(bad | (v < -tol))),
                           "scale": m.scale}
