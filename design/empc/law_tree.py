@@ -36,7 +36,7 @@ from design.errors import DesignError
 
 CHUNK = 128           # candidate planes scored per numpy block
 MAX_CANDIDATES = 384  # at large nodes an evenly spaced subset (in canonical order) is scored
-PLANE_TOL = 1e-9      # copies of one plane: coefficients (d relative to scale) agree to this
+PLANE_TOL = 1e-11     # copies of one plane: coefficients (d relative to scale) agree to this (< eps 1e-10)
 STORE_DIGITS = 12     # stored plane coefficients rounded to this (d relative to scale)
 BOX_MARGIN = 0.05     # root box = feasible bounding box widened by this fraction (each side)
 OUTSIDE = -1          # label value meaning "outside the feasible set"
@@ -153,8 +153,8 @@ def _grow(root_pieces, code, piece_planes, planes, eps, clip):
     while stack:
         pieces, parent, side, depth = stack.pop()
         max_depth = max(max_depth, depth)
-        codes = np.unique(code[[p for p, _ in pieces]])
-        if len(codes) == 1:
+        codes = np.unique(code[[p for p, _ in pieces]]) if pieces else np.array([code.max()])
+        if len(codes) == 1:           # (no piece: a sliver thinner than eps clipped away, "outside")
             ref = -int(codes[0]) - 1
         else:
             j, left_mask, right_mask = _best_split(pieces, code, piece_planes, planes, eps)
