@@ -6,50 +6,49 @@ needs only the laws online (design/empc/closed_loop.py).
 
 ``regions`` are design.mpqp.partition.CriticalRegion objects (or anything with A, b, F, g), in the
 partition's order. Merging tolerance: two laws are one when (F, g) agree to
-LAW_TOL x scale coefficient by coefficient (scale = max(1, |b|_inf) of the region data), by keys
-rounded to that grid; the stored law is the one of the group's first region (in partition order),
+LAW_TOL x scale coefficient by coefficient (scale = max(1, |b|_inf) of the region data to 3
+significant digits: not on noise), linked in chains (design/empc/clusters.py: no grid whose lines
+noise could straddle); the stored law is the one of the group's first region (in partition order),
 so the stored law equals every member's to LAW_TOL scale and each region's own law to rounding for
-the first member. READINGS "Issue 14".
+the first member. READINGS "Issue 14", R14.6.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from design.empc.clusters import group
 from design.empc.law_tree import build_law_tree, walk
 from design.errors import DesignError
 
 LAW_TOL = 1e-10        # relative: far below the published membership tolerance 1e-9, far above BLAS noise
 STORE_DIGITS = 13      # stored law coefficients: significant digits
+NOISE_FLOOR = 1e-14    # relative: stored coefficients below this x scale are 0 (rounding noise)
 
 
-def _key(v, tol):
-    return tuple(np.round(np.asarray(v, float).ravel() / tol).astype(np.int64).tolist())
-
-
-def _stored(v):
-    return np.array([float(f"{x:.{STORE_DIGITS}g}") + 0.0 for x in np.asarray(v, float).ravel()])
+def _stored(v, floor):
+    """13 significant digits; entries below ``floor`` (far below the tolerance) are rounding noise
+    of a zero coefficient (e.g. F of a saturated region) and stored as 0."""
+    v = np.asarray(v, float).ravel()
+    return np.array([0.0 if abs(x) < floor else float(f"{x:.{STORE_DIGITS}g}") + 0.0 for x in v])
 
 
 def _group(items, tol):
-    """(index of each item's group, first item of each group), groups numbered in sorted key order."""
-    keys = [_key(v, tol) for v in items]
-    first = {}
-    for i, k in enumerate(keys):
-        first.setdefault(k, i)
-    order = sorted(first)
-    num = {k: g for g, k in enumerate(order)}
-    return [num[k] for k in keys], [first[k] for k in order]
+    """(index of each item's group, first item of each group): groups of items that agree to
+    ``tol`` (design/empc/clusters.py), numbered in the order of their smallest member."""
+    of, first = group(np.array([np.asarray(v, float).ravel() for v in items]), tol)
+    return of.tolist(), first
 
 
 def law_table(regions):
     """Merged laws, labels (one per law) and tree of ``regions``."""
-    scale = max(1.0, max(float(np.abs(r.b).max()) for r in regions))
+    scale = float(f"{max(1.0, max(float(np.abs(r.b).max()) for r in regions)):.3g}")    # canonical: not on noise
     nu, nx = np.asarray(regions[0].F).shape
     law_of, law_first = _group([np.concatenate([np.ravel(r.F), np.ravel(r.g)]) for r in regions],
                                LAW_TOL * scale)
     tree = build_law_tree([(r.A, r.b) for r in regions], list(law_of), scale)
     label_law = list(range(len(law_first))) + [-1]          # the last label: outside
-    laws = np.array([np.concatenate([_stored(regions[i].F), _stored(regions[i].g)]) for i in law_first])
+    floor = NOISE_FLOOR * scale
+    laws = np.array([np.concatenate([_stored(regions[i].F, floor), _stored(regions[i].g, floor)]) for i in law_first])
     return {"nx": nx, "nu": nu, "scale": scale, "n_regions": len(regions),
             "law_F": laws[:, :nu * nx], "law_g": laws[:, nu * nx:], "label_law": label_law,
             "region_law": law_of, "tree": tree}
