@@ -113,23 +113,26 @@ def measure(vg, cc, pkg, case, X, work, cost_arg):
 
 def queries(part, n, seed):
     """n states inside the feasible set (the law table's walk finds a law) and n raw ones, uniform
-    in the tree's root box (the law partition stores no regions, design/empc/artifact.py)."""
-    from design.empc.laws import table_evaluate
-    tree = part.table["tree"]
+    in the tree's root box (the law partition stores no regions, design/empc/artifact.py), in the
+    states of the case: a normalized table's box times its scale_a (design/empc/laws.py scaled_table)."""
+    from design.empc.laws import scaled_table, table_evaluate
+    table = scaled_table(part.table)
+    tree = table["tree"]
     lo, hi = np.asarray(tree["box_lo"]), np.asarray(tree["box_hi"])
     rng = np.random.default_rng(seed)
     inside, raw = [], rng.uniform(lo, hi, (n, len(lo)))
     while len(inside) < n:
         X = rng.uniform(lo, hi, (1000, len(lo)))
-        inside.extend(X[table_evaluate(part.table, X)[0] >= 0])
+        inside.extend(X[table_evaluate(table, X)[0] >= 0])
     return np.array(inside[:n]), raw
 
 
 def deepest(pkg_json, X):
     """Index of the query with the longest walk in the law tree (tables of codegen.json's context)."""
     from design.codegen.inputs import empc_context
+    from design.empc.laws import scaled_table
     ctx = empc_context(pkg_json["partition"], "double")
-    tree, depth = ctx["tree"], np.zeros(len(X), int)
+    tree, depth = scaled_table(ctx["table"])["tree"], np.zeros(len(X), int)
     ref = np.full(len(X), tree["root"])
     H, d = np.asarray(tree["planes_h"]), np.asarray(tree["planes_d"])
     plane, left, right = (np.asarray(tree[k]) for k in ("node_plane", "node_left", "node_right"))
