@@ -10,8 +10,8 @@
  *
  * The algorithms are in the fixed runtime (fsmpc_runtime.h and its .c files, the same bytes for
  * every case); fsmpc_appendix_b.c holds this case's data and thin wrappers that forward to the runtime.
- * Build: compile fsmpc_appendix_b.c together with fsmpc_kfb.c, fsmpc_alloc.c, fsmpc_empc.c and
- * fsmpc_terminal.c, all with -DFSMPC_REAL_IS_FLOAT=0 (Makefile.inc does); a program
+ * Build: compile fsmpc_appendix_b.c together with fsmpc_kfb.c, fsmpc_alloc.c, fsmpc_alloc_qp.c, fsmpc_empc.c,
+ * fsmpc_empc_path.c and fsmpc_terminal.c, all with -DFSMPC_REAL_IS_FLOAT=0 (Makefile.inc does); a program
  * linking several cases of one precision links one copy of the runtime.
  *
  * Conventions (design/orbit/orbit_model.py):
@@ -42,8 +42,8 @@
 #include <stdint.h>
 #include "fsmpc_runtime.h"
 
-#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 3
-#error "fsmpc_appendix_b.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 3"
+#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 4
+#error "fsmpc_appendix_b.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 4"
 #endif
 #if FSMPC_REAL_IS_FLOAT != 0
 #error "fsmpc_appendix_b was generated for double: compile it with FSMPC_REAL_IS_FLOAT=0"
@@ -83,10 +83,9 @@ extern "C" {
 #define FSMPC_APPENDIX_B_EMPC_NU 1          /**< eMPC input length */
 #define FSMPC_APPENDIX_B_EMPC_SEPARABLE 1   /**< 1: one axis partition used for (e1, e3) and (e2, e4) */
 #define FSMPC_APPENDIX_B_EMPC_N_REGIONS 13429   /**< critical regions of the partition (not stored) */
-#define FSMPC_APPENDIX_B_EMPC_N_LAWS 1699   /**< merged affine laws of u0 */
-#define FSMPC_APPENDIX_B_EMPC_N_PIECES 0   /**< value pieces stored (0: the value is not needed online) */
-#define FSMPC_APPENDIX_B_EMPC_N_NODES 5922     /**< internal nodes of the law tree */
-#define FSMPC_APPENDIX_B_EMPC_MAX_DEPTH 50     /**< longest root-to-leaf path */
+#define FSMPC_APPENDIX_B_EMPC_N_LAWS 1693   /**< merged affine laws of u0 */
+#define FSMPC_APPENDIX_B_EMPC_N_NODES 5387     /**< internal nodes of the law tree */
+#define FSMPC_APPENDIX_B_EMPC_MAX_DEPTH 51     /**< longest root-to-leaf path */
 #define FSMPC_APPENDIX_B_EMPC_HORIZON 50     /**< eMPC horizon N (steps) */
 #define FSMPC_APPENDIX_B_KAPPA2_TS_ROWS 304    /**< rows of kappa2's terminal polytope over e1..e4 */
 
@@ -107,11 +106,11 @@ extern "C" {
 #define FSMPC_APPENDIX_B_K3 0.31622776601683816   /**< kappa_fb gain k3 (5.3), 1/s */
 #define FSMPC_APPENDIX_B_KAPPA1_BETA 0.1844260765430141   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
 #define FSMPC_APPENDIX_B_KAPPA2_E5_MAX 0.07287580134291263   /**< kappa2 terminal set |e5| <= e5_max (5.57), rad/s */
-#define FSMPC_APPENDIX_B_KAPPA2_EMPC_VALUE_SCALE 0.0   /**< c of kappa2's l_N = c V_eMPC(e1..e4) + (5.48) (READINGS K2.11); 0: l_N is (5.48) alone */
+#define FSMPC_APPENDIX_B_KAPPA2_EMPC_COST_SCALE 0.0   /**< c of kappa2's l_N = c (J(e1, e3) + J(e2, e4)) + (5.48), J the closed-loop eMPC cost; 0: l_N is (5.48) alone */
 #define FSMPC_APPENDIX_B_KAPPA2_K_W 0.1   /**< kappa2 per-step e5 gain k_w (5.43), dimensionless */
 #define FSMPC_APPENDIX_B_KAPPA2_U3_MAX 0.07287580134291263   /**< kappa2 bound on |u3| (5.51), rad/s^2 */
 #define FSMPC_APPENDIX_B_KAPPA2_R_EMPC 0.08223006425539975   /**< kappa2 eMPC input disk radius (5.55), m/s^2 */
-#define FSMPC_APPENDIX_B_EMPC_EPS 2.575620869398715e-10   /**< boundary tolerance of the law tree (states this close to a facet may take the neighbouring law), state units */
+#define FSMPC_APPENDIX_B_EMPC_EPS 4.43e-09   /**< boundary tolerance of the law tree (states this close to a facet may take the neighbouring law), state units */
 #define FSMPC_APPENDIX_B_EMPC_U_ROWS 2   /**< rows of the eMPC input set (0: unconstrained) */
 #define FSMPC_APPENDIX_B_ALLOC_TOL 1e-09   /**< allocator feasibility tolerance, relative to max(1, |p0|) (pairs) or max(1, |demand|, max f_max) (QP) */
 
@@ -251,7 +250,8 @@ fsmpc_status fsmpc_appendix_b_empc_locate(const fsmpc_real x[FSMPC_APPENDIX_B_EM
  *        rounding), so u0 satisfies its constraints in float and double.
  * @param[in]  x     eMPC state
  * @param[out] u     first optimal input (m/s^2)
- * @param[out] cost  must be NULL: this table stores no value function (FSMPC_CORRUPT_TABLE otherwise)
+ * @param[out] cost  must be NULL: the table stores no value function (FSMPC_CORRUPT_TABLE otherwise)
+
  * @param[out] law   law index, -1 when outside (may be NULL); written on FSMPC_OK and on
  *                   FSMPC_OUTSIDE_PARTITION
  * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION (u, cost not written), FSMPC_NONFINITE_INPUT,
@@ -266,6 +266,7 @@ fsmpc_status fsmpc_appendix_b_empc_evaluate(const fsmpc_real x[FSMPC_APPENDIX_B_
  * @param[in]  e     error state (at least e1..e4)
  * @param[out] mu    (mu1, mu2) in m/s^2
  * @param[out] cost  must be NULL (no value function stored)
+
  * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION, FSMPC_NONFINITE_INPUT, FSMPC_NULL_ARGUMENT or
  *         FSMPC_CORRUPT_TABLE
  */
@@ -307,8 +308,7 @@ fsmpc_status fsmpc_appendix_b_kappa2_in_terminal_set(const fsmpc_real e[5], int3
 
 /** The scenario description of this case, for calling the runtime (fsmpc_runtime.h) directly. */
 extern const fsmpc_scenario fsmpc_appendix_b_scenario;
-/** The explicit MPC partition of this case (also the value function of kappa2's NMPC terminal
- *  cost when it is "scaled_empc_value", fsmpc_appendix_b_nmpc.c). */
+/** The explicit MPC law table of this case. */
 extern const fsmpc_empc fsmpc_appendix_b_empc;
 
 #ifdef __cplusplus

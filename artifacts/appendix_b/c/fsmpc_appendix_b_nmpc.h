@@ -26,8 +26,8 @@
 #if FSMPC_REAL_IS_FLOAT != 0
 #error "fsmpc_appendix_b_nmpc was generated for double: compile it with FSMPC_REAL_IS_FLOAT=0"
 #endif
-#if FSMPC_NMPC_VERSION != 1
-#error "fsmpc_appendix_b_nmpc.h needs fsmpc_nmpc.h version 1"
+#if FSMPC_NMPC_VERSION != 2
+#error "fsmpc_appendix_b_nmpc.h needs fsmpc_nmpc.h version 2"
 #endif
 
 #ifdef __cplusplus

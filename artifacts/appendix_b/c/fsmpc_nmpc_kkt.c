@@ -42,7 +42,7 @@ int fsmpc_nmpc_layout_of(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l)
     FSMPC_NMPC_TAKE(JT, 7 * mt); FSMPC_NMPC_TAKE(GF, 9 * N + 7); FSMPC_NMPC_TAKE(C, 6 * N);
     FSMPC_NMPC_TAKE(P, 36 * (N + 1)); FSMPC_NMPC_TAKE(p, 6 * (N + 1));
     FSMPC_NMPC_TAKE(K, 18 * N); FSMPC_NMPC_TAKE(kf, 3 * N);
-    FSMPC_NMPC_TAKE(RG, d->value_empc != NULL ? 2 : 0);
+    FSMPC_NMPC_TAKE(RG, d->value_path != NULL ? 2 * FSMPC_EMPC_PIECE_LEN(2) + 2 : 0);
 #undef FSMPC_NMPC_TAKE
     l->total = o;
     return 1;

@@ -45,7 +45,8 @@ typedef struct {
     size_t J, H, G, HT, GT, GS, GA, GTV, JT, GF, C;     /* J: compact stage Jacobians (FSMPC_NMPC_NJ) */
     /* Riccati factors */
     size_t P, p, K, kf;
-    /* value regions of the two axes (integers stored as reals; only with a value term) */
+    /* closed-loop pieces of the two axes (FSMPC_EMPC_PIECE_LEN(2) reals each), then their path
+     * lengths (integers stored as reals); only with a value term */
     size_t RG;
     size_t total;
 } fsmpc_nmpc_layout;

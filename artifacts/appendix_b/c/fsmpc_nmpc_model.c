@@ -257,13 +257,14 @@ void fsmpc_nmpc_stage_hessian(const fsmpc_nmpc_data *d, const fsmpc_real z[9], c
     fsmpc_nmpc_point_hessian(d, z, &p, y, lam, H);
 }
 
-/* the two axes (e1, e3), (e2, e4) of the separable value term (READINGS K2.11) */
+/* the two axes (e1, e3), (e2, e4) of the separable value term (the closed-loop eMPC cost) */
 static const int nmpc_axis[2][2] = {{0, 2}, {1, 3}};
 
-/* value_scale (V_r1(e1, e3) + V_r2(e2, e4)), V_r the value piece r of the eMPC law table
- * (fsmpc_rt_empc_value) on the fixed pieces (region[a] holds an integer, checked by the caller);
- * gradient and Hessian added if not NULL */
-static fsmpc_real value_term(const fsmpc_nmpc_data *d, const fsmpc_real *region, const fsmpc_real x[6],
+#define NMPC_PIECE FSMPC_EMPC_PIECE_LEN(2)      /* reals of one axis' closed-loop piece */
+
+/* value_scale (J_1(e1, e3) + J_2(e2, e4)) on the fixed pieces (fsmpc_rt_empc_piece_value; finite,
+ * checked by the caller); gradient and Hessian added if not NULL */
+static fsmpc_real value_term(const fsmpc_nmpc_data *d, const fsmpc_real *pieces, const fsmpc_real x[6],
                              fsmpc_real *grad, fsmpc_real *hess)
 {
     const fsmpc_real c = d->value_scale;
@@ -272,7 +273,7 @@ static fsmpc_real value_term(const fsmpc_nmpc_data *d, const fsmpc_real *region,
     for (a = 0; a < 2; ++a) {
         const fsmpc_real y[2] = {x[nmpc_axis[a][0]], x[nmpc_axis[a][1]]};
         fsmpc_real va = 0, ga[2] = {0, 0}, ha[4] = {0, 0, 0, 0};
-        (void)fsmpc_rt_empc_value(d->value_empc, (int32_t)region[a], y, &va, ga, ha);
+        (void)fsmpc_rt_empc_piece_value(2, pieces + NMPC_PIECE * a, y, &va, ga, ha);
         v += va;
         for (i = 0; i < 2; ++i) {
             const int p = nmpc_axis[a][i];
@@ -287,38 +288,32 @@ static fsmpc_real value_term(const fsmpc_nmpc_data *d, const fsmpc_real *region,
     return c * v;
 }
 
-int fsmpc_nmpc_value_regions_ok(const fsmpc_nmpc_data *d, const fsmpc_real region[2])
+int fsmpc_nmpc_value_pieces_ok(const fsmpc_nmpc_data *d, const fsmpc_real *pieces)
 {
-    const fsmpc_empc *m = d->value_empc;
-    int a;
-    for (a = 0; a < 2; ++a) {
-        size_t r;
-        if (!(region[a] >= 0 && region[a] < (fsmpc_real)m->n_pieces)) {
-            return 0;
-        }
-        r = (size_t)region[a];                          /* value piece r: H upper triangle, f, c */
-        if (!fsmpc_rt_finite(m->piece_H + 3 * r, 3) || !fsmpc_rt_finite(m->piece_f + 2 * r, 2) ||
-            !isfinite(m->piece_c[r])) {
-            return 0;
-        }
-    }
-    return 1;
+    (void)d;
+    return fsmpc_rt_finite(pieces, 2 * NMPC_PIECE + 2);
 }
 
-int fsmpc_nmpc_value_regions(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real region[2])
+int fsmpc_nmpc_value_pieces(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real *pieces)
 {
+    const fsmpc_real *P = d->value_path->P;
     int a;
     for (a = 0; a < 2; ++a) {
         const fsmpc_real y[2] = {x[nmpc_axis[a][0]], x[nmpc_axis[a][1]]};
-        int32_t r = -1;
-        if (fsmpc_rt_empc_piece(d->value_empc, y, &r) != FSMPC_OK) {
+        fsmpc_real *pc = pieces + NMPC_PIECE * a;
+        int32_t steps = 0;
+        const fsmpc_status st = fsmpc_rt_empc_path_cost(d->value_path, y, NULL, pc, &steps);
+        if (st == FSMPC_OUTSIDE_PARTITION) {            /* outside X_t,1: the LQR quadratic x'Px */
+            pc[0] = P[0];
+            pc[1] = (fsmpc_real)0.5 * (P[1] + P[2]);
+            pc[2] = P[3];
+            pc[3] = pc[4] = pc[5] = 0;
+        } else if (st != FSMPC_OK) {
             return -1;
         }
-        if (r >= 0) {                                   /* outside: the region of the last solve is kept */
-            region[a] = (fsmpc_real)r;
-        }
+        pieces[2 * NMPC_PIECE + a] = (fsmpc_real)steps;
     }
-    return fsmpc_nmpc_value_regions_ok(d, region) ? 0 : -1;
+    return fsmpc_nmpc_value_pieces_ok(d, pieces) ? 0 : -1;
 }
 
 fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real *region, const fsmpc_real x[6],
@@ -342,7 +337,7 @@ fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real *
         }
         hess[6 * 4 + 4] += 2 * a2 + 6 * a3 * e5 + 12 * a4 * e5 * e5;
     }
-    if (d->value_empc != NULL) {                        /* READINGS K2.11, N9 */
+    if (d->value_path != NULL) {                        /* closed-loop eMPC cost, READINGS N9 */
         v += value_term(d, region, x, grad, hess);
     }
     return v;

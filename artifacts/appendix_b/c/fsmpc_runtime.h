@@ -34,12 +34,14 @@ extern "C" {
 #endif
 
 /** Version of the runtime's data layout; generated scenarios record it. */
-#define FSMPC_RUNTIME_VERSION 3
+#define FSMPC_RUNTIME_VERSION 4
 /** Largest number of thrusters the runtime accepts (n_thrusters of a scenario). */
 #define FSMPC_MAX_THRUSTERS 20
 /** Largest eMPC state and input length. */
 #define FSMPC_EMPC_MAX_NX 4
 #define FSMPC_EMPC_MAX_NU 2
+/** Hard bound on a closed-loop path's stored T_max (fsmpc_rt_empc_path_cost; the loop never runs longer). */
+#define FSMPC_EMPC_PATH_LIMIT 65536
 
 /** Explicit allocator for four opposing thruster pairs (Appendix A, A.5-A.9). */
 typedef struct {
@@ -73,8 +75,12 @@ typedef struct {
  *  Tree: node k = nodes[3k .. 3k + 2] = (p, left, right) tests s = h_p . x - d_p of its plane p
  *  (planes[p (nx + 1) ..] = d_p, h_p); s <= 0 goes to left, else right; a child >= 0 is a node, a
  *  child < 0 is label -child - 1.
- *  Label l names law label_law[l] (-1: outside the feasible set) and, where the table stores the
- *  value function, value piece label_piece[l]. States outside [box_lo, box_hi] are outside. */
+ *  Label l names law label_law[l] (-1: outside the feasible set). States outside [box_lo, box_hi]
+ *  are outside.
+ *  Scale (READINGS S13.1): a table stored normalized (a = 1) serves the scaled problem
+ *  u = a k(x/a) with scale = a: planes h_p . x <= a d_p, box a [box_lo, box_hi], laws
+ *  u0 = F_l x + a g_l (scale 1: the table as stored). scale must be finite and > 0, else
+ *  FSMPC_CORRUPT_TABLE. */
 typedef struct {
     int32_t nx;                   /**< state length (2: one axis, separable; 4: coupled e1..e4) */
     int32_t nu;                   /**< input length (1 or 2) */
@@ -84,11 +90,6 @@ typedef struct {
     const fsmpc_real *law_g;      /**< [n_laws x nu] */
     int32_t n_labels;
     const int32_t *label_law;     /**< [n_labels] law of the label, -1: outside */
-    const int32_t *label_piece;   /**< [n_labels] value piece of the label, -1 outside (NULL if n_pieces = 0) */
-    int32_t n_pieces;             /**< value pieces V = x'H x + f'x + c (0: the value is not stored) */
-    const fsmpc_real *piece_H;    /**< [n_pieces x nx (nx + 1) / 2] upper triangle of H, row by row */
-    const fsmpc_real *piece_f;    /**< [n_pieces x nx] */
-    const fsmpc_real *piece_c;    /**< [n_pieces] */
     int32_t u_rows;               /**< rows of the input set {u : u_A u <= u_b} (0: none) */
     const fsmpc_real *u_A;        /**< [u_rows x nu] */
     const fsmpc_real *u_b;        /**< [u_rows], > 0 */
@@ -100,7 +101,27 @@ typedef struct {
     int32_t max_depth;            /**< internal nodes on the longest root-to-leaf path */
     int32_t root;                 /**< 0, or -label - 1 when n_nodes = 0 */
     const int32_t *nodes;         /**< [n_nodes x 3] (plane, left, right) */
+    fsmpc_real scale;             /**< a of u = a k(x/a) (1: the table as stored; see above) */
 } fsmpc_empc;
+
+/** Closed-loop cost of the eMPC law (issues 11, 14; fsmpc_rt_empc_path_cost):
+ *  J(x) = sum_{k < T(x)} (x_k'Q x_k + u_k'R u_k) + x_T'P x_T, x_{k+1} = A x_k + B u_k, u_k = the
+ *  table's u0 at x_k, T(x) = first k with xf_A x_k <= xf_b (X_f), certified T(x) <= T_max. */
+typedef struct {
+    const fsmpc_empc *table;      /**< the law table of u0 */
+    int32_t T_max;                /**< certified bound on T(x) over the feasible set, 1 .. FSMPC_EMPC_PATH_LIMIT */
+    const fsmpc_real *A;          /**< [nx x nx] */
+    const fsmpc_real *B;          /**< [nx x nu] */
+    const fsmpc_real *Q;          /**< [nx x nx] */
+    const fsmpc_real *R;          /**< [nu x nu] */
+    const fsmpc_real *P;          /**< [nx x nx] DARE matrix of the mpQP's terminal cost */
+    int32_t xf_rows;              /**< rows of X_f (>= 1) */
+    const fsmpc_real *xf_A;       /**< [xf_rows x nx] */
+    const fsmpc_real *xf_b;       /**< [xf_rows] */
+} fsmpc_empc_path;
+
+/** Reals of a closed-loop piece (H upper triangle row by row, f, c) for state length nx. */
+#define FSMPC_EMPC_PIECE_LEN(nx) ((nx) * ((nx) + 1) / 2 + (nx) + 1)
 
 /** Terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (5.23, 5.48). */
 typedef struct {
@@ -123,7 +144,7 @@ typedef struct {
     const fsmpc_real *A;          /**< [rows x 4] */
     const fsmpc_real *b;          /**< [rows] */
     fsmpc_real e5_max;            /**< rad/s */
-    fsmpc_real empc_value_scale;  /**< c of l_N = c V_eMPC(e1..e4) + (5.48) (READINGS K2.11); 0: none */
+    fsmpc_real empc_cost_scale;   /**< c of l_N = c (J(e1, e3) + J(e2, e4)) + (5.48), J the closed-loop eMPC cost; 0: none */
 } fsmpc_kappa2_terminal;
 
 /** One fault scenario: sizes, constants and pointers into its const tables. */
@@ -163,8 +184,8 @@ typedef struct {
 #define fsmpc_rt_allocate               fsmpc_rt_allocate_f
 #define fsmpc_rt_allocate_qp            fsmpc_rt_allocate_qp_f
 #define fsmpc_rt_empc_locate            fsmpc_rt_empc_locate_f
-#define fsmpc_rt_empc_piece             fsmpc_rt_empc_piece_f
-#define fsmpc_rt_empc_value             fsmpc_rt_empc_value_f
+#define fsmpc_rt_empc_path_cost         fsmpc_rt_empc_path_cost_f
+#define fsmpc_rt_empc_piece_value       fsmpc_rt_empc_piece_value_f
 #define fsmpc_rt_empc_evaluate          fsmpc_rt_empc_evaluate_f
 #define fsmpc_rt_empc_mu                fsmpc_rt_empc_mu_f
 #define fsmpc_rt_terminal_cost          fsmpc_rt_terminal_cost_f
@@ -183,8 +204,8 @@ typedef struct {
 #define fsmpc_rt_allocate               fsmpc_rt_allocate_d
 #define fsmpc_rt_allocate_qp            fsmpc_rt_allocate_qp_d
 #define fsmpc_rt_empc_locate            fsmpc_rt_empc_locate_d
-#define fsmpc_rt_empc_piece             fsmpc_rt_empc_piece_d
-#define fsmpc_rt_empc_value             fsmpc_rt_empc_value_d
+#define fsmpc_rt_empc_path_cost         fsmpc_rt_empc_path_cost_d
+#define fsmpc_rt_empc_piece_value       fsmpc_rt_empc_piece_value_d
 #define fsmpc_rt_empc_evaluate          fsmpc_rt_empc_evaluate_d
 #define fsmpc_rt_empc_mu                fsmpc_rt_empc_mu_d
 #define fsmpc_rt_terminal_cost          fsmpc_rt_terminal_cost_d
@@ -241,16 +262,21 @@ fsmpc_status fsmpc_rt_allocate_qp(const fsmpc_scenario *s, const fsmpc_real F_bo
  *  CORRUPT_TABLE. */
 fsmpc_status fsmpc_rt_empc_locate(const fsmpc_empc *m, const fsmpc_real *x, int32_t *law);
 
-/** Value piece of x (-1: outside); CORRUPT_TABLE when the table stores no value function. */
-fsmpc_status fsmpc_rt_empc_piece(const fsmpc_empc *m, const fsmpc_real *x, int32_t *piece);
+/** Closed-loop cost J(x) (cost, may be NULL), path length T(x) (steps, may be NULL) and the piece
+ *  (may be NULL; FSMPC_EMPC_PIECE_LEN(nx) reals): the quadratic x'Hx + f'x + c of J along the path's
+ *  law sequence. Status: OK; OUTSIDE_PARTITION if the path leaves the feasible set (x outside it);
+ *  NONFINITE_INPUT; NULL_ARGUMENT; CORRUPT_TABLE for inconsistent data or a path longer than T_max
+ *  (impossible for an intact table: T_max is certified). */
+fsmpc_status fsmpc_rt_empc_path_cost(const fsmpc_empc_path *p, const fsmpc_real *x, fsmpc_real *cost,
+                                     fsmpc_real *piece, int32_t *steps);
 
-/** V = x'H x + f'x + c of value piece ``piece`` at x, and (if not NULL) grad [nx] = 2 H x + f and
- *  hess [nx x nx] = 2 H; CORRUPT_TABLE for a piece out of range or a table without pieces. */
-fsmpc_status fsmpc_rt_empc_value(const fsmpc_empc *m, int32_t piece, const fsmpc_real *x, fsmpc_real *value,
-                                 fsmpc_real *grad, fsmpc_real *hess);
+/** V = x'H x + f'x + c of a piece (FSMPC_EMPC_PIECE_LEN(nx) reals) at x, and (if not NULL) grad [nx] =
+ *  2 H x + f and hess [nx x nx] = 2 H; NONFINITE_INPUT for a non-finite piece, x or result. */
+fsmpc_status fsmpc_rt_empc_piece_value(int32_t nx, const fsmpc_real *piece, const fsmpc_real *x, fsmpc_real *value,
+                                       fsmpc_real *grad, fsmpc_real *hess);
 
 /** u0 = F_l x + g_l of the law l of x, truncated into the input set; law (if not NULL) = l. cost
- *  must be NULL unless the table stores the value function (else CORRUPT_TABLE); then V(x).
+ *  must be NULL (the table stores no value function; CORRUPT_TABLE otherwise).
  *  OUTSIDE_PARTITION outside the feasible set (law = -1 written). */
 fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fsmpc_real *u, fsmpc_real *cost,
                                     int32_t *law);
@@ -261,10 +287,10 @@ fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_
 /* --- terminal ingredients (fsmpc_terminal.c) --------------------------------------------------- */
 
 fsmpc_status fsmpc_rt_terminal_cost(const fsmpc_terminal_cost *t, const fsmpc_real e[5], fsmpc_real *cost);
-/** kappa2's l_N: (5.48) plus, where empc_value_scale > 0, the certified scaled eMPC value
- *  c (V(e1, e3) + V(e2, e4)) (READINGS K2.11), which needs the eMPC partition m (OUTSIDE_PARTITION
- *  outside X_t,1; CORRUPT_TABLE when m is missing). */
-fsmpc_status fsmpc_rt_kappa2_terminal_cost(const fsmpc_kappa2_terminal *t, const fsmpc_empc *m,
+/** kappa2's l_N: (5.48) plus, where empc_cost_scale > 0, the certified closed-loop eMPC cost
+ *  c (J(e1, e3) + J(e2, e4)), which needs the path data p of the separable table (OUTSIDE_PARTITION
+ *  outside X_t,1; CORRUPT_TABLE when p is missing). */
+fsmpc_status fsmpc_rt_kappa2_terminal_cost(const fsmpc_kappa2_terminal *t, const fsmpc_empc_path *p,
                                            const fsmpc_real e[5], fsmpc_real *cost);
 fsmpc_status fsmpc_rt_kappa1_in_terminal_set(const fsmpc_kappa1_terminal *t, const fsmpc_real e[5],
                                              int32_t *inside, fsmpc_real *margin);

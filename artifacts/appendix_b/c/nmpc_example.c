@@ -94,7 +94,7 @@ int main(int argc, char **argv)
     }
     {
         static fsmpc_appendix_b_kappa2_workspace ws;
-        static const double start[6] = {1.3458381816044094, 1.3458381816044094, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {1.3458381816043945, 1.3458381816043945, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa2 (Sec. 5.3)", &fsmpc_appendix_b_kappa2_nmpc, &ws.mem, ws.work, FSMPC_APPENDIX_B_KAPPA2_WORK_LEN, start, steps);
     }
     return fail;

@@ -13,7 +13,7 @@
 
 FSMPC_APPENDIX_B_LITERAL_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
 FSMPC_APPENDIX_B_LITERAL_BUILD ?= build/fsmpc_appendix_b_literal
-FSMPC_APPENDIX_B_LITERAL_RUNTIME := fsmpc_kfb fsmpc_alloc fsmpc_alloc_qp fsmpc_empc fsmpc_terminal
+FSMPC_APPENDIX_B_LITERAL_RUNTIME := fsmpc_kfb fsmpc_alloc fsmpc_alloc_qp fsmpc_empc fsmpc_empc_path fsmpc_terminal
 FSMPC_APPENDIX_B_LITERAL_HDRS := $(FSMPC_APPENDIX_B_LITERAL_DIR)/fsmpc_appendix_b_literal.h $(FSMPC_APPENDIX_B_LITERAL_DIR)/fsmpc_types.h $(FSMPC_APPENDIX_B_LITERAL_DIR)/fsmpc_runtime.h $(FSMPC_APPENDIX_B_LITERAL_DIR)/fsmpc_rt_util.h
 FSMPC_APPENDIX_B_LITERAL_RUNTIME_OBJS := $(FSMPC_APPENDIX_B_LITERAL_RUNTIME:%=$(FSMPC_APPENDIX_B_LITERAL_BUILD)/%.o)
 FSMPC_APPENDIX_B_LITERAL_OBJS := $(FSMPC_APPENDIX_B_LITERAL_BUILD)/fsmpc_appendix_b_literal.o $(FSMPC_APPENDIX_B_LITERAL_RUNTIME_OBJS)

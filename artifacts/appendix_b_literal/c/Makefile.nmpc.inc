@@ -9,11 +9,11 @@
 #     app.o: CPPFLAGS += $(FSMPC_APPENDIX_B_LITERAL_NMPC_CPPFLAGS)
 # and `make fsmpc_appendix_b_literal_nmpc_example` builds and `make fsmpc_appendix_b_literal_nmpc_run` runs nmpc_example.c.
 # $(FSMPC_APPENDIX_B_LITERAL_NMPC_OBJS) = the case's NMPC data + the fixed NMPC runtime (fsmpc_nmpc*.c, and
-# fsmpc_empc.c for the point location of a value terminal cost, READINGS N9).
+# fsmpc_empc.c, fsmpc_empc_path.c for the closed-loop eMPC cost of a value terminal cost, READINGS N9).
 
 FSMPC_APPENDIX_B_LITERAL_NMPC_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
 FSMPC_APPENDIX_B_LITERAL_NMPC_BUILD ?= build/fsmpc_appendix_b_literal_nmpc
-FSMPC_APPENDIX_B_LITERAL_NMPC_SRCS := fsmpc_appendix_b_literal_nmpc fsmpc_nmpc fsmpc_nmpc_eval fsmpc_nmpc_ip fsmpc_nmpc_kkt fsmpc_nmpc_model fsmpc_empc
+FSMPC_APPENDIX_B_LITERAL_NMPC_SRCS := fsmpc_appendix_b_literal_nmpc fsmpc_nmpc fsmpc_nmpc_eval fsmpc_nmpc_ip fsmpc_nmpc_kkt fsmpc_nmpc_model fsmpc_empc fsmpc_empc_path
 FSMPC_APPENDIX_B_LITERAL_NMPC_HDRS := $(wildcard $(FSMPC_APPENDIX_B_LITERAL_NMPC_DIR)/fsmpc_nmpc*.h) $(FSMPC_APPENDIX_B_LITERAL_NMPC_DIR)/fsmpc_appendix_b_literal_nmpc.h \
                      $(FSMPC_APPENDIX_B_LITERAL_NMPC_DIR)/fsmpc_types.h $(FSMPC_APPENDIX_B_LITERAL_NMPC_DIR)/fsmpc_runtime.h \
                      $(FSMPC_APPENDIX_B_LITERAL_NMPC_DIR)/fsmpc_rt_util.h

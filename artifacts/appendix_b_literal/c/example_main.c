@@ -96,11 +96,10 @@ static int example_terminal(const fsmpc_scenario *s, const fsmpc_real e[6])
             bad += example_report("kappa2 terminal cost", st, -1, cost);
         }
         if (s->empc != NULL) {
-            cost = 0;               /* the value is stored only where kappa2's terminal cost needs it */
-            st = fsmpc_rt_empc_mu(s->empc, ee, mu, s->empc->n_pieces > 0 ? &cost : NULL);
+            st = fsmpc_rt_empc_mu(s->empc, ee, mu, NULL);
             bad += example_report("eMPC mu1", st, -1, mu[0]);
             if (st == FSMPC_OK) {
-                printf("  eMPC mu2 %.6e m/s^2, cost %.6e\n", (double)mu[1], (double)cost);
+                printf("  eMPC mu2 %.6e m/s^2\n", (double)mu[1]);
             }
         }
     }

@@ -130,10 +130,10 @@ static const fsmpc_real fsmpc_appendix_b_literal_kappa1_a[4] = {0.0, 2070.475359
 
 /* kappa2 terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (e in SI units), W 5 x 5 */
 static const fsmpc_real fsmpc_appendix_b_literal_kappa2_W[25] = {
-    193.8899840818661, 0.0, 270.67684788560723, 0.0, 0.0,
-    0.0, 193.8899840818661, 0.0, 270.67684788560723, 0.0,
-    270.67684788560723, 0.0, 490.9006982856943, 0.0, 0.0,
-    0.0, 270.67684788560723, 0.0, 490.9006982856943, 0.0,
+    193.88998408035624, 0.0, 270.67684788522047, 0.0, 0.0,
+    0.0, 193.88998408035624, 0.0, 270.67684788522047, 0.0,
+    270.67684788522047, 0.0, 490.9006982872036, 0.0, 0.0,
+    0.0, 270.67684788522047, 0.0, 490.9006982872036, 0.0,
     0.0, 0.0, 0.0, 0.0, 2859.35164082068
 };
 static const fsmpc_real fsmpc_appendix_b_literal_kappa2_a[4] = {7457.520255053974, 0.0, 38.11682644044976, 15.284239604536205};
@@ -177,9 +177,10 @@ static const fsmpc_kappa2_terminal fsmpc_appendix_b_literal_kappa2 = {
     .A = fsmpc_appendix_b_literal_kappa2_A,
     .b = fsmpc_appendix_b_literal_kappa2_b,
     .e5_max = FSMPC_APPENDIX_B_LITERAL_KAPPA2_E5_MAX,
-    .empc_value_scale = FSMPC_APPENDIX_B_LITERAL_KAPPA2_EMPC_VALUE_SCALE
+    .empc_cost_scale = FSMPC_APPENDIX_B_LITERAL_KAPPA2_EMPC_COST_SCALE
 };
 
+#ifndef FSMPC_APPENDIX_B_LITERAL_EMPC_SHARED   /* defined by a fault library whose one normalized table this case uses (READINGS S13.3) */
 /* explicit MPC law table (separable, horizon 50, 69 regions; design/empc/ of
  * the toolchain): law l is u0 = F_l x + g_l (F_l 1 x 2), one law per line */
 static const fsmpc_real fsmpc_appendix_b_literal_law_F[114] = {
@@ -224,22 +225,22 @@ static const fsmpc_real fsmpc_appendix_b_literal_law_F[114] = {
     -0.03168990010378, -3.345196359274,
     -0.0306921351374, -3.344996905626,
     -0.0306921351374, -3.344996905626,
-    -0.02969433032365, -3.344797444012,
-    -0.02969433032365, -3.344797444012,
+    -0.02969433032364, -3.344797444012,
+    -0.02969433032364, -3.344797444012,
     -0.02869648566012, -3.344597974432,
     -0.02869648566012, -3.344597974432,
     -0.01602672392232, -5.004902358745,
     -0.01602672392232, -5.004902358745,
-    -0.01552713147538, -5.004827432362,
-    -0.01552713147538, -5.004827432362,
+    -0.01552713147537, -5.004827432362,
+    -0.01552713147537, -5.004827432362,
     -0.01502753403576, -5.004752505229,
     -0.01502753403576, -5.004752505229,
     -0.01452793160338, -5.004677577348,
     -0.01452793160338, -5.004677577348,
     -0.01402832417819, -5.004602648719,
     -0.01402832417819, -5.004602648719,
-    7.744627956218e-16, -10.0,
-    7.744627956218e-16, -10.0
+    0.0, -10.0,
+    0.0, -10.0
 };
 static const fsmpc_real fsmpc_appendix_b_literal_law_g[57] = {
     -500.0,
@@ -307,12 +308,6 @@ static const int32_t fsmpc_appendix_b_literal_label_law[58] = {
     32, 33, 34, 35, 36, 37, 38, 39, 40, 41, 42, 43, 44, 45, 46, 47,
     48, 49, 50, 51, 52, 53, 54, 55, 56, -1
 };
-/** input set {u : A u <= b} of the eMPC problem (2 x 1), m/s^2 */
-static const fsmpc_real fsmpc_appendix_b_literal_empc_u_A[2] = {
-    1.0,
-    -1.0
-};
-static const fsmpc_real fsmpc_appendix_b_literal_empc_u_b[2] = {17.88978043509491, 17.88978043509491};
 /* root box of the tree: states outside it are outside */
 static const fsmpc_real fsmpc_appendix_b_literal_box_lo[2] = {-5.5, -1.7000000000000002};
 static const fsmpc_real fsmpc_appendix_b_literal_box_hi[2] = {5.6000000000000005, 1.7000000000000002};
@@ -463,6 +458,12 @@ static const int32_t fsmpc_appendix_b_literal_nodes[486] = {
     0, -58, 161, 104, -56, -58
 };
 
+/** input set {u : A u <= b} of the eMPC problem (2 x 1), m/s^2 */
+static const fsmpc_real fsmpc_appendix_b_literal_empc_u_A[2] = {
+    1.0,
+    -1.0
+};
+static const fsmpc_real fsmpc_appendix_b_literal_empc_u_b[2] = {17.88978043509491, 17.88978043509491};
 const fsmpc_empc fsmpc_appendix_b_literal_empc = {
     .nx = FSMPC_APPENDIX_B_LITERAL_EMPC_NX,
     .nu = FSMPC_APPENDIX_B_LITERAL_EMPC_NU,
@@ -472,11 +473,6 @@ const fsmpc_empc fsmpc_appendix_b_literal_empc = {
     .law_g = fsmpc_appendix_b_literal_law_g,
     .n_labels = 58,
     .label_law = fsmpc_appendix_b_literal_label_law,
-    .label_piece = NULL,
-    .n_pieces = FSMPC_APPENDIX_B_LITERAL_EMPC_N_PIECES,
-    .piece_H = NULL,
-    .piece_f = NULL,
-    .piece_c = NULL,
     .u_rows = 2,
     .u_A = fsmpc_appendix_b_literal_empc_u_A,
     .u_b = fsmpc_appendix_b_literal_empc_u_b,
@@ -487,8 +483,10 @@ const fsmpc_empc fsmpc_appendix_b_literal_empc = {
     .n_nodes = FSMPC_APPENDIX_B_LITERAL_EMPC_N_NODES,
     .max_depth = FSMPC_APPENDIX_B_LITERAL_EMPC_MAX_DEPTH,
     .root = 0,
-    .nodes = fsmpc_appendix_b_literal_nodes
+    .nodes = fsmpc_appendix_b_literal_nodes,
+    .scale = 1.0
 };
+#endif
 
 /* --- the scenario ----------------------------------------------------------------------------- */
 
@@ -593,7 +591,7 @@ fsmpc_status fsmpc_appendix_b_literal_kappa1_in_terminal_set(const fsmpc_real e[
 
 fsmpc_status fsmpc_appendix_b_literal_kappa2_terminal_cost(const fsmpc_real e[5], fsmpc_real *cost)
 {
-    return fsmpc_rt_kappa2_terminal_cost(&fsmpc_appendix_b_literal_kappa2, &fsmpc_appendix_b_literal_empc, e, cost);
+    return fsmpc_rt_kappa2_terminal_cost(&fsmpc_appendix_b_literal_kappa2, NULL, e, cost);
 }
 
 fsmpc_status fsmpc_appendix_b_literal_kappa2_in_terminal_set(const fsmpc_real e[5], int32_t *inside, fsmpc_real *margin)

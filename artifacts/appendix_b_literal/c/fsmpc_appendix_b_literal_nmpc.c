@@ -27,7 +27,7 @@ static const fsmpc_real fsmpc_appendix_b_literal_kappa1_U_b[12] = {
 };
 
 const fsmpc_nmpc_data fsmpc_appendix_b_literal_kappa1_nmpc = {
-    1,       /* version */
+    2,       /* version */
     20,      /* horizon N */
     12,      /* rows of U */
     0,       /* terminal set: ellipsoid */
@@ -86,8 +86,8 @@ const fsmpc_nmpc_data fsmpc_appendix_b_literal_kappa1_nmpc = {
     1e-09,     /* KKT tolerance */
     0.0001,     /* initial barrier parameter of a warm start */
     0,     /* no value term */
-    0.0,     /* scale c of c (V(e1, e3) + V(e2, e4)) */
-    1     /* solves of one region-consistent solve */
+    0.0,     /* scale c of c (J(e1, e3) + J(e2, e4)) */
+    1     /* solves of one piece-consistent solve */
 };
 
 /* --- kappa2 (Sec. 5.3) --------------------------------------------------------------- */
@@ -129,7 +129,7 @@ static const fsmpc_real fsmpc_appendix_b_literal_kappa2_T_b[12] = {
 };
 
 const fsmpc_nmpc_data fsmpc_appendix_b_literal_kappa2_nmpc = {
-    1,       /* version */
+    2,       /* version */
     20,      /* horizon N */
     12,      /* rows of U */
     1,       /* terminal set: polytope x interval */
@@ -166,10 +166,10 @@ const fsmpc_nmpc_data fsmpc_appendix_b_literal_kappa2_nmpc = {
     fsmpc_appendix_b_literal_kappa2_U_A,
     fsmpc_appendix_b_literal_kappa2_U_b,
     {
-        193.8899840818661, 0.0, 270.67684788560723, 0.0, 0.0,
-        0.0, 193.8899840818661, 0.0, 270.67684788560723, 0.0,
-        270.67684788560723, 0.0, 490.9006982856943, 0.0, 0.0,
-        0.0, 270.67684788560723, 0.0, 490.9006982856943, 0.0,
+        193.88998408035624, 0.0, 270.67684788522047, 0.0, 0.0,
+        0.0, 193.88998408035624, 0.0, 270.67684788522047, 0.0,
+        270.67684788522047, 0.0, 490.9006982872036, 0.0, 0.0,
+        0.0, 270.67684788522047, 0.0, 490.9006982872036, 0.0,
         0.0, 0.0, 0.0, 0.0, 2859.35164082068
     },     /* terminal cost W */
     7457.520255053974,     /* a1 (|e5|) */
@@ -188,6 +188,6 @@ const fsmpc_nmpc_data fsmpc_appendix_b_literal_kappa2_nmpc = {
     1e-09,     /* KKT tolerance */
     0.0001,     /* initial barrier parameter of a warm start */
     0,     /* no value term */
-    0.0,     /* scale c of c (V(e1, e3) + V(e2, e4)) */
-    1     /* solves of one region-consistent solve */
+    0.0,     /* scale c of c (J(e1, e3) + J(e2, e4)) */
+    1     /* solves of one piece-consistent solve */
 };

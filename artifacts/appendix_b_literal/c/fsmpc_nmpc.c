@@ -10,19 +10,18 @@ static int finite_all(const fsmpc_real *v, size_t n)
     return fsmpc_rt_finite(v, (int32_t)n);             /* n <= 4 FSMPC_NMPC_MAX_ROWS */
 }
 
-/* the value term (READINGS N9): a separable one-axis partition with its value data, a finite
- * positive scale, a bound on the region solves; without it scale 0 and one solve. The value
- * data of a region are checked where they are read (fsmpc_nmpc_value_regions), not here: a
- * scan of the whole table at every step would cost more than the solve. */
+/* the value term (READINGS N9): the closed-loop cost of a separable one-axis law table, a finite
+ * positive scale, a bound on the piece solves; without it scale 0 and one solve. The path data
+ * are checked where they are used (fsmpc_rt_empc_path_cost), not here. */
 static int value_ok(const fsmpc_nmpc_data *d)
 {
-    const fsmpc_empc *m = d->value_empc;
-    if (m == NULL) {
+    const fsmpc_empc_path *p = d->value_path;
+    if (p == NULL) {
         return d->value_scale == 0 && d->max_region_solves == 1;
     }
-    return m->separable == 1 && m->nx == 2 && m->nu == 1 && m->n_pieces > 0 && m->piece_H != NULL &&
-           m->piece_f != NULL && m->piece_c != NULL && isfinite(d->value_scale) && d->value_scale > 0 &&
-           d->max_region_solves >= 1 && d->max_region_solves <= FSMPC_NMPC_REGION_SOLVE_LIMIT;
+    return p->table != NULL && p->table->separable == 1 && p->table->nx == 2 && p->table->nu == 1 &&
+           p->P != NULL && isfinite(d->value_scale) && d->value_scale > 0 && d->max_region_solves >= 1 &&
+           d->max_region_solves <= FSMPC_NMPC_REGION_SOLVE_LIMIT;
 }
 
 static int data_ok(const fsmpc_nmpc_data *d, fsmpc_nmpc_layout *l)
@@ -124,8 +123,8 @@ static void info_clear(fsmpc_nmpc_info *info)
     info->kkt_inequality = 0;
     info->kkt_complementarity = 0;
     info->region_solves = 0;
-    info->region[0] = -1;
-    info->region[1] = -1;
+    info->path_steps[0] = -1;
+    info->path_steps[1] = -1;
 }
 
 static void store_plan_inputs(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
@@ -137,63 +136,63 @@ static void store_plan_inputs(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout 
     }
 }
 
-/* one solve from ``guess``; with a value term its regions are first located at the guess'
- * terminal state (region 0 where an axis is outside the partition and no solve has set one) */
+#define NMPC_PIECES (2 * FSMPC_EMPC_PIECE_LEN(2) + 2)  /* the value term's reals in the work array */
+
+/* one solve from ``guess``; with a value term its pieces are first computed at the warm guess'
+ * terminal state (a cold solve keeps the pieces of the last solve: zero before any) */
 static int first_solve(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w, const fsmpc_real *e,
                        const fsmpc_real *acc, int guess, fsmpc_nmpc_info *info)
 {
-    if (d->value_empc != NULL) {
+    if (d->value_path != NULL) {
         const int warm = guess == FSMPC_NMPC_GUESS_WARM;
-        const size_t off = warm ? l->X + 6 * (size_t)l->N : l->X;   /* warm: the unshifted e_N */
+        const size_t off = l->X + 6 * (size_t)l->N;     /* warm: the unshifted e_N */
         fsmpc_real *rg = w + l->RG;
-        if (!(rg[0] >= 0 && rg[0] < (fsmpc_real)d->value_empc->n_pieces && rg[1] >= 0 &&
-              rg[1] < (fsmpc_real)d->value_empc->n_pieces)) {
-            rg[0] = 0;
-            rg[1] = 0;
-        }
-        if (warm ? fsmpc_nmpc_value_regions(d, w + off, rg) != 0 : !fsmpc_nmpc_value_regions_ok(d, rg)) {
+        if (warm ? fsmpc_nmpc_value_pieces(d, w + off, rg) != 0 : !fsmpc_nmpc_value_pieces_ok(d, rg)) {
             return FSMPC_NMPC_CORRUPT;
         }
     }
     return fsmpc_nmpc_ip_solve(d, l, w, e, acc, guess, info);
 }
 
-/* READINGS N9: re-solve from the solution with the regions of its terminal state until they
- * are the regions used, a region pair repeats, or max_region_solves solves were made */
+static int same_pieces(const fsmpc_real *a, const fsmpc_real *b)
+{
+    int i;
+    for (i = 0; i < NMPC_PIECES; ++i) {
+        if (a[i] != b[i]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* READINGS N9: re-solve from the solution with the pieces of its terminal state until they are
+ * the pieces used, a piece pair repeats, or max_region_solves solves were made */
 static int region_consistent(const fsmpc_nmpc_data *d, const fsmpc_nmpc_layout *l, fsmpc_real *w,
                              const fsmpc_real *e, const fsmpc_real *acc, fsmpc_nmpc_info *info)
 {
-    fsmpc_real seen[2 * FSMPC_NMPC_REGION_SOLVE_LIMIT], *rg = w + l->RG;
+    fsmpc_real seen[NMPC_PIECES * FSMPC_NMPC_REGION_SOLVE_LIMIT], nr[NMPC_PIECES], *rg = w + l->RG;
     int n = 0, k, st = FSMPC_NMPC_SOLVED, again = 1;
     while (again && st == FSMPC_NMPC_SOLVED) {
-        fsmpc_real nr[2];
-        seen[2 * n] = rg[0];
-        seen[2 * n + 1] = rg[1];
+        fsmpc_rt_copy(seen + NMPC_PIECES * n, rg, NMPC_PIECES);
         ++n;
-        nr[0] = rg[0];
-        nr[1] = rg[1];
-        if (fsmpc_nmpc_value_regions(d, w + l->X + 6 * (size_t)l->N, nr) != 0) {
+        if (fsmpc_nmpc_value_pieces(d, w + l->X + 6 * (size_t)l->N, nr) != 0) {
             return FSMPC_NMPC_CORRUPT;
         }
-        again = 0;
-        if (nr[0] != rg[0] || nr[1] != rg[1]) {
-            again = 1;
-            for (k = 0; k < n; ++k) {
-                again = again && !(seen[2 * k] == nr[0] && seen[2 * k + 1] == nr[1]);
-            }
+        again = !same_pieces(nr, rg);
+        for (k = 0; k < n && again; ++k) {
+            again = !same_pieces(seen + NMPC_PIECES * k, nr);
         }
         if (again && n >= d->max_region_solves) {
-            return FSMPC_NMPC_MAX_ITER;                 /* regions still changing: not region-consistent */
+            return FSMPC_NMPC_MAX_ITER;                 /* pieces still changing: not piece-consistent */
         }
         if (again) {
-            rg[0] = nr[0];
-            rg[1] = nr[1];
+            fsmpc_rt_copy(rg, nr, NMPC_PIECES);
             info->region_solves += 1;
             st = fsmpc_nmpc_ip_solve(d, l, w, e, acc, FSMPC_NMPC_GUESS_RESUME, info);
         }
     }
-    info->region[0] = (int)rg[0];
-    info->region[1] = (int)rg[1];
+    info->path_steps[0] = (int)rg[NMPC_PIECES - 2];
+    info->path_steps[1] = (int)rg[NMPC_PIECES - 1];
     return st;
 }
 
@@ -231,10 +230,10 @@ fsmpc_status fsmpc_nmpc_solve(const fsmpc_nmpc_data *d, const fsmpc_real e[FSMPC
         info->cold = 1;                                  /* cold: the kappa_fb rollout, then ub = 0 */
         st = first_solve(d, &l, work, e, chi_ddot, guess, info);
     }
-    if (st == FSMPC_NMPC_SOLVED && d->value_empc != NULL) {
+    if (st == FSMPC_NMPC_SOLVED && d->value_path != NULL) {
         st = region_consistent(d, &l, work, e, chi_ddot, info);
     }
-    if (st == FSMPC_NMPC_CORRUPT) {                      /* value data of a region read: corrupted */
+    if (st == FSMPC_NMPC_CORRUPT) {                      /* law table or path data read: corrupted */
         if (backed_up) {
             fsmpc_rt_copy(work, work + l.BK, (int32_t)l.plan_end);
         }

@@ -14,14 +14,15 @@
  *         e_N in X_term,  s >= |e5_N|                      terminal set (5.37 / 5.57)
  *
  * with l_N(e) = e'We + a2 e5^2 + a3 e5^3 + a4 e5^4 (5.23 / 5.48; the a1 |e5| term is the
- * smooth reformulation a1 s), plus, if value_empc != NULL (terminal cost "scaled_empc_value",
- * READINGS K2.11, N9), value_scale * (V(e1, e3) + V(e2, e4)) with V the eMPC value function,
- * piecewise quadratic on the partition's regions. That term is evaluated with the region of
- * each axis fixed during one interior-point solve; after a converged solve the regions of the
- * terminal state are located (fsmpc_rt_empc_locate) and, if they changed, the problem is
- * re-solved from the solution with the new regions ("region-consistent solve"), at most
- * max_region_solves (<= FSMPC_NMPC_REGION_SOLVE_LIMIT) solves in all; a region pair met twice
- * ends the loop (the terminal state is then on a common facet, where V is continuous). Every loop is bounded by the sizes in the data, which are
+ * smooth reformulation a1 s), plus, if value_path != NULL (terminal cost "empc_closed_loop_cost",
+ * READINGS N9), value_scale * (J(e1, e3) + J(e2, e4)) with J the closed-loop cost of the eMPC
+ * law (fsmpc_empc_path.c), piecewise quadratic. That term is evaluated with the piece of each
+ * axis (the quadratic of J along the law sequence of the terminal state's path) fixed during one
+ * interior-point solve; after a converged solve the pieces at the terminal state are computed
+ * (fsmpc_rt_empc_path_cost) and, if they changed, the problem is re-solved from the solution with
+ * the new pieces ("piece-consistent solve"), at most max_region_solves
+ * (<= FSMPC_NMPC_REGION_SOLVE_LIMIT) solves in all; a piece pair met twice ends the loop (the
+ * terminal state is then on a common boundary of the pieces, where J is continuous). Every loop is bounded by the sizes in the data, which are
  * checked against the limits below; iterations are bounded by fsmpc_nmpc_data.max_iter
  * (<= FSMPC_NMPC_ITER_LIMIT). No allocation, no global state: the warm start lives in the
  * caller's fsmpc_nmpc_memory and work array.
@@ -41,7 +42,7 @@
 extern "C" {
 #endif
 
-#define FSMPC_NMPC_VERSION 1
+#define FSMPC_NMPC_VERSION 2
 /** Status of inconsistent data (sizes, version, non-finite table entries) or a too small work
  *  array: the data are treated as corrupted and nothing is written. */
 #ifdef FSMPC_CORRUPT_TABLE
@@ -69,7 +70,7 @@ extern "C" {
 #define FSMPC_NMPC_MAX_ROWS 4096        /**< largest number of rows of U or of the terminal polytope */
 #define FSMPC_NMPC_ITER_LIMIT 1000      /**< hard bound on the interior-point iterations of one solve */
 #define FSMPC_NMPC_LS_LIMIT 30          /**< hard bound on the backtracking steps of one iteration */
-#define FSMPC_NMPC_REGION_SOLVE_LIMIT 64  /**< hard bound on the solves of one region-consistent solve */
+#define FSMPC_NMPC_REGION_SOLVE_LIMIT 64  /**< hard bound on the solves of one piece-consistent solve */
 #define FSMPC_NMPC_REG_LIMIT 12         /**< hard bound on the regularisation increases of one iteration */
 
 /** Terminal set kinds (design/terminal.py). */
@@ -116,9 +117,9 @@ typedef struct fsmpc_nmpc_data {
     fsmpc_real e5_max;              /**< |e5| <= e5_max (polytope) */
     fsmpc_real tol;                 /**< KKT tolerance (stationarity, feasibility, complementarity) */
     fsmpc_real mu_warm;             /**< initial barrier parameter of a warm start */
-    const fsmpc_empc *value_empc;   /**< separable one-axis eMPC partition of the value term (NULL: none) */
-    fsmpc_real value_scale;         /**< c of c (V(e1, e3) + V(e2, e4)) (0 if value_empc is NULL) */
-    int max_region_solves;          /**< solves of one region-consistent solve (1 if value_empc is NULL) */
+    const fsmpc_empc_path *value_path; /**< closed-loop cost J of the separable one-axis law table (NULL: none) */
+    fsmpc_real value_scale;         /**< c of c (J(e1, e3) + J(e2, e4)) (0 if value_path is NULL) */
+    int max_region_solves;          /**< solves of one piece-consistent solve (1 if value_path is NULL) */
 } fsmpc_nmpc_data;
 
 /** Caller-owned memory between steps (zero it, or call fsmpc_nmpc_reset, before the first step). */
@@ -136,8 +137,9 @@ typedef struct {
     int regularised;                /**< iterations that needed a Hessian regularisation */
     fsmpc_real cost;                /**< objective of the solution (valid if solver == SOLVED) */
     fsmpc_real kkt_stationarity, kkt_equality, kkt_inequality, kkt_complementarity;
-    int region_solves;              /**< solves with a changed value region after the first (0 without value term) */
-    int region[2];                  /**< value regions of axes (e1, e3), (e2, e4) used by the solution (-1: none) */
+    int region_solves;              /**< solves with a changed piece after the first (0 without value term) */
+    int path_steps[2];              /**< path lengths T of the pieces of axes (e1, e3), (e2, e4) used by the
+                                         solution (0: in X_f or outside, -1: no value term) */
 } fsmpc_nmpc_info;
 
 /** Reals the work array of an NMPC needs (0 if the data are inconsistent). */

@@ -36,8 +36,8 @@
 #define fsmpc_nmpc_stage_hessian FSMPC_NMPC_NAME(fsmpc_nmpc_stage_hessian)
 #define fsmpc_nmpc_terminal_cost FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_cost)
 #define fsmpc_nmpc_terminal_rows FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_rows)
-#define fsmpc_nmpc_value_regions FSMPC_NMPC_NAME(fsmpc_nmpc_value_regions)
-#define fsmpc_nmpc_value_regions_ok FSMPC_NMPC_NAME(fsmpc_nmpc_value_regions_ok)
+#define fsmpc_nmpc_value_pieces FSMPC_NMPC_NAME(fsmpc_nmpc_value_pieces)
+#define fsmpc_nmpc_value_pieces_ok FSMPC_NMPC_NAME(fsmpc_nmpc_value_pieces_ok)
 #define fsmpc_nmpc_terminal_constraints FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_constraints)
 #define fsmpc_nmpc_terminal_hessian FSMPC_NMPC_NAME(fsmpc_nmpc_terminal_hessian)
 
@@ -96,7 +96,7 @@ fsmpc_real fsmpc_nmpc_stage_cost(const fsmpc_nmpc_data *d, const fsmpc_real z[9]
 
 /** Terminal cost l_N(e) without the a1 |e5| term (one function, so that the terminal cost of a
  *  design can change): value, gradient (6) and Hessian (6x6) unless NULL. With a value term
- *  (d->value_empc != NULL) ``region`` holds the two axes' region indices (as reals). */
+ *  (d->value_path != NULL) ``region`` holds the two axes' closed-loop pieces (fsmpc_nmpc_value_pieces). */
 fsmpc_real fsmpc_nmpc_terminal_cost(const fsmpc_nmpc_data *d, const fsmpc_real *region,
                                     const fsmpc_real x[6], fsmpc_real *grad,
                                     fsmpc_real *hess);
@@ -113,13 +113,13 @@ void fsmpc_nmpc_terminal_constraints(const fsmpc_nmpc_data *d, const fsmpc_real 
 /** H (7x7) += Hessian of lam' g_T (only the ellipsoid is curved). */
 void fsmpc_nmpc_terminal_hessian(const fsmpc_nmpc_data *d, const fsmpc_real *lam, fsmpc_real H[49]);
 
-/** Regions of the value term at e_N: region[a] = region of axis a containing it (kept if the
- *  axis is outside the partition). The value data of the two regions are checked here, where the
- *  table is read (index in range, finite H, f, c): -1 if the partition or those data are corrupted
- *  or x is non-finite, else 0. */
-int fsmpc_nmpc_value_regions(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real region[2]);
+/** Pieces of the value term at e_N: for each axis a the closed-loop piece of J at its state
+ *  (FSMPC_EMPC_PIECE_LEN(2) reals at pieces + 6a; the LQR quadratic x'Px where the axis is outside
+ *  the feasible set), then the two path lengths (pieces[12], pieces[13]). -1 if the law table or
+ *  path data are corrupted (a path longer than T_max included) or x is non-finite, else 0. */
+int fsmpc_nmpc_value_pieces(const fsmpc_nmpc_data *d, const fsmpc_real x[6], fsmpc_real *pieces);
 
-/** 1 if region[0], region[1] index regions of d->value_empc whose value data (H, f, c) are finite. */
-int fsmpc_nmpc_value_regions_ok(const fsmpc_nmpc_data *d, const fsmpc_real region[2]);
+/** 1 if the pieces (and path lengths) held for the value term are finite. */
+int fsmpc_nmpc_value_pieces_ok(const fsmpc_nmpc_data *d, const fsmpc_real *pieces);
 
 #endif /* FSMPC_NMPC_MODEL_H */

@@ -41,10 +41,10 @@ fsmpc_status fsmpc_rt_terminal_cost(const fsmpc_terminal_cost *t, const fsmpc_re
     return FSMPC_OK;
 }
 
-fsmpc_status fsmpc_rt_kappa2_terminal_cost(const fsmpc_kappa2_terminal *t, const fsmpc_empc *m,
+fsmpc_status fsmpc_rt_kappa2_terminal_cost(const fsmpc_kappa2_terminal *t, const fsmpc_empc_path *p,
                                            const fsmpc_real e[5], fsmpc_real *cost)
 {
-    fsmpc_real v, mu[2], V;
+    fsmpc_real v, J1, J2;
     fsmpc_status st;
     if (t == NULL || e == NULL || cost == NULL) {
         return FSMPC_NULL_ARGUMENT;
@@ -53,18 +53,22 @@ fsmpc_status fsmpc_rt_kappa2_terminal_cost(const fsmpc_kappa2_terminal *t, const
     if (st != FSMPC_OK) {
         return st;
     }
-    if (!(t->empc_value_scale >= (fsmpc_real)0) || !isfinite(t->empc_value_scale)) {
+    if (!(t->empc_cost_scale >= (fsmpc_real)0) || !isfinite(t->empc_cost_scale)) {
         return FSMPC_CORRUPT_TABLE;
     }
-    if (t->empc_value_scale > (fsmpc_real)0) {    /* l_N = c V_eMPC(e1..e4) + (5.48), READINGS K2.11 */
-        if (m == NULL) {
+    if (t->empc_cost_scale > (fsmpc_real)0) {     /* l_N = c (J(e1, e3) + J(e2, e4)) + (5.48) */
+        const fsmpc_real x1[2] = {e[0], e[2]}, x2[2] = {e[1], e[3]};
+        if (p == NULL || p->table == NULL || p->table->separable != 1 || p->table->nx != 2) {
             return FSMPC_CORRUPT_TABLE;
         }
-        st = fsmpc_rt_empc_mu(m, e, mu, &V);
+        st = fsmpc_rt_empc_path_cost(p, x1, &J1, NULL, NULL);
+        if (st == FSMPC_OK) {
+            st = fsmpc_rt_empc_path_cost(p, x2, &J2, NULL, NULL);
+        }
         if (st != FSMPC_OK) {
             return st;
         }
-        v += t->empc_value_scale * V;
+        v += t->empc_cost_scale * (J1 + J2);
         if (!isfinite(v)) {
             return FSMPC_NONFINITE_INPUT;
         }

@@ -13,7 +13,7 @@
 
 FSMPC_APPENDIX_B_LONG_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
 FSMPC_APPENDIX_B_LONG_BUILD ?= build/fsmpc_appendix_b_long
-FSMPC_APPENDIX_B_LONG_RUNTIME := fsmpc_kfb fsmpc_alloc fsmpc_alloc_qp fsmpc_empc fsmpc_terminal
+FSMPC_APPENDIX_B_LONG_RUNTIME := fsmpc_kfb fsmpc_alloc fsmpc_alloc_qp fsmpc_empc fsmpc_empc_path fsmpc_terminal
 FSMPC_APPENDIX_B_LONG_HDRS := $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_appendix_b_long.h $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_types.h $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_runtime.h $(FSMPC_APPENDIX_B_LONG_DIR)/fsmpc_rt_util.h
 FSMPC_APPENDIX_B_LONG_RUNTIME_OBJS := $(FSMPC_APPENDIX_B_LONG_RUNTIME:%=$(FSMPC_APPENDIX_B_LONG_BUILD)/%.o)
 FSMPC_APPENDIX_B_LONG_OBJS := $(FSMPC_APPENDIX_B_LONG_BUILD)/fsmpc_appendix_b_long.o $(FSMPC_APPENDIX_B_LONG_RUNTIME_OBJS)

@@ -9,12 +9,12 @@
 #     app.o: CPPFLAGS += $(FSMPC_APPENDIX_B_LONG_NMPC_CPPFLAGS)
 # and `make fsmpc_appendix_b_long_nmpc_example` builds and `make fsmpc_appendix_b_long_nmpc_run` runs nmpc_example.c.
 # $(FSMPC_APPENDIX_B_LONG_NMPC_OBJS) = the case's NMPC data + the fixed NMPC runtime (fsmpc_nmpc*.c, and
-# fsmpc_empc.c for the point location of a value terminal cost, READINGS N9).
+# fsmpc_empc.c, fsmpc_empc_path.c for the closed-loop eMPC cost of a value terminal cost, READINGS N9).
 
 FSMPC_APPENDIX_B_LONG_NMPC_DIR := $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST))))
 FSMPC_APPENDIX_B_LONG_NMPC_BUILD ?= build/fsmpc_appendix_b_long_nmpc
-FSMPC_APPENDIX_B_LONG_NMPC_SRCS := fsmpc_appendix_b_long_nmpc fsmpc_nmpc fsmpc_nmpc_eval fsmpc_nmpc_ip fsmpc_nmpc_kkt fsmpc_nmpc_model fsmpc_empc
-# kappa2's terminal cost holds the eMPC value function: the case's data and fixed runtime too
+FSMPC_APPENDIX_B_LONG_NMPC_SRCS := fsmpc_appendix_b_long_nmpc fsmpc_nmpc fsmpc_nmpc_eval fsmpc_nmpc_ip fsmpc_nmpc_kkt fsmpc_nmpc_model fsmpc_empc fsmpc_empc_path
+# kappa2's terminal cost is the closed-loop eMPC cost on the case's law table: its data and runtime too
 FSMPC_APPENDIX_B_LONG_NMPC_SRCS += fsmpc_appendix_b_long fsmpc_kfb fsmpc_alloc fsmpc_alloc_qp fsmpc_terminal
 FSMPC_APPENDIX_B_LONG_NMPC_HDRS := $(wildcard $(FSMPC_APPENDIX_B_LONG_NMPC_DIR)/fsmpc_nmpc*.h) $(FSMPC_APPENDIX_B_LONG_NMPC_DIR)/fsmpc_appendix_b_long_nmpc.h \
                      $(FSMPC_APPENDIX_B_LONG_NMPC_DIR)/fsmpc_types.h $(FSMPC_APPENDIX_B_LONG_NMPC_DIR)/fsmpc_runtime.h \

@@ -26,8 +26,8 @@
 #if FSMPC_REAL_IS_FLOAT != 0
 #error "fsmpc_appendix_b_long_nmpc was generated for double: compile it with FSMPC_REAL_IS_FLOAT=0"
 #endif
-#if FSMPC_NMPC_VERSION != 1
-#error "fsmpc_appendix_b_long_nmpc.h needs fsmpc_nmpc.h version 1"
+#if FSMPC_NMPC_VERSION != 2
+#error "fsmpc_appendix_b_long_nmpc.h needs fsmpc_nmpc.h version 2"
 #endif
 
 #ifdef __cplusplus
@@ -64,8 +64,8 @@ typedef struct {
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_MAX_ITER 60           /**< iteration bound of a warm-started solve */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_MAX_ITER_COLD 300     /**< iteration bound of each of the two cold guesses */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_MAX_ITER_STEP 1560     /**< iterations of one step at most */
-#define FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_LEN 12955         /**< reals of the work array */
-#define FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_BYTES 103640       /**< bytes of the work array (double) */
+#define FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_LEN 12967         /**< reals of the work array */
+#define FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_BYTES 103736       /**< bytes of the work array (double) */
 
 /** The constant problem of kappa2 (Sec. 5.3). */
 extern const fsmpc_nmpc_data fsmpc_appendix_b_long_kappa2_nmpc;

@@ -1,8 +1,8 @@
 /*
  * fsmpc_empc.c: explicit MPC of kappa2's terminal controller by its law table (issue 14): point
  * location by an exact binary tree over the partition's facet planes whose leaves are labels
- * (an affine law of u0, "outside", or a (law, value piece) pair), the law u0 = F x + g, the value
- * piece V = x'Hx + f'x + c where the table stores it, and mu(e1..e4) (5.42-5.43).
+ * (an affine law of u0 or "outside"), the law u0 = F x + g, and mu(e1..e4) (5.42-5.43). The
+ * closed-loop cost of the law is in fsmpc_empc_path.c.
  *
  * Part of the hand-written fsmpc runtime (templates/runtime/ of the toolchain), copied verbatim
  * into every generated case package; do not edit a copy. C99, no allocation, no mutable state.
@@ -20,7 +20,8 @@
 static inline int fsmpc_rt_empc_sizes_ok(const fsmpc_empc *m)
 {
     return (uint32_t)(m->nx - 1) < (uint32_t)FSMPC_EMPC_MAX_NX && (uint32_t)(m->nu - 1) < (uint32_t)FSMPC_EMPC_MAX_NU &&
-           (m->n_nodes <= 0 || (m->nodes != NULL && m->planes != NULL));
+           (m->n_nodes <= 0 || (m->nodes != NULL && m->planes != NULL)) && isfinite(m->scale) &&
+           m->scale > (fsmpc_real)0;
 }
 
 /* arguments and sizes of a point location (finiteness of x: fsmpc_rt_empc_find) */
@@ -37,6 +38,7 @@ static inline fsmpc_status fsmpc_rt_empc_check(const fsmpc_empc *m, const fsmpc_
 
 /* One level in 2-D: the child of node ref (< n_nodes), or INT32_MIN for a plane index out of
  * range (then the walk ends and the final check reports the table corrupt). */
+/* (the plane test of a table of scale a is h . x - a d: the scaled table, READINGS S13.1) */
 static inline int32_t fsmpc_rt_empc_child2(const fsmpc_empc *m, int32_t ref, fsmpc_real x0, fsmpc_real x1)
 {
     const int32_t *nd = &m->nodes[3 * ref];
@@ -46,7 +48,7 @@ static inline int32_t fsmpc_rt_empc_child2(const fsmpc_empc *m, int32_t ref, fsm
     if (p >= (uint32_t)m->n_planes) {
         return INT32_MIN;
     }
-    s = -pl[0];
+    s = -(m->scale * pl[0]);
     s += pl[1] * x0;
     s += pl[2] * x1;
     return (s <= (fsmpc_real)0) ? nd[1] : nd[2];
@@ -55,10 +57,11 @@ static inline int32_t fsmpc_rt_empc_child2(const fsmpc_empc *m, int32_t ref, fsm
 static inline int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real *x)
 {
     const uint32_t n_nodes = (uint32_t)m->n_nodes;
+    const fsmpc_real a = m->scale;             /* root box a [box_lo, box_hi] */
     int32_t ref = m->root, depth, j;
     if (m->nx == 2) {                          /* unrolled (by 2): the separable partition */
         const fsmpc_real x0 = x[0], x1 = x[1];
-        if (!(x0 >= m->box_lo[0] && x0 <= m->box_hi[0] && x1 >= m->box_lo[1] && x1 <= m->box_hi[1])) {
+        if (!(x0 >= a * m->box_lo[0] && x0 <= a * m->box_hi[0] && x1 >= a * m->box_lo[1] && x1 <= a * m->box_hi[1])) {
             return -1;
         }
         for (depth = m->max_depth; depth > 0 && (uint32_t)ref < n_nodes; depth -= 2) {
@@ -70,7 +73,7 @@ static inline int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real 
         }
     } else {
         for (j = 0; j < m->nx; ++j) {
-            if (!(x[j] >= m->box_lo[j] && x[j] <= m->box_hi[j])) {
+            if (!(x[j] >= a * m->box_lo[j] && x[j] <= a * m->box_hi[j])) {
                 return -1;
             }
         }
@@ -83,7 +86,7 @@ static inline int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real 
                 return -2;
             }
             pl = &m->planes[p * (uint32_t)(m->nx + 1)];
-            s = -pl[0];
+            s = -(a * pl[0]);
             for (j = 0; j < m->nx; ++j) {
                 s += pl[j + 1] * x[j];
             }
@@ -96,11 +99,10 @@ static inline int32_t fsmpc_rt_empc_label(const fsmpc_empc *m, const fsmpc_real 
     return -ref - 1;
 }
 
-/* law (>= 0, or -1 outside) and value piece (>= 0, or -1) of label l; 0 ok, -1 corrupt */
-static inline int fsmpc_rt_empc_label_data(const fsmpc_empc *m, int32_t l, int32_t *law, int32_t *piece)
+/* law (>= 0, or -1 outside) of label l; 0 ok, -1 corrupt */
+static inline int fsmpc_rt_empc_label_data(const fsmpc_empc *m, int32_t l, int32_t *law)
 {
     *law = -1;
-    *piece = -1;
     if (l < 0) {
         return 0;                              /* outside the box */
     }
@@ -108,23 +110,10 @@ static inline int fsmpc_rt_empc_label_data(const fsmpc_empc *m, int32_t l, int32
         return -1;
     }
     *law = m->label_law[l];
-    if (*law < -1 || *law >= m->n_laws) {
-        return -1;
-    }
-    if (m->n_pieces > 0) {
-        if (m->label_piece == NULL) {
-            return -1;
-        }
-        *piece = m->label_piece[l];
-        if (*piece < -1 || *piece >= m->n_pieces || (*piece < 0) != (*law < 0)) {
-            return -1;
-        }
-    }
-    return 0;
+    return (*law < -1 || *law >= m->n_laws) ? -1 : 0;
 }
 
-/* law and value piece of x; FSMPC_OK with *law = -1 outside the feasible set */
-static inline fsmpc_status fsmpc_rt_empc_find(const fsmpc_empc *m, const fsmpc_real *x, int32_t *law, int32_t *piece)
+fsmpc_status fsmpc_rt_empc_locate(const fsmpc_empc *m, const fsmpc_real *x, int32_t *law)
 {
     int32_t l;
     const fsmpc_status st = fsmpc_rt_empc_check(m, x, law);
@@ -135,92 +124,25 @@ static inline fsmpc_status fsmpc_rt_empc_find(const fsmpc_empc *m, const fsmpc_r
     if (l == -1 && !fsmpc_rt_finite(x, m->nx)) {   /* a state inside the root box is finite */
         return FSMPC_NONFINITE_INPUT;
     }
-    if (l < -1 || fsmpc_rt_empc_label_data(m, l, law, piece) != 0) {
+    if (l < -1 || fsmpc_rt_empc_label_data(m, l, law) != 0) {
         return FSMPC_CORRUPT_TABLE;
     }
-    return FSMPC_OK;
-}
-
-fsmpc_status fsmpc_rt_empc_locate(const fsmpc_empc *m, const fsmpc_real *x, int32_t *law)
-{
-    int32_t piece;
-    return fsmpc_rt_empc_find(m, x, law, &piece);
-}
-
-fsmpc_status fsmpc_rt_empc_piece(const fsmpc_empc *m, const fsmpc_real *x, int32_t *piece)
-{
-    int32_t law;
-    if (m == NULL || piece == NULL) {
-        return FSMPC_NULL_ARGUMENT;
-    }
-    if (m->n_pieces <= 0) {
-        return FSMPC_CORRUPT_TABLE;            /* the table stores no value function */
-    }
-    return fsmpc_rt_empc_find(m, x, &law, piece);
-}
-
-fsmpc_status fsmpc_rt_empc_value(const fsmpc_empc *m, int32_t piece, const fsmpc_real *x, fsmpc_real *value,
-                                 fsmpc_real *grad, fsmpc_real *hess)
-{
-    fsmpc_real v, hx[FSMPC_EMPC_MAX_NX], hm[FSMPC_EMPC_MAX_NX * FSMPC_EMPC_MAX_NX];
-    const fsmpc_real *H, *f;
-    int32_t i, j, k = 0, nx;
-    if (m == NULL || x == NULL || value == NULL) {
-        return FSMPC_NULL_ARGUMENT;
-    }
-    if (!fsmpc_rt_empc_sizes_ok(m) || m->n_pieces <= 0 || piece < 0 || piece >= m->n_pieces ||
-        m->piece_H == NULL || m->piece_f == NULL || m->piece_c == NULL) {
-        return FSMPC_CORRUPT_TABLE;
-    }
-    nx = m->nx;
-    if (!fsmpc_rt_finite(x, nx)) {
-        return FSMPC_NONFINITE_INPUT;
-    }
-    H = m->piece_H + (size_t)piece * (size_t)(nx * (nx + 1) / 2);
-    f = m->piece_f + (size_t)piece * (size_t)nx;
-    for (i = 0; i < nx; ++i) {                 /* symmetric H from its upper triangle (row by row) */
-        for (j = i; j < nx; ++j) {
-            hm[i * nx + j] = H[k];
-            hm[j * nx + i] = H[k];
-            ++k;
-        }
-    }
-    v = m->piece_c[piece];
-    for (i = 0; i < nx; ++i) {
-        hx[i] = (fsmpc_real)0;
-        for (j = 0; j < nx; ++j) {
-            hx[i] += hm[i * nx + j] * x[j];
-        }
-        v += (hx[i] + f[i]) * x[i];
-    }
-    if (!isfinite(v) || !fsmpc_rt_finite(hx, nx)) {
-        return FSMPC_NONFINITE_INPUT;
-    }
-    for (i = 0; i < nx; ++i) {                 /* dV/dx = 2 H x + f, d2V/dx2 = 2 H */
-        if (grad != NULL) {
-            grad[i] = (fsmpc_real)2 * hx[i] + f[i];
-        }
-        for (j = 0; j < nx && hess != NULL; ++j) {
-            hess[i * nx + j] = (fsmpc_real)2 * hm[i * nx + j];
-        }
-    }
-    *value = v;
     return FSMPC_OK;
 }
 
 fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fsmpc_real *u, fsmpc_real *cost,
                                     int32_t *law)
 {
-    fsmpc_real uu[FSMPC_EMPC_MAX_NU], g, v = (fsmpc_real)0;
-    int32_t r, piece, i, nx, nu;
+    fsmpc_real uu[FSMPC_EMPC_MAX_NU], g;
+    int32_t r, i, nx, nu;
     fsmpc_status st;
     if (m == NULL || x == NULL || u == NULL) {
         return FSMPC_NULL_ARGUMENT;
     }
-    if (cost != NULL && m->n_pieces <= 0) {
+    if (cost != NULL) {
         return FSMPC_CORRUPT_TABLE;            /* the table stores no value function */
     }
-    st = fsmpc_rt_empc_find(m, x, &r, &piece);
+    st = fsmpc_rt_empc_locate(m, x, &r);
     if (st != FSMPC_OK) {
         return st;
     }
@@ -232,15 +154,15 @@ fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fs
     }
     nx = m->nx;
     nu = m->nu;
-    if (nx == 2 && nu == 1) {                  /* u0 = F x + g (unrolled: the separable partition) */
+    if (nx == 2 && nu == 1) {                  /* u0 = F x + a g (unrolled: the separable partition) */
         uu[0] = m->law_F[2 * r] * x[0];
         uu[0] += m->law_F[2 * r + 1] * x[1];
-        uu[0] += m->law_g[r];
+        uu[0] += m->scale * m->law_g[r];
     } else {
         for (i = 0; i < nu; ++i) {
             const fsmpc_real *F = &m->law_F[(r * nu + i) * nx];
             int32_t j;
-            uu[i] = m->law_g[r * nu + i];
+            uu[i] = m->scale * m->law_g[r * nu + i];
             for (j = 0; j < nx; ++j) {
                 uu[i] += F[j] * x[j];
             }
@@ -255,24 +177,19 @@ fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fs
     if (!fsmpc_rt_finite(uu, nu) || !(g > (fsmpc_real)0)) {
         return FSMPC_NONFINITE_INPUT;
     }
-    if (cost != NULL) {
-        st = fsmpc_rt_empc_value(m, piece, x, &v, NULL, NULL);
-        if (st != FSMPC_OK) {
-            return st;
-        }
-        *cost = v;
-    }
     fsmpc_rt_copy(u, uu, nu);
     return FSMPC_OK;
 }
 
 fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_real mu[2], fsmpc_real *cost)
 {
-    fsmpc_real x1[2], x2[2], m1[FSMPC_EMPC_MAX_NU], m2[FSMPC_EMPC_MAX_NU], v1 = 0, v2 = 0;
-    fsmpc_real *c1 = (cost != NULL) ? &v1 : NULL, *c2 = (cost != NULL) ? &v2 : NULL;
+    fsmpc_real x1[2], x2[2], m1[FSMPC_EMPC_MAX_NU], m2[FSMPC_EMPC_MAX_NU];
     fsmpc_status st;
     if (m == NULL || e == NULL || mu == NULL) {
         return FSMPC_NULL_ARGUMENT;
+    }
+    if (cost != NULL) {
+        return FSMPC_CORRUPT_TABLE;            /* the table stores no value function */
     }
     if (!fsmpc_rt_finite(e, 4)) {
         return FSMPC_NONFINITE_INPUT;
@@ -285,9 +202,9 @@ fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_
         x1[1] = e[2];
         x2[0] = e[1];                          /* axis 2: (e2, e4) */
         x2[1] = e[3];
-        st = fsmpc_rt_empc_evaluate(m, x1, m1, c1, NULL);
+        st = fsmpc_rt_empc_evaluate(m, x1, m1, NULL, NULL);
         if (st == FSMPC_OK) {
-            st = fsmpc_rt_empc_evaluate(m, x2, m2, c2, NULL);
+            st = fsmpc_rt_empc_evaluate(m, x2, m2, NULL, NULL);
         }
         if (st != FSMPC_OK) {
             return st;
@@ -298,15 +215,13 @@ fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_
         if (m->nx != 4 || m->nu != 2) {
             return FSMPC_CORRUPT_TABLE;
         }
-        st = fsmpc_rt_empc_evaluate(m, e, m1, c1, NULL);
+        st = fsmpc_rt_empc_evaluate(m, e, m1, NULL, NULL);
         if (st != FSMPC_OK) {
             return st;
         }
         mu[0] = m1[0];
         mu[1] = m1[1];
     }
-    if (cost != NULL) {
-        *cost = v1 + v2;
-    }
     return FSMPC_OK;
 }
+

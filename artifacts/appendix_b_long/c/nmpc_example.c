@@ -94,7 +94,7 @@ int main(int argc, char **argv)
     }
     {
         static fsmpc_appendix_b_long_kappa2_workspace ws;
-        static const double start[6] = {2.4368271659814327, 2.4368271659814327, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {2.4368271659814136, 2.4368271659814136, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa2 (Sec. 5.3)", &fsmpc_appendix_b_long_kappa2_nmpc, &ws.mem, ws.work, FSMPC_APPENDIX_B_LONG_KAPPA2_WORK_LEN, start, steps);
     }
     return fail;
