@@ -79,3 +79,21 @@ def test_same_law_table_on_every_kernel(runs, variant):
         np.testing.assert_allclose(other[k], ref[k], rtol=1e-12, atol=0, err_msg=k)
     for k in ("planes_h", "planes_d"):
         np.testing.assert_allclose(other["tree"][k], ref["tree"][k], rtol=0, atol=2e-12 * ref["scale"], err_msg=k)
+
+
+def test_canonical_eigenvectors_of_a_repeated_eigenvalue():
+    """kappa1's extreme directions (the S-procedure's tangent points) come from an eigenspace of a
+    repeated eigenvalue, where eigh's basis is arbitrary: a 1e-15 perturbation (what another BLAS
+    kernel does to P) turns it, the canonical basis does not move."""
+    from design.kappa1.eigen import canonical_eigenvectors
+    rng = np.random.default_rng(4)
+    Q, _ = np.linalg.qr(rng.normal(size=(5, 5)))
+    S = Q @ np.diag([1.0, 1.0, 2.0, 3.0, 3.0]) @ Q.T
+    w, V = canonical_eigenvectors(S)
+    assert np.allclose(S @ V, V * w, atol=1e-12) and np.allclose(V.T @ V, np.eye(5), atol=1e-12)
+    moved = 0.0
+    for _ in range(20):
+        E = rng.normal(size=(5, 5)) * 1e-15
+        _, V2 = canonical_eigenvectors(S + E + E.T)
+        moved = max(moved, float(np.abs(V2 - V).max()))
+    assert moved <= 1e-9, moved

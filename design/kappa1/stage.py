@@ -40,6 +40,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 from scipy.optimize import minimize_scalar
 
+from design.kappa1.eigen import canonical_eigenvectors
 from design.terminal import certificate as cert
 from design.terminal import ingredients as terminal
 from design.artifacts import provenance
@@ -315,7 +316,7 @@ def extreme_directions(P, C):
     """Generalised eigenvectors of (C, P): the directions where e'Ce is extremal on
     the ellipsoid {e'Pe = const} (the tangent points of the S-procedure bound)."""
     Li = np.linalg.inv(np.linalg.cholesky(P))
-    _, V = np.linalg.eigh(_sym(Li @ C @ Li.T))
+    _, V = canonical_eigenvectors(_sym(Li @ C @ Li.T))     # kernel-independent (issue 14 item 5)
     return list((Li.T @ V).T)
 
 
