@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from design.empc.laws import scaled_table, table_evaluate
-from design.mpqp.verification import LAW_TOL, ReferenceQP, check_c_sample, feasible_margin, state_box
+from design.mpqp.verification import LAW_TOL, ReferenceQP, c_results, check_c_sample, feasible_margin, state_box
 
 
 def table_samples(problem, table, samples, seed):
@@ -71,11 +71,7 @@ def verify_law_table(problem, table, samples=10000, seed=0, c_evaluate=None):
     law, U = table_evaluate(table, pts)
     out = {"samples": len(pts), "feasible": 0, "infeasible": 0, "holes": 0, "infeasible_in_table": 0,
            "max_law_error": 0.0, "law_failures": 0}
-    c_res = None
-    if c_evaluate is not None:
-        c_res = c_evaluate(pts, problem.m)
-        out.update({"max_law_error_c": 0.0, "c_law_failures": 0, "c_outside_when_feasible": 0,
-                    "c_inside_when_infeasible": 0})
+    c_res = c_results(c_evaluate, pts, problem, out)
     for k, x in enumerate(pts):
         sol = ref.solve(x)
         if sol is None:

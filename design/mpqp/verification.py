@@ -171,11 +171,7 @@ def verify_partition(problem, partition, samples=10000, seed=0, raise_on_failure
     out = {"samples": len(pts), "feasible": 0, "infeasible": 0, "holes": 0,
            "infeasible_in_region": 0, "interior_overlaps": 0, "law_err_max": 0.0,
            "cost_rel_err_max": 0.0, "law_failures": 0, "cost_failures": 0}
-    c_res = None
-    if c_evaluate is not None:
-        c_res = c_evaluate(pts, problem.m)
-        out.update({"max_law_error_c": 0.0, "c_law_failures": 0, "c_outside_when_feasible": 0,
-                    "c_inside_when_infeasible": 0})
+    c_res = c_results(c_evaluate, pts, problem, out)
     for k, x in enumerate(pts):
         _check_sample(problem, partition, ref, x, scale, out,
                       None if c_res is None else (c_res[0][k], c_res[1][k]))
@@ -220,6 +216,16 @@ def _check_sample(problem, partition, ref, x, scale, out, c=None):
     out["cost_rel_err_max"] = max(out["cost_rel_err_max"], cost_err)
     out["law_failures"] += int(law_err > LAW_TOL)
     out["cost_failures"] += int(cost_err > COST_TOL)
+
+
+def c_results(c_evaluate, pts, problem, out):
+    """The compiled C's (status, u0) at ``pts`` (None without a C evaluator), and its counters in
+    ``out`` (shared by the partition and the law-table verifiers)."""
+    if c_evaluate is None:
+        return None
+    out.update({"max_law_error_c": 0.0, "c_law_failures": 0, "c_outside_when_feasible": 0,
+                "c_inside_when_infeasible": 0})
+    return c_evaluate(pts, problem.m)
 
 
 def check_c_sample(x, sol, c, out, polished):
