@@ -131,3 +131,20 @@ def test_stored_normalized_table_is_shared_and_exact():
         assert rep["ok"] and rep["holes"] == 0 and rep["max_law_error"] <= 1e-7, rep
         blocks[a] = (rec["key"], dumps({k: v for k, v in js["law_table"].items() if k != "scale_a"}))
     assert blocks[0.02] == blocks[0.0581]
+
+
+def test_published_key_names_the_problem_only():
+    """READINGS S13.2: table.key depends on (A, B, Q, R, N, box, input rows) and nothing else: not
+    on P or the terminal set, not on the last bits of a float (a BLAS kernel's rounding), and not on
+    the solver's source (the memo key does change with the source)."""
+    from dataclasses import replace
+    from design.kappa2 import normalized_table as nt
+    p = _problem(1.0, (10.0, 1.0))
+    k = nt.problem_key(p)
+    wobble = replace(p, A=p.A * (1 + 2.0 ** -50), P=p.P * (1 + 1e-9), terminal_set=(p.terminal_set[0],
+                                                                                      p.terminal_set[1] * 2))
+    assert nt.problem_key(wobble) == k
+    assert nt.problem_key(replace(p, R=p.R * 1.01)) != k
+    assert nt.problem_key(replace(p, N=p.N + 1)) != k
+    assert nt.problem_key(replace(p, Q=p.Q * 2)) != k
+    assert nt._memo_key(wobble) != nt._memo_key(p)

@@ -102,8 +102,23 @@ def normalized_problems(prob, a, S, O_free):
     return hat, case
 
 
+def problem_key(problem):
+    """The published ``table.key`` (READINGS S13.2): sha256 of the data that define the normalized
+    problem, (A, B, Q, R, N_hat, canonical box, |u| <= 1), each float printed to 12 significant digits.
+    P and the terminal set are functions of these and are left out, and neither the solver's code nor
+    the last bits of a BLAS kernel enter it, so the key names the problem on every machine and is
+    stable under refactors of the solver (a key that hashed design/mpqp/*.py changed with a comment)."""
+    def canon(v):
+        return [float(f"{x:.12g}") + 0.0 for x in np.ravel(np.asarray(v, float))]
+    data = {"A": canon(problem.A), "B": canon(problem.B), "Q": canon(problem.Q), "R": canon(problem.R),
+            "horizon": int(problem.N), "state_constraints": [canon(m) for m in problem.state_constraints],
+            "input_constraints": [canon(m) for m in problem.input_constraints]}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
 def _memo_key(problem):
-    """sha256 of the normalized problem's data and of the solver's code (design/mpqp/, this module)."""
+    """Key of the on-disk memo: the normalized problem's full data (P and terminal set included) and
+    the solver's code (design/mpqp/, this module), so a solver change recomputes the table."""
     h = hashlib.sha256(json.dumps(problem.to_json(), sort_keys=True).encode())
     for f in sorted((ROOT / "design" / "mpqp").glob("*.py")) + [Path(__file__)]:
         h.update(f.read_bytes())
@@ -159,6 +174,6 @@ def empc_table(prob, lq, solve, box):
     part_hat = memo_solve(hat, solve)
     _no_box_row_active(part_hat, hat)
     part = scaled_partition(part_hat, case, a)
-    return case, part, {"kind": "normalized", "scale": a, "key": _memo_key(hat), "box_inactive_proof": proof,
+    return case, part, {"kind": "normalized", "scale": a, "key": problem_key(hat), "box_inactive_proof": proof,
                         "normalized_state_box": canonical_box(S).tolist(),
                         "law": "u0 = a k(x/a), V_a(x) = a^2 V(x/a): the a = 1 partition scaled (READINGS E1)"}
