@@ -24,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 from design.errors import DesignError, InputError  # noqa: E402
 from design.stages import STAGES  # noqa: E402
 STAGE_NAMES = [s.name for s in STAGES]
+LIBRARY_REDESIGN = "all"       # `check`: fault-library entries designed again (README "Fault library")
 DEFAULT_OUT = ROOT / "artifacts"
 
 
@@ -206,8 +207,22 @@ def cmd_horizon(args):
     return 0
 
 
+def _check_library(folder, tmp, args, drift):
+    """Regenerate a robot's library (its recorded K, tuning) into TMP/<robot>/, in artifacts/ also
+    check design/libraries.yaml; returns the prefixes of the entries reused (files match manifests)."""
+    from design.library.committed import committed_libraries
+    from design.library.jobs import regenerate_library, spec_drift
+    if Path(args.artifacts).resolve() == DEFAULT_OUT.resolve():
+        drift += spec_drift(folder, committed_libraries().get(folder.name), f"artifacts/{folder.name}")
+    if not (folder / "library.json").exists():
+        return []
+    _, timings = regenerate_library(folder, tmp, ROOT / "design" / "robots" / f"{folder.name}.yaml",
+                                    args.library, args.jobs, _progress)
+    return [f"library/entries/{n}/" for n, (_, how) in timings.items() if how == "reused"]
+
+
 def cmd_check(args):
-    """Regenerate every committed case (and robot scenario table) and diff."""
+    """Regenerate every committed case, robot scenario table and fault library, and diff."""
     import tempfile
     from design.check import diff_folders, REL_TOL, ABS_TOL
     from design.case import load_case
@@ -217,9 +232,13 @@ def cmd_check(args):
     from design.stages import run_stages
     art = Path(args.artifacts)
     drift = []
+    folders = sorted(p for p in art.iterdir() if p.is_dir() and not p.name.startswith("."))
+    unknown = sorted(set(args.only or ()) - {p.name for p in folders})
+    if unknown:
+        raise InputError("--only", ", ".join(unknown), f"no such folder in {art}")
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
-        for folder in sorted(p for p in art.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        for folder in (p for p in folders if not args.only or p.name in args.only):
             case_file = ROOT / "design" / "cases" / f"{folder.name}.yaml"
             robot_file = ROOT / "design" / "robots" / f"{folder.name}.yaml"
             out, verified = tmp / folder.name, []
@@ -229,11 +248,7 @@ def cmd_check(args):
                 run_stages(case, out, STAGE_NAMES)
             elif robot_file.exists():
                 write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
-                if (folder / "library.json").exists():
-                    from design.library.jobs import regenerate_library
-                    _, timings = regenerate_library(folder, tmp, robot_file, full=args.library_full,
-                                                    workers=args.jobs, progress=_progress)
-                    verified = [f"library/entries/{n}/" for n, (_, how) in timings.items() if how == "reused"]
+                verified = _check_library(folder, tmp, args, drift)
             else:
                 drift.append(f"{folder.name}: no case or robot file in design/ produces it")
                 continue
@@ -278,12 +293,13 @@ def cmd_library_job(args):
     from design.case import load_case
     from design.artifacts import write_json
     from design.library.jobs import JOB_STAMP, job_key
-    from design.stages import run_stages
+    from design.library.tables import run_entry
     case = load_case(args.case)
     key = job_key(args.case)                  # before the stages: the code that runs them
-    target = Path(args.case).resolve().parent.parent / "entries" / case.name
-    with StagingDir(target) as tmp:
-        run_stages(case, tmp, STAGE_NAMES)
+    lib = Path(args.case).resolve().parent.parent
+    target = lib / "entries" / case.name
+    with StagingDir(target) as tmp:           # the normalized table goes to lib/tables/ (shared)
+        run_entry(case, tmp, lib)
     write_json(target / JOB_STAMP, key)
     print(f"{case.name}: wrote {target}", file=sys.stderr)
     return 0
@@ -409,9 +425,13 @@ def build_parser():
                        description=__import__("design.check", fromlist=["x"]).__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     c.add_argument("--artifacts", default=str(DEFAULT_OUT), help="committed artifact directory")
-    c.add_argument("--library-full", action="store_true",
-                   help="redesign every fault-library entry (default: reuse the committed entries whose job "
-                   "key, the hash of their inputs and of the code, and files are unchanged)")
+    c.add_argument("--library", choices=("all", "one", "none"), default=LIBRARY_REDESIGN,
+                   help="fault-library entries designed again: all; one (the first micro_orbit entry, the others "
+                   "reused where their job key, the hash of their inputs and of the code, and files are "
+                   f"unchanged); none (default: {LIBRARY_REDESIGN})")
+    c.add_argument("--only", action="append", metavar="NAME",
+                   help="check only the artifact folder NAME (a case, or a robot: its scenario table and fault "
+                   "library, e.g. --only kth_freeflyer); repeatable")
     c.add_argument("-j", "--jobs", type=int, default=1, help="library designs run in parallel")
     c.set_defaults(func=cmd_check)
     return p

@@ -11,11 +11,13 @@ so a last digit flipped by rounding noise is no drift, issue 14 item 5). Simulat
 outputs of ``pipeline.py simulate`` (with wall-clock solve times) rebuilt by
 ``make artifacts``. Each drift is printed as one readable line.
 
-A robot's fault library (``artifacts/<robot>/library.json`` and ``library/``) is rebuilt from
-its recorded inputs (K, tuning file, overrides): the plan, the dispatch table and the case files
-always; the entry designs only where a job's key (the hash of its inputs and of the code) or its
-files changed, unless ``--library-full`` redesigns them all; a reused entry (its files match its
-manifest's sha256 sums) is not compared again.
+A robot's fault library (``artifacts/<robot>/library.json`` and ``library/``, the shared eMPC
+tables included) is rebuilt from design/libraries.yaml (K, tuning file) and compared like a case:
+the plan, the dispatch table, the case files and the C package always; the entry designs all
+(``--library all``, the default), or only the first one (``--library one``: the others are reused
+where a job's key, the hash of its inputs and of the code, and its files are unchanged) or none
+(``--library none``); a reused entry (its files match its manifest's sha256 sums) is not compared
+again. ``--only NAME`` checks one artifact folder (a case, or a robot and its library).
 """
 
 import json

@@ -1,5 +1,6 @@
 """Make rules for ``make artifacts``, derived from the stage table (design/stages.py), the robots, the
-simulation table (design/simulations.yaml) and the reproduction report: ``pipeline.py deps``.
+simulation table (design/simulations.yaml), the fault libraries (design/libraries.yaml) and the
+reproduction report: ``pipeline.py deps``.
 
 Freshness is decided by content, not by file times (a fresh clone checks files out in any order):
 every target has a stamp beside it, ``.<name>.inputs`` (a dot file: outside manifests and
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from design.errors import InputError
+from design.library.committed import committed_libraries
 from design.sources import ROOT, import_graph, source_closure
 from design.stages import FILES, PRODUCER, STAGES
 from design.validate import Reader, load_yaml
@@ -114,9 +116,27 @@ def _scenario_target(robot_file, graph):
                   _stamp(out, "scenarios"))
 
 
-def _report_target(sims, scenarios, cases, graph):
-    reads = tuple(t.outputs[0] for t in (*sims, *scenarios)) + tuple(f"artifacts/{c.name}/{FILES['manifest']}"
-                                                                     for c in cases)
+LIBRARY_MODULES = ("design.library.jobs", "design.library.tables", "design.library.committed",
+                   "design.codegen.library")
+LIBRARY_DATA = ("templates/*.j2", "templates/runtime/*", "templates/library/*")
+
+
+def _library_target(spec, graph):
+    """One robot's fault library (design/libraries.yaml; issue 13): library.json and library/, made
+    by `pipeline.py library` (its jobs run every stage, so every stage module is an input)."""
+    out = f"artifacts/{spec.robot}/library.json"
+    data = sorted(_rel(p) for pattern in LIBRARY_DATA for p in glob.glob(str(ROOT / pattern)))
+    modules = [*LIBRARY_MODULES, *(s.module for s in STAGES), *RUNNER]
+    inputs = (_rel(spec.robot_file), _rel(spec.tuning_file), "design/libraries.yaml", "pipeline.py", *data,
+              *source_closure(modules, graph))
+    cmd = (f"$(PY) pipeline.py library --robot {_rel(spec.robot_file)} --max-failures {spec.max_failures} "
+           f"--tuning {_rel(spec.tuning_file)} -j $(LIBRARY_JOBS)")
+    return Target((out,), tuple(dict.fromkeys(inputs)), (), cmd, _stamp(out, "library"))
+
+
+def _report_target(sims, scenarios, cases, graph, libraries=()):
+    reads = tuple(t.outputs[0] for t in (*sims, *scenarios, *libraries)) + \
+        tuple(f"artifacts/{c.name}/{FILES['manifest']}" for c in cases)
     inputs = (*reads, *(_rel(c.path) for c in cases), *source_closure(["design.report.reproduction"], graph))
     return Target(("artifacts/REPORT.md",), inputs, reads, "$(PY) pipeline.py report", "artifacts/.REPORT.inputs")
 
@@ -135,7 +155,8 @@ def all_targets():
     targets = [t for c in cases for t in _stage_targets(c, graph)]
     scen = [_scenario_target(p, graph) for p in sorted(ROBOTS.glob("*.yaml"))]
     sims = [_sim_target(by_name[c], n, o, graph) for c, n, o in simulation_runs()]
-    return targets + scen + sims + [_report_target(sims, scen, cases, graph)]
+    libs = [_library_target(spec, graph) for spec in committed_libraries().values()]
+    return targets + scen + sims + libs + [_report_target(sims, scen, cases, graph, libs)]
 
 
 def fresh_targets(targets):
@@ -167,7 +188,11 @@ def make_rules(targets):
     cases = sorted({o.split("/")[1] for t in targets for o in t.outputs if o.endswith("/" + manifest)})
     for c in cases:
         lines.append(f"case-{c}: artifacts/{c}/{FILES['manifest']}")
+    robots = sorted(o.split("/")[1] for t in targets for o in t.outputs if o.endswith("/library.json"))
+    for r in robots:
+        lines.append(f"library-{r}: artifacts/{r}/library.json")
     lines += ["", "CASE_TARGETS := " + " ".join(f"case-{c}" for c in cases),
+              "LIBRARY_TARGETS := " + " ".join(f"library-{r}" for r in robots),
               "ARTIFACT_TARGETS := " + " ".join(t.outputs[0] for t in targets), ""]
     return "\n".join(lines)
 

@@ -180,8 +180,10 @@ def _direct(robot, faults, tuning, tmp, rep_folder):
         for name, content in kappa2_stage(case, {"orbit": jsonable(vf)}).items():
             write_json(folder / name, content)
     else:
-        for f in ("kappa2.json", "empc_partition.json"):
-            (folder / f).write_bytes((rep_folder / f).read_bytes())
+        from design.library.tables import resolve_shared     # the entry's shared table, inlined
+        (folder / "kappa2.json").write_bytes((rep_folder / "kappa2.json").read_bytes())
+        part = rep_folder / "empc_partition.json"
+        write_json(folder / "empc_partition.json", resolve_shared(json.loads(part.read_text()), part))
     return vf, k1, cy, folder
 
 
@@ -267,3 +269,54 @@ def test_k1_library_cli_and_check(tmp_path):
     path.write_text(json.dumps(data))
     r = run_cli("check", "--artifacts", art)
     assert r.returncode == 1 and "library.json/entries[1]/members" in r.stdout
+
+
+# ----------------------------------------------------------------- committed libraries, make, shared tables
+def test_committed_libraries_have_make_rules(tmp_path):
+    """design/libraries.yaml -> one `make artifacts` target per robot, with content-hash inputs: the
+    robot, the tuning, the list itself, every stage module and the library's own code, the templates."""
+    from design.errors import InputError
+    from design.library.committed import committed_libraries
+    from design.makerules import all_targets, make_rules
+    specs = committed_libraries()
+    assert specs["kth_freeflyer"].max_failures == 2 and specs["kth_freeflyer"].tuning_file == APPENDIX_B.resolve()
+    targets = {t.outputs[0]: t for t in all_targets()}
+    t = targets["artifacts/kth_freeflyer/library.json"]
+    for f in ("design/robots/kth_freeflyer.yaml", "design/cases/appendix_b.yaml", "design/libraries.yaml",
+              "design/library/tables.py", "design/kappa2/stage.py", "design/codegen/library.py",
+              "templates/library/fsmpc_library.c", "templates/fsmpc_case.c.j2", "pipeline.py"):
+        assert f in t.inputs, f
+    assert "--max-failures 2" in t.command and t.stamp == "artifacts/kth_freeflyer/.library.inputs"
+    assert "artifacts/kth_freeflyer/library.json" in targets["artifacts/REPORT.md"].reads
+    assert "library-kth_freeflyer: artifacts/kth_freeflyer/library.json" in make_rules(list(targets.values()))
+    bad = tmp_path / "libraries.yaml"
+    bad.write_text(f"libraries:\n  kth_freeflyer: {{max_failures: two, tuning: {APPENDIX_B.resolve()}}}\n")
+    with pytest.raises(InputError, match="libraries.kth_freeflyer.max_failures"):
+        committed_libraries(bad)
+
+
+def test_shared_table_reference_is_checked(tmp_path):
+    """An entry's reference to the library's shared table (READINGS S13.4): resolved to the table
+    with the entry's scale; a missing file or a table of another key is an error naming the files."""
+    from design.errors import DesignError
+    from design.library.tables import resolve_shared, shared_key
+    key = "ab" * 32
+    entry = tmp_path / "library" / "entries" / "e"
+    entry.mkdir(parents=True)
+    data = {"axes": "separable", "regions": 3, "table": {"kind": "normalized", "key": key},
+            "law_table": {"shared": {"key": key, "file": f"../../tables/empc_{key}.json"}, "scale_a": 0.5}}
+    path = entry / "empc_partition.json"
+    assert shared_key(data) == key
+    with pytest.raises(DesignError, match="is missing"):
+        resolve_shared(data, path)
+    table = tmp_path / "library" / "tables" / f"empc_{key}.json"
+    table.parent.mkdir()
+    doc = {"schema": "fsmpc.empc_shared_table", "schema_version": 1, "key": key, "axes": "separable",
+           "regions": 3, "law_table": {"laws": [], "nx": 2}}
+    table.write_text(json.dumps(doc))
+    out = resolve_shared(data, path)
+    assert out["law_table"] == {"laws": [], "nx": 2, "scale_a": 0.5, "shared": key}
+    assert resolve_shared(out, path) is out                   # inlined once
+    table.write_text(json.dumps(dict(doc, key="cd" * 32)))
+    with pytest.raises(DesignError, match="is not the key"):
+        resolve_shared(data, path)

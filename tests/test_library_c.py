@@ -217,29 +217,31 @@ def test_c_dispatch_other_layout(tmp_path):
 
 
 def test_entries_share_one_normalized_table(package, tmp_path):
-    """Issue 13/14 (READINGS S13.3): the two designed entries (same delta, N_hat, Q, R, box inactive)
-    store the same a = 1 table with their own scale; the package holds it once (one table, both
-    entries' fsmpc_<case>_empc on it, their own C compiled without it), so the package is smaller
-    than with a copy per entry by about one table."""
+    """Issue 13/14 (READINGS S13.3, S13.4): the two designed entries (same delta, N_hat, Q, R, box
+    inactive) reference one a = 1 table, library/tables/empc_<key>.json, each with its own scale;
+    the entries' files and C hold no copy of it (their C refuses to compile without the library's
+    -D<P>_EMPC_SHARED), the package's library data holds it once."""
     import json
+    from design.library.tables import load_entry_partition, table_file
     plan, lib, data, cdir, entry_dirs = package
     parts = [json.loads((d.parent / "empc_partition.json").read_text()) for d in entry_dirs]
-    assert len(parts) == 2 and all("scale_a" in p["law_table"] for p in parts)
-    assert len({p["table"]["key"] for p in parts}) == 1
+    assert len(parts) == 2 and all(set(p["law_table"]) == {"shared", "scale_a"} for p in parts)
+    keys = {p["table"]["key"] for p in parts} | {p["law_table"]["shared"]["key"] for p in parts}
+    assert len(keys) == 1 and table_file(lib, keys.pop()).is_file()
+    assert [p.name for p in (lib / "tables").iterdir()] == [table_file(lib, parts[0]["table"]["key"]).name]
     assert parts[0]["law_table"]["scale_a"] != parts[1]["law_table"]["scale_a"]
+    tabs = [load_entry_partition(d.parent / "empc_partition.json").table for d in entry_dirs]
+    assert np.array_equal(tabs[0]["law_F"], tabs[1]["law_F"]) and tabs[0]["scale_a"] != tabs[1]["scale_a"]
     text = (cdir / "fsmpc_kth_freeflyer_library.c").read_text()
     assert text.count("shared normalized eMPC table") == 1 and text.count("_law_F[") == 1
     defines = package_defines(cdir)
     assert sorted(defines) == sorted([f"-DFSMPC_{d.parent.name.upper()}_EMPC_SHARED" for d in entry_dirs]
                                      + ["-DFSMPC_REAL_IS_FLOAT=0"])
     cc = require("cc")
-
-    def size(flags, src, name):
-        obj = tmp_path / f"{name}.o"
-        run([cc, *STRICT, "-O2", "-I", cdir, *[a for d in entry_dirs for a in ("-I", d)], *flags, "-c", "-o", obj, src])
-        return sum(int(v) for v in run(["size", obj]).stdout.splitlines()[1].split()[:2])
-    own = sum(size([], d / f"fsmpc_{d.parent.name}.c", f"own{i}") for i, d in enumerate(entry_dirs))
-    shared = sum(size(defines, d / f"fsmpc_{d.parent.name}.c", f"sh{i}") for i, d in enumerate(entry_dirs))
-    lib_c = size(defines, cdir / "fsmpc_kth_freeflyer_library.c", "lib")
-    one_table = (own - shared) / 2                   # each entry's own copy of the table
-    assert one_table > 10000 and shared + lib_c < own - 0.8 * one_table, (own, shared, lib_c)
+    inc = ["-I", cdir, *[a for d in entry_dirs for a in ("-I", d)]]
+    for i, d in enumerate(entry_dirs):
+        src = d / f"fsmpc_{d.parent.name}.c"
+        assert "_law_F[" not in src.read_text()
+        res = subprocess.run([cc, *STRICT, *inc, "-c", "-o", tmp_path / f"own{i}.o", src], capture_output=True, text=True)
+        assert res.returncode != 0 and "shared one" in res.stderr
+        run([cc, *STRICT, "-O2", *inc, *defines, "-c", "-o", tmp_path / f"sh{i}.o", src])

@@ -224,4 +224,6 @@ def empc_context(d, precision):
             "n_planes": len(tree["planes_d"]),
             "nodes": np.column_stack([tree["node_plane"], tree["node_left"], tree["node_right"]]).reshape(-1),
             "n_nodes": len(tree["node_plane"]), "box_lo": tree["box_lo"], "box_hi": tree["box_hi"],
-            "scale_a": float(t.get("scale_a", 1.0))}
+            "scale_a": float(t.get("scale_a", 1.0)),
+            # the key of a fault-library entry's shared table (design/library/tables.py resolve_shared)
+            "shared": d["law_table"].get("shared") if isinstance(d, dict) else None}

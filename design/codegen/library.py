@@ -5,17 +5,17 @@ listing every entry's generated C (OUT/<robot>/library/entries/<case>/c/). Writt
 OUT/<robot>/library/c/. The Python reference is design/library/dispatch.py (READINGS L2).
 """
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
 
 from design import TOOL_VERSION
-from design.artifacts import StagingDir, dumps, read_json, write_atomic
+from design.artifacts import StagingDir, read_json, write_atomic
 from design.codegen.inputs import empc_context
 from design.empc.artifact import read_empc_partition
 from design.codegen.stage import RUNTIME_HEADERS, RUNTIME_SOURCES, TEMPLATES, environment
 from design.library.dispatch import Isometry
+from design.library.tables import resolve_shared, shared_key
 from design.errors import DesignError
 
 RUNTIME = ("fsmpc_library.h", "fsmpc_library.c")
@@ -37,11 +37,11 @@ def _entry(lib_dir, e):
     k2 = read_json(folder / "kappa2.json")
     out.update(case=cg["case"], scenario=scenario_symbol(cg["case"]), k_w=float(k2["weights"]["k_w"]),
                delta=float(vf["delta"]), precision=cg["precision"], P=f"FSMPC_{cg['case'].upper()}")
-    part = read_empc_partition(read_json(folder / "empc_partition.json"), folder / "empc_partition.json")
-    if "scale_a" in part.table:                # a normalized table: shared by content (READINGS S13.3)
-        out.update(empc=empc_context(part, cg["precision"]), scale=part.table["scale_a"],
-                   table_sha=hashlib.sha256(dumps(read_json(folder / "empc_partition.json")["law_table"] | {"scale_a": 1.0})
-                                            .encode()).hexdigest())
+    raw = read_json(folder / "empc_partition.json")
+    key = shared_key(raw)
+    if key is not None:                        # the library's shared normalized table (READINGS S13.3, S13.4)
+        part = read_empc_partition(resolve_shared(raw, folder / "empc_partition.json"), folder / "empc_partition.json")
+        out.update(empc=empc_context(part, cg["precision"]), scale=part.table["scale_a"], table_key=key)
     return out
 
 
@@ -54,18 +54,18 @@ def scenario_symbol(case):
 
 
 def shared_tables(robot, entries):
-    """[{t (array prefix), empc (context), key, entries}]: one C table per distinct normalized law
-    table (the stored a = 1 table, byte for byte), and each sharing entry's t, u, name."""
+    """[{t (array prefix), empc (context), key, entries}]: one C table per shared normalized law
+    table (library/tables/empc_<key>.json), and each sharing entry's t, u, name."""
     groups = {}
     for e in entries:
-        if e.get("table_sha"):
-            groups.setdefault(e["table_sha"], []).append(e)
+        if e.get("table_key"):
+            groups.setdefault(e["table_key"], []).append(e)
     out = []
-    for k, (sha, members) in enumerate(sorted(groups.items(), key=lambda g: g[1][0]["id"])):
+    for k, (key, members) in enumerate(sorted(groups.items(), key=lambda g: g[1][0]["id"])):
         t = f"fsmpc_{robot}_empc{k}"
         for e in members:
             e.update(t=t, u=f"fsmpc_{robot}_e{e['id']}", name=f"fsmpc_{e['case']}_empc")
-        out.append({"t": t, "empc": members[0]["empc"], "sha256": sha, "entries": [e["id"] for e in members]})
+        out.append({"t": t, "empc": members[0]["empc"], "key": key, "entries": [e["id"] for e in members]})
     return out
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from design.orbit.allocator import allocate_qp, pair_allocator
 from design.artifacts import read_json
-from design.empc.artifact import load_empc_partition
+from design.library.tables import load_entry_partition
 from design.empc.laws import table_mu
 from design.kappa2.certificate import terminal_control_batch
 from design.orbit.kappa_fb import FeedbackGains, kappa_fb
@@ -114,7 +114,7 @@ class EntryController:
         folder = Path(folder)
         vf = read_json(folder / "virtual_fault.json")
         k2 = read_json(folder / "kappa2.json")
-        part = load_empc_partition(folder / "empc_partition.json")
+        part = load_entry_partition(folder / "empc_partition.json")
         v = vf["virtual_fault"]
         self.robot = robot
         self.faults = {robot.index(n): float(f) for n, f in vf["failed"].items()}

@@ -6,7 +6,9 @@ Layout of OUT/<robot>/ (everything relative, nothing absolute):
   library/robot.yaml            byte copy of the robot file (the jobs' only robot input)
   library/cases/<entry>.yaml    one ordinary case file per micro_orbit class: the representative's
                                 faults and the tuning (a pure function of robot, scenario, tuning)
-  library/entries/<entry>/      `pipeline.py run library/cases/<entry>.yaml --out library/entries`
+  library/entries/<entry>/      `pipeline.py run library/cases/<entry>.yaml --out library/entries`,
+                                but a normalized eMPC table moved to the shared one (tables.py)
+  library/tables/empc_<key>.json   one normalized (a = 1) eMPC law table per table.key (tables.py)
   library/entries/<entry>/.job.json   the job's key: sha256 of its inputs and of the code
 
 A job is rerun only when its key changed (incremental). The jobs are plain command lines, so
@@ -33,6 +35,7 @@ from design.artifacts import provenance, read_json, sha256_file, write_atomic, w
 from design.case import _tuning, inputs_hash, load_case
 from design.errors import DesignError, InputError
 from design.library.plan import entry_name, named, plan_json, plan_library
+from design.library.tables import TABLES, referenced, shared_key, table_file
 from design.scenarios.robot import load_robot
 from design.validate import Reader, load_yaml
 
@@ -43,6 +46,7 @@ JOB_STAMP = ".job.json"
 
 # The library's own code (plan, jobs, dispatch, C package, report) does not enter a job's result.
 NOT_IN_JOBS = ("design/library/", "design/codegen/library.py", "design/report/library.py", "templates/library/")
+IN_JOBS = "design/library/tables.py"        # but the job's runner (the shared table) is
 
 
 def code_sha256():
@@ -52,7 +56,7 @@ def code_sha256():
     files = [PIPELINE, *sorted((ROOT / "design").rglob("*.py")), *sorted((ROOT / "templates").rglob("*"))]
     for p in files:
         rel = p.relative_to(ROOT).as_posix()
-        if p.is_file() and "__pycache__" not in p.parts and not rel.startswith(NOT_IN_JOBS):
+        if p.is_file() and "__pycache__" not in p.parts and (not rel.startswith(NOT_IN_JOBS) or rel == IN_JOBS):
             h.update(p.relative_to(ROOT).as_posix().encode())
             h.update(p.read_bytes())
     return h.hexdigest()
@@ -130,7 +134,10 @@ def is_current(entry, key):
     if not (manifest.exists() and stamp.exists() and read_json(stamp) == key):
         return False
     files = read_json(manifest)["files"]
-    return all((entry / f).is_file() and sha256_file(entry / f) == h for f, h in files.items())
+    if not all((entry / f).is_file() and sha256_file(entry / f) == h for f, h in files.items()):
+        return False
+    key = shared_key(read_json(entry / "empc_partition.json")) if (entry / "empc_partition.json").is_file() else None
+    return key is None or table_file(entry.parent.parent, key).is_file()
 
 
 def job_command(case_path):
@@ -184,15 +191,30 @@ def prune(lib, jobs):
                 shutil.rmtree(p) if p.is_dir() else p.unlink()
 
 
+def prune_tables(lib):
+    """Remove shared tables no entry references (after the jobs ran); returns {key: entry names}."""
+    refs = referenced(lib)
+    for p in sorted((lib / TABLES).glob("empc_*.json")) if (lib / TABLES).is_dir() else ():
+        if p.stem[len("empc_"):] not in refs:
+            p.unlink()
+    return refs
+
+
 def library_json(plan, tuning_path, overrides, raw_tuning, lib, folder_name):
-    """library.json: the plan and, per micro_orbit entry, its case, files and design summary."""
+    """library.json: the plan and, per micro_orbit entry, its case, files, shared eMPC table (key
+    or None) and design summary; ``tables``: each shared table's file and entries."""
     data = plan_json(plan)
+    refs, ids = prune_tables(lib), {}
     for c, e in zip(plan.classes, data["entries"]):
         if c.kind == "micro_orbit":
             name = case_name(plan.robot, c.representative)
             e["case"] = f"{folder_name}/cases/{name}.yaml"
             e["files"] = f"{folder_name}/entries/{name}"
+            e["empc_table"] = next((k for k, names in refs.items() if name in names), None)
+            ids.setdefault(e["empc_table"], []).append(e["id"])
             e["design"] = read_json(lib / "entries" / name / "summary.json")
+    data["tables"] = [{"key": k, "file": f"{folder_name}/{TABLES}/empc_{k}.json", "entries": ids.get(k, [])}
+                      for k in sorted(refs)]
     raw_robot = (lib / "robot.yaml").read_bytes()
     over = [[".".join(p), v] for p, v in overrides]
     sha = inputs_hash(raw_robot, raw_tuning, str(plan.max_failures).encode(), json.dumps(over).encode())
@@ -234,15 +256,34 @@ def build_library(robot_path, max_failures, tuning_path, out, overrides=(), work
     return data, timings
 
 
-def regenerate_library(committed, out_root, robot_path, full=False, workers=1, progress=None):
+def regenerate_library(committed, out_root, robot_path, redesign="all", workers=1, progress=None):
     """``pipeline.py check``: rebuild a committed library from its own recorded inputs (K, tuning
-    file, overrides) into OUT_ROOT/<robot>/. Unless ``full``, the committed entries are copied first,
-    so that only jobs whose key (inputs, code) or files changed are designed again."""
+    file, overrides) into OUT_ROOT/<robot>/. ``redesign``: "all" designs every entry again; "one"
+    copies the committed entries first and designs again only the first entry (and any whose job
+    key, the hash of its inputs and of the code, or files changed); "none" reuses every entry whose
+    key and files match. Returns build_library's (library, timings)."""
     committed = Path(committed)
     old = read_json(committed / "library.json")
     tuning = ROOT / old["tuning"]["file"]
     overrides = [(tuple(k.split(".")), v) for k, v in old["tuning"]["overrides"]]
-    target = Path(out_root) / committed.name
-    if not full and (committed / "library").is_dir():
-        shutil.copytree(committed / "library", target / "library", dirs_exist_ok=True)
+    target = Path(out_root) / committed.name / "library"
+    if redesign != "all" and (committed / "library").is_dir():
+        shutil.copytree(committed / "library", target, dirs_exist_ok=True)
+        entries = sorted(p for p in (target / "entries").glob("*") if p.is_dir() and not p.name.startswith("."))
+        if redesign == "one" and entries:
+            shutil.rmtree(entries[0])
     return build_library(robot_path, int(old["max_failures"]), tuning, out_root, overrides, workers, progress)
+
+
+def spec_drift(committed, spec, label):
+    """Drift lines of a committed library against its design/libraries.yaml entry (None: none)."""
+    path = Path(committed) / "library.json"
+    if spec is None:
+        return [f"{label}/library.json: no entry in design/libraries.yaml produces it"] if path.exists() else []
+    if not path.exists():
+        return [f"{label}/library.json: missing (design/libraries.yaml lists {spec.robot}; make artifacts)"]
+    old = read_json(path)
+    want = (spec.max_failures, _display(spec.tuning_file), [])
+    got = (old["max_failures"], old["tuning"]["file"], old["tuning"]["overrides"])
+    return [] if got == want else [f"{label}/library.json: made with (K, tuning, overrides) {got}, "
+                                   f"design/libraries.yaml says {want}"]
