@@ -13,7 +13,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup artifacts stamps test test-unit test-check check bench bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc check-repro clean $(CASE_TARGETS)
+.PHONY: setup artifacts stamps test test-unit test-check check check-library-full bench bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc check-repro clean $(CASE_TARGETS)
 .DELETE_ON_ERROR:
 
 setup: $(STAMP)
@@ -79,6 +79,10 @@ test-check: $(STAMP)
 
 check: $(STAMP)
 	$(PY) pipeline.py check
+
+# the fault libraries with every entry designed again (check designs one; KTH K = 2: ~300 CPU s)
+check-library-full: $(STAMP)
+	$(PY) pipeline.py check --library all -j $(LIBRARY_JOBS) $(foreach r,$(LIBRARY_TARGETS:library-%=%),--only $(r))
 
 # --- benchmarks (not part of the tests) ----------------------------------------------
 bench: bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc

@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 from design.errors import DesignError, InputError  # noqa: E402
 from design.stages import STAGES  # noqa: E402
 STAGE_NAMES = [s.name for s in STAGES]
-LIBRARY_REDESIGN = "all"       # `check`: fault-library entries designed again (README "Fault library")
+LIBRARY_REDESIGN = "one"       # `check`: library entries designed again (all: ~5 CPU min for KTH K = 2, README)
 DEFAULT_OUT = ROOT / "artifacts"
 
 

@@ -13,10 +13,10 @@ outputs of ``pipeline.py simulate`` (with wall-clock solve times) rebuilt by
 
 A robot's fault library (``artifacts/<robot>/library.json`` and ``library/``, the shared eMPC
 tables included) is rebuilt from design/libraries.yaml (K, tuning file) and compared like a case:
-the plan, the dispatch table, the case files and the C package always; the entry designs all
-(``--library all``, the default), or only the first one (``--library one``: the others are reused
-where a job's key, the hash of its inputs and of the code, and its files are unchanged) or none
-(``--library none``); a reused entry (its files match its manifest's sha256 sums) is not compared
+the plan, the dispatch table, the case files, the shared tables and the C package always; of the
+entry designs only the first one (``--library one``, the default: the others are reused where a
+job's key, the hash of its inputs and of the code, and its files are unchanged), all (``--library
+all``) or none (``--library none``); a reused entry (its files match its manifest's sha256 sums) is not compared
 again. ``--only NAME`` checks one artifact folder (a case, or a robot and its library).
 """
 
@@ -121,8 +121,11 @@ def _hash_drift(d, root, path, where):
     rounding noise changes the sum (issue 14 item 5)."""
     import hashlib
     out = []
+    # relative to the case folder: the compared folder, or (a fault-library entry's
+    # library/entries/<case>/c/codegen.json) a folder between it and the JSON
+    bases = [Path(root), *(p for p in Path(path).parents if p.is_relative_to(root) and p != Path(root))]
     for rel, digest in sorted(d["sha256"].items()):
-        f = next((c for c in (Path(root) / rel, Path(path).parent / rel) if c.is_file()), None)
+        f = next((b / rel for b in bases if (b / rel).is_file()), None)
         if f is None:
             out.append(f"{where}/sha256/{rel}: names no file")
         elif hashlib.sha256(f.read_bytes()).hexdigest() != digest:

@@ -37,6 +37,8 @@ from design.errors import DesignError, InputError
 from design.library.plan import entry_name, named, plan_json, plan_library
 from design.library.tables import TABLES, referenced, shared_key, table_file
 from design.scenarios.robot import load_robot
+from design.sources import source_closure
+from design.stages import STAGES
 from design.validate import Reader, load_yaml
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -44,21 +46,20 @@ PIPELINE = ROOT / "pipeline.py"
 JOB_STAMP = ".job.json"
 
 
-# The library's own code (plan, jobs, dispatch, C package, report) does not enter a job's result.
-NOT_IN_JOBS = ("design/library/", "design/codegen/library.py", "design/report/library.py", "templates/library/")
-IN_JOBS = "design/library/tables.py"        # but the job's runner (the shared table) is
+# What a job's result depends on: pipeline.py (library-job), the source closure (design/sources.py,
+# as the make rules) of its runner and of every stage module, and the templates but the library's.
+JOB_MODULES = ("design.library.tables", "design.case", "design.stages", *(s.module for s in STAGES))
 
 
 def code_sha256():
-    """sha256 over the design code and templates a job's result depends on (conservatively: all of
-    design/ and templates/ but the library's own files)."""
+    """sha256 over the code and templates a job's result depends on (JOB_MODULES): a change of,
+    e.g., the library's own plan, dispatch or C package does not redesign the entries."""
     h = hashlib.sha256()
-    files = [PIPELINE, *sorted((ROOT / "design").rglob("*.py")), *sorted((ROOT / "templates").rglob("*"))]
-    for p in files:
-        rel = p.relative_to(ROOT).as_posix()
-        if p.is_file() and "__pycache__" not in p.parts and (not rel.startswith(NOT_IN_JOBS) or rel == IN_JOBS):
-            h.update(p.relative_to(ROOT).as_posix().encode())
-            h.update(p.read_bytes())
+    templates = [p for p in sorted((ROOT / "templates").rglob("*"))
+                 if p.is_file() and "library" not in p.relative_to(ROOT / "templates").parts]
+    for p in [PIPELINE, *(ROOT / f for f in source_closure(JOB_MODULES)), *templates]:
+        h.update(p.relative_to(ROOT).as_posix().encode())
+        h.update(p.read_bytes())
     return h.hexdigest()
 
 
