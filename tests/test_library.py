@@ -267,8 +267,10 @@ def test_k1_library_cli_and_check(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     data["entries"][1]["members"] += 1
     path.write_text(json.dumps(data))
-    r = run_cli("check", "--artifacts", art)
+    r = run_cli("check", "--artifacts", art, "--only", "kth_freeflyer")
     assert r.returncode == 1 and "library.json/entries[1]/members" in r.stdout
+    r = run_cli("check", "--artifacts", art, "--only", "no_such_robot")
+    assert r.returncode == 2 and "--only: no_such_robot" in r.stderr
 
 
 # ----------------------------------------------------------------- committed libraries, make, shared tables
