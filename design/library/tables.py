@@ -67,7 +67,7 @@ def resolve_shared(data, path):
     if ref is None or "laws" in data["law_table"]:          # its own table, or already inlined
         return data
     where = Path(path)
-    if not isinstance(ref, dict) or not isinstance(ref.get("file"), str) or "/" not in ref["file"]:
+    if not isinstance(ref, dict) or not isinstance(ref.get("file"), str):
         raise DesignError(f"{where}: law_table.shared: expected {{key, file}}, got {ref!r}")
     tfile = where.parent / ref["file"]
     if not tfile.is_file():
