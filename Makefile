@@ -90,8 +90,11 @@ check: $(STAMP)
 	$(PY) pipeline.py check
 
 # --- benchmarks (not part of the tests) ----------------------------------------------
+# The three speed figures of issue 11 item 2 (N = 50, N = 89, PPOPT at N = 10) close the run.
+BENCH_OUT := build/bench
 bench: bench-empc bench-mpqp bench-pointloc bench-library bench-nmpc
 	$(PY) bench/bench_scenarios.py
+	$(PY) bench/bench_summary.py --empc $(BENCH_OUT)/empc.json --mpqp $(BENCH_OUT)/mpqp.json
 
 # fault library: compiled size of the C package, dispatch cost in callgrind instructions
 bench-library: | $(STAMP)
@@ -101,11 +104,12 @@ bench-library: | $(STAMP)
 # PPOPT needs ~140 s CPU there, hence the cap); EMPC_BENCH_HORIZONS=5,10,20,50 for the wider table
 bench-empc: $(STAMP)
 	EMPC_BENCH_HORIZONS=$${EMPC_BENCH_HORIZONS:-10} EMPC_BENCH_UMAX=$${EMPC_BENCH_UMAX:-0.0581454369664313} \
-	EMPC_BENCH_PPOPT_TIMEOUT=$${EMPC_BENCH_PPOPT_TIMEOUT:-2400} bash bench/run_empc.sh
+	EMPC_BENCH_PPOPT_TIMEOUT=$${EMPC_BENCH_PPOPT_TIMEOUT:-2400} bash bench/run_empc.sh --json $(BENCH_OUT)/empc.json
 
-# our mpQP solver against its pre-issue-11 revision at N = 50 and 89 (same run; partitions compared)
+# our mpQP solver against a baseline revision (bench/bench_mpqp.py) at N = 50 and 89 (same run;
+# partitions compared); MPQP_BASELINE=REV for another one
 bench-mpqp: $(STAMP)
-	$(PY) bench/bench_mpqp.py --horizons 50,89
+	$(PY) bench/bench_mpqp.py --horizons 50,89 --json $(BENCH_OUT)/mpqp.json $(if $(MPQP_BASELINE),--baseline $(MPQP_BASELINE))
 
 # Issue 14 item 5: the committed cases regenerated with OPENBLAS_CORETYPE=Prescott and with two
 # BLAS threads pass `pipeline.py check` (REPRO_CASES, default appendix_b; REPRO_ARGS e.g.

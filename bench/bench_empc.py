@@ -178,6 +178,7 @@ def main(argv=None):
               file=sys.stderr, flush=True)
     print_table(rows, args)
     if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(rows, indent=2, default=float))
 
 

@@ -1,8 +1,10 @@
 """Benchmark: our mpQP solver against a baseline revision of it, same run, same machine.
 
-    .venv/bin/python bench/bench_mpqp.py [--baseline REV] [--horizons 50,89] [--umax U]
+    .venv/bin/python bench/bench_mpqp.py [--baseline REV] [--horizons 50,89] [--umax U] [--json OUT]
 
-The baseline is the solver of git revision REV (default: 91f6cb4, the solver before issue 11),
+The baseline is the solver of git revision REV (default: 5afeb16, the solver at the start of issue
+11 item 2's fourth round, with issue 14's kernel-independent algebra; 91f6cb4 is the solver before
+issue 11, whose region data differ by that accuracy fix, so the comparison fails there),
 extracted with `git archive` into a temporary directory. Each solve runs in its own process
 (one BLAS thread), baseline and ours alternating per horizon, on Appendix B's one-axis eMPC
 (design.mpqp_problems.one_axis_problem) with the input bound of appendix_b_long's cylinder.
@@ -10,11 +12,14 @@ Printed per horizon: wall and CPU seconds of both, the ratios, the peak memory (
 solving processes, and the partition comparison:
 region count, identical active sets, the largest difference of the region data (A, b, F, g, H, f,
 c) after matching regions by active set, and the largest |u0 - u0_base| at sampled states
-(env EMPC_BENCH_SAMPLES, default 2000). Exit status 1 when the partitions differ.
+(env EMPC_BENCH_SAMPLES, default 2000). Exit status 1 when the partitions differ. --json writes
+the figures (per horizon: CPU and wall seconds of both, regions, comparison) for
+bench/bench_summary.py.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pickle
 import subprocess
@@ -25,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-BASELINE = "91f6cb4"
+BASELINE = "5afeb16"
 UMAX = 0.0581454369664313      # appendix_b_long's polygon half side (the cylinder of its kappa2.json)
 KEYS = ("A", "b", "F", "g", "H", "f", "c")
 
@@ -99,11 +104,12 @@ def main(argv=None):
     ap.add_argument("--horizons", default=os.environ.get("MPQP_BENCH_HORIZONS", "50,89"))
     ap.add_argument("--umax", type=float, default=UMAX)
     ap.add_argument("--samples", type=int, default=int(os.environ.get("EMPC_BENCH_SAMPLES", "2000")))
+    ap.add_argument("--json", default=None, help="also write the figures to this file")
     args = ap.parse_args(argv)
     if args.worker:
         worker(int(args.worker[0]), float(args.worker[1]), args.worker[2])
         return 0
-    ok = True
+    ok, records = True, []
     with tempfile.TemporaryDirectory() as tmp:
         base_src = Path(tmp) / "baseline"
         base_src.mkdir()
@@ -126,6 +132,14 @@ def main(argv=None):
                   f"max |u0 - u0_base| at {args.samples} states {c['law_diff']:.2e}, "
                   f"same coverage: {c['covered_same']}", flush=True)
             print(f"         ours: {o['stats']}", flush=True)
+            records.append({"N": N, "baseline": args.baseline, "base_cpu": b["cpu"], "ours_cpu": o["cpu"],
+                            "base_wall": b["wall"], "ours_wall": o["wall"], "regions": c["regions"],
+                            "same_partition": bool(c["same_active_sets"] and c["data_diff"] <= 1e-6
+                                                   and c["covered_same"]),
+                            "data_diff": c["data_diff"], "law_diff": c["law_diff"]})
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(records, indent=2))
     return 0 if ok else 1
 
 

@@ -180,7 +180,7 @@ def _polygon(A, b, box, radius_tol, source, exact_ball=True, start=None):
         if len(V) < 3:
             return None
         worst[j] = -np.inf
-        cut = np.flatnonzero(worst > tol)
+        cut = (worst > tol).nonzero()[0]
         live, Ab = live[cut], Ab[:, cut]
     if min(edge) < 0:
         raise ValueError("polygon touches the bounding box: box too small or set unbounded")

@@ -63,9 +63,9 @@ import numpy as np
 
 from design.geometry.polyhedra import (bounding_box, chebyshev_ball, minimal_polytope,
                                        normalize_rows)
-from design.mpqp.facets import ExploredRegion, facet_labels, facet_piece, outer_polygon
-from design.mpqp.kkt import (PointQP, SupportLP, basis_law, condense, prediction_matrices,
-                             region_rows, value_function)
+from design.mpqp.facets import ExploredRegion, facet_labels, facet_piece, near_polygon, outer_polygon
+from design.mpqp.kkt import (PointQP, SupportLP, basis_factor, basis_law, condense, factor_solve,
+                             prediction_matrices, region_rows, value_function)
 # the problem and partition types live in design/mpqp/partition.py; re-exported for the callers
 from design.mpqp.partition import (CriticalRegion, MPQPProblem, Partition, feasible_set,  # noqa: F401
                                    locate)
@@ -74,6 +74,7 @@ INFEASIBLE = -2
 MAX_COVER_DEPTH = 30
 MAX_BASIS_TRIES = 400
 LAW_CACHE = 256
+NEAR = 1.5          # a neighbour's polygon is clipped first from the square of half-side NEAR x the region's extent
 
 
 class _Explorer:
@@ -148,8 +149,9 @@ class _Explorer:
             return False
         return self.by_basis.get(S, -1) >= 0 or self.law(S) is not None
 
-    def region_of(self, S):
-        """Index of the region of basis S (building it on first use), or -1 if it has none."""
+    def region_of(self, S, near=None):
+        """Index of the region of basis S (building it on first use), or -1 if it has none.
+        `near` = (c, h): the region is expected near c (n = 2: facets.near_polygon first)."""
         if S in self.by_basis:
             return self.by_basis[S]
         self.stats["region_builds"] += 1
@@ -161,8 +163,13 @@ class _Explorer:
             if self.outer is None:
                 keep = self.prefilter(A, b, kind)
                 A, b, kind, index = A[keep], b[keep], kind[keep], index[keep]
-            poly = minimal_polytope(A, b, radius_tol=self.tol, box=self.box, exact_ball=False,
-                                    normalized=True, start=self.outer)
+            poly = None
+            if near is not None and self.outer is not None:
+                poly = near_polygon(A, b, near, self.tol, self.box)
+                self.stats["near_misses"] += poly is None
+            if poly is None:
+                poly = minimal_polytope(A, b, radius_tol=self.tol, box=self.box, exact_ball=False,
+                                        normalized=True, start=self.outer)
             if poly is not None:
                 idx = self.add(law.without_factor(), poly, facet_labels(A, b, kind, index, poly))
         self.by_basis[S] = idx
@@ -253,14 +260,16 @@ class _Explorer:
         c = verts.sum(axis=0) / len(verts)
         a, b_k = self.regions[ri].poly.A[k], self.regions[ri].poly.b[k]
         guessed, tried = [-1], set()
+        cl = c.tolist()
+        near = (cl, NEAR * self.regions[ri].extent)
         for stage in self.candidate_stages(ri, k, c, hint):
             for g in stage():
                 if g in tried:
                     continue
                 tried.add(g)
-                j = self.region_of(g)
+                j = self.region_of(g, near)
                 guessed.append(j)
-                if j >= 0 and self.holds(j, c, 2 * self.tol) \
+                if j >= 0 and self.regions[j].holds(cl, 2 * self.tol) \
                         and a @ self.regions[j].poly.center > b_k:
                     self.stats["guess_hits"] += 1
                     return j
@@ -345,7 +354,9 @@ class _Explorer:
         s = np.array(law.S, dtype=int)
         if not s.size:
             return []
-        alpha = self.law(law.S).solve(self.qp.M[s, j])    # M_SS alpha = M_Sj (S independent)
+        cached = self.laws.get(law.S)          # the factor alone when the law left the cache
+        fac = cached.factor if cached is not None else basis_factor(self.qp, law.S)
+        alpha = factor_solve(fac, self.qp.M[s, j])    # M_SS alpha = M_Sj (S independent)
         mu = law.Lmu @ c + law.lmu
         pos = alpha > 1e-9 * np.abs(alpha).max()
         if not pos.any():
@@ -383,7 +394,7 @@ class _Explorer:
         for kk, (a, b) in enumerate(nb.rows):
             if abs(b + b_k) < 1e-9 * max(1.0, abs(b_k)) \
                     and max(abs(x + y) for x, y in zip(a, a_k)) < 1e-9 and not nb.on_boundary(kk) \
-                    and all(reg.holds(v, 2 * self.tol) for v in self.facet_vertices(j, kk, None).tolist()):
+                    and all(reg.holds(v, 2 * self.tol) for v in nb.facet_points(kk)):
                 self.done.add((j, kk))
 
 

@@ -26,10 +26,19 @@ class ExploredRegion:
     labels: list
     facet_verts: list = field(default=None)
     rows: list = field(default=None)     # [(a, b)], a as a list of floats
+    extent: float = None                 # the largest side of the polygon's bounding box
+    points: list = None                  # the vertices as lists of floats
 
     def __post_init__(self):
         self.facet_verts = facet_vertex_lists(self.poly)
         self.rows = list(zip(self.poly.A.tolist(), self.poly.b.tolist()))
+        V = self.poly.vertices
+        self.extent = float((V.max(axis=0) - V.min(axis=0)).max())
+        self.points = V.tolist()
+
+    def facet_points(self, k):
+        """The vertices of facet k as lists of floats."""
+        return [self.points[v] for v in self.facet_verts[k]]
 
     def excess(self, r, points):
         """max over `points` (lists of floats) of a_r p - b_r (row r of poly)."""
@@ -107,6 +116,24 @@ def _segment_piece(verts, extra, tol):
     if 0.5 * (hi - lo) * length <= tol:
         return None
     return np.vstack([P0 + lo * d, P0 + hi * d])
+
+
+def near_polygon(A, b, near, tol, box):
+    """The polygon of a critical region (rows A x <= b, unit norm) clipped from the square of
+    half-side h about c, `near` = (c, h), instead of the outer polygon: fewer rows cut a square
+    about the facet point of a neighbour than the whole feasible set, so the clipping takes fewer
+    steps. None when the square does not contain the region with a margin (an edge of the result
+    lies on the square, minimal_polytope raises, or nothing of radius > tol is left inside it): the
+    caller then clips from the outer polygon. A polygon none of whose edges lies on the square is
+    the whole region (the intersection of its own edge halfplanes), so the result is the region's
+    polygon; only its vertices' rounding differs from the outer polygon's clipping."""
+    (c0, c1), h = near
+    square = [(c0 - h, c1 - h), (c0 + h, c1 - h), (c0 + h, c1 + h), (c0 - h, c1 + h)]
+    try:
+        return minimal_polytope(A, b, radius_tol=tol, box=box, exact_ball=False, normalized=True,
+                                start=square)
+    except ValueError:
+        return None
 
 
 def outer_polygon(support, box, scale, directions=8):

@@ -32,21 +32,21 @@ overlap, while the law and cost, being those of the unique primal optimum, are u
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import clarabel
 import highspy
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg.lapack import dpotrf, dpotrs
 
 from design.geometry.polyhedra import LP_OPTIONS, ZERO_ROW
 from design.mpqp import refine
+# the KKT solution of one active set lives in design/mpqp/basis.py; re-exported for the callers
+from design.mpqp.basis import (LI_TOL, REFINE_ABOVE, BasisLaw, basis_factor, basis_law,  # noqa: F401
+                               factor_solve)
 
 ROW_ZERO = 1e-10   # |G_i| below this (relative) makes a row a parameter-only constraint
 AFFINE_ZERO = 1e-9  # relative size below which a region row's x-dependence counts as zero
-LI_TOL = 1e-9      # Cholesky pivot (relative) below which an active set is not linearly independent
-REFINE_ABOVE = 1e-14   # estimated relative error of a basis' double KKT solution above which it is refined
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,6 +76,9 @@ class CondensedQP:
     M_norm: np.ndarray = None    # row norms of M (bounds of the magnitudes in region_rows)
     Cz: np.ndarray = None        # [C | 0] (basis_law)
     ld: dict = None              # longdouble copies of H, Cz, G, [E | w] (basis_law's refinement)
+    par_norm: np.ndarray = None  # row norms of par_A (region_rows)
+    slack_base: np.ndarray = None  # |T_j| + |w_j|, the data part of a slack row's magnitude (region_rows)
+    unit_col: np.ndarray = None  # column of the single nonzero (+-1) of a unit row of G (an input bound), else -1
 
     @property
     def n_params(self):
@@ -150,7 +153,18 @@ def condense(problem):
     return CondensedQP(H=H, C=C, Y=Y, G=G, w=w, E=E, rows=idx, par_A=par_A, par_b=par_b,
                        n_inputs=m, Hinv=Hinv, M=M, T=T, T_norm=np.linalg.norm(T, axis=1),
                        Tw=np.hstack([T, w[:, None]]), GHi=GHi, M_norm=np.linalg.norm(M, axis=1),
-                       Cz=np.hstack([C, np.zeros((C.shape[0], 1))]), ld=_ld_copies(H, C, G, E, w, float(np.abs(Hinv).max())))
+                       Cz=np.hstack([C, np.zeros((C.shape[0], 1))]), ld=_ld_copies(H, C, G, E, w, float(np.abs(Hinv).max())),
+                       unit_col=_unit_columns(G), par_norm=np.sqrt(np.einsum("ij,ij->i", par_A, par_A)),
+                       slack_base=np.linalg.norm(T, axis=1) + np.abs(w))
+
+
+def _unit_columns(G):
+    """Per row of G, the column of its one nonzero entry when that entry is +-1 (a unit row: the
+    input bounds, most rows of a large active set), else -1 (GRows)."""
+    nz = G != 0
+    col = nz.argmax(axis=1)
+    unit = (nz.sum(axis=1) == 1) & (np.abs(G[np.arange(len(G)), col]) == 1.0)
+    return np.where(unit, col, -1)
 
 
 def _ld_copies(H, C, G, E, w, Hinv_max):
@@ -168,88 +182,6 @@ def _tightest_of_duplicates(G, E, w, tol=1e-12):
         if grp not in best or w[i] < w[best[grp]]:
             best[grp] = i
     return np.array(sorted(best.values()), dtype=int)
-
-
-@dataclass(frozen=True, eq=False)
-class BasisLaw:
-    """Affine optimiser of active set S: mu_S = Lmu x + lmu (`mu` = [Lmu | lmu]), U = FU x + gU.
-
-    `factor` is the lower Cholesky factor of M_SS (LAPACK dpotrf); the eps-coefficients of mu_S
-    (lexicographic perturbation) are -M_SS^-1, obtained from it column by column only when
-    needed. The explorer keeps the factor only while a basis is in its cache (`without_factor`
-    for the regions it stores: |S|^2 floats per region would dominate the memory at long
-    horizons).
-    """
-
-    S: tuple
-    mu: np.ndarray
-    FU: np.ndarray
-    gU: np.ndarray
-    factor: np.ndarray
-    inv_norm: float
-    GtL: np.ndarray = None       # G_S' [Lmu | lmu] (region_rows)
-
-    @property
-    def Lmu(self):
-        return self.mu[:, :-1]
-
-    @property
-    def lmu(self):
-        return self.mu[:, -1]
-
-    def solve(self, rhs):
-        """M_SS^-1 rhs by the Cholesky factor (LAPACK dpotrs)."""
-        return dpotrs(self.factor, rhs, lower=1)[0]
-
-    def eps_coef(self, i):
-        """eps-coefficients of mu_S[i] (coordinates S, i.e. ordered by row index)."""
-        e = np.zeros(len(self.S))
-        e[i] = 1.0
-        return -self.solve(e)
-
-    def without_factor(self):
-        return replace(self, factor=None, GtL=None)
-
-
-def basis_law(qp, S):
-    """Exact KKT solution of active set S (a sorted tuple of QP rows); None if G_S is rank-deficient."""
-    S = tuple(S)
-    if not S:
-        return BasisLaw(S, np.zeros((0, qp.n_params + 1)), -qp.Hinv @ qp.C,
-                        np.zeros(qp.H.shape[0]), None, 0.0)
-    s = np.array(S)
-    Mss = qp.M[np.ix_(s, s)]
-    fac, info = dpotrf(Mss, lower=1, clean=0)
-    if info != 0:
-        return None
-    diag = np.abs(np.diag(fac))
-    if diag.min() <= LI_TOL * np.sqrt(np.max(np.diag(Mss))):
-        return None
-    mu = -dpotrs(fac, qp.Tw[s], lower=1)[0]
-    GtL = qp.G[s].T @ mu
-    FgU = -qp.Hinv @ (qp.Cz + GtL)
-    inv_norm = float(diag.min() ** -2)
-    # error bound of the double solution (relative): conditioning of M_SS and the cancellation of
-    # G_S' mu in U; refined where it exceeds REFINE_ABOVE (R14.5; about a third of the bases)
-    err = refine.EPS * (inv_norm * float(np.max(np.diag(Mss)))
-                        + float(np.abs(mu).max()) * qp.ld["Hinv_max"] / max(float(np.abs(FgU).max()), 1e-300))
-    if err > REFINE_ABOVE:
-        FgU, mu, GtL = _refined_law(qp, s, fac, FgU, mu)
-    return BasisLaw(S, mu, FgU[:, :-1], FgU[:, -1], fac, inv_norm, GtL)
-
-
-def _refined_law(qp, s, fac, FgU, mu):
-    """(FgU, mu, G_S' mu) refined to double rounding (design/mpqp/refine.py): the double solution
-    of a large active set is accurate to ~1e-7 only and depends on the BLAS kernel. G_S' mu is
-    returned as -(H FgU + [C | 0]) (stationarity), free of the cancellation of mu ~ 1e8."""
-    GHi_s, G_s = qp.GHi[s], qp.G[s]
-
-    def correct(r1, r2):                   # H dU + G_S' dmu = r1, G_S dU = r2 (Schur complement)
-        dmu = dpotrs(fac, GHi_s @ r1 - r2, lower=1)[0]
-        return qp.Hinv @ (r1 - G_s.T @ dmu), dmu
-    d = qp.ld
-    U, mu, GtL, _ = refine.refine_kkt(d["H"], d["G"][s], d["Cz"], d["Ew"][s], FgU, mu, correct)
-    return refine.rounded(U), refine.rounded(mu), refine.rounded(GtL)
 
 
 def lex_positive(coef, tol=1e-9):
@@ -274,15 +206,15 @@ def region_rows(qp, law):
     if ns:
         out = np.ones(qp.G.shape[0], bool)
         out[s] = False
-        out = np.flatnonzero(out)
+        out = out.nonzero()[0]
         X, mag, base, n_mu = _affine_rows(qp, law, s, out)
     else:
-        out, X, mag = np.arange(qp.G.shape[0]), qp.Tw, qp.T_norm + np.abs(qp.w)
+        out, X, mag = np.arange(qp.G.shape[0]), qp.Tw, qp.slack_base
     anorm = np.sqrt(np.einsum("ij,ij->i", X[:, :n], X[:, :n]))
     const = anorm <= AFFINE_ZERO * np.maximum(mag, 1e-300)
     if ns and const[ns:].any():
         _exact_magnitudes(qp, X, anorm, mag, const, s, out, base, n_mu)
-    ci = np.flatnonzero(const)             # rows a'x <= b read -X_i,:n x <= X_i,n
+    ci = const.nonzero()[0]                # rows a'x <= b read -X_i,:n x <= X_i,n
     if ci.size:
         bc, thr = X[ci, n], AFFINE_ZERO * np.maximum(mag[ci], 1.0)
         if (bc < -thr).any():
@@ -291,11 +223,11 @@ def region_rows(qp, law):
             if not lex_positive(law.eps_coef(i) if i < ns
                                 else _slack_lex_coef(qp.M[out[i - ns], s], law, s, out[i - ns])):
                 return None
-    keep = np.flatnonzero(~const)
+    keep = (~const).nonzero()[0]
     Xk = X.take(keep, axis=0)
     A = np.concatenate([qp.par_A, -Xk[:, :n]])
     b = np.concatenate([qp.par_b, Xk[:, n]])
-    nrm = np.concatenate([np.sqrt(np.einsum("ij,ij->i", qp.par_A, qp.par_A)), anorm[keep]])
+    nrm = np.concatenate([qp.par_norm, anorm[keep]])
     ok = nrm > ZERO_ROW * max(1.0, np.abs(b).max(initial=0.0))
     if not ok.all():
         if np.any(b[~ok] < -1e-9):
@@ -303,7 +235,7 @@ def region_rows(qp, law):
         A, b, nrm, keep = A[ok], b[ok], nrm[ok], keep[ok[len(qp.par_b):]]
     npar = len(b) - keep.size
     kind = np.concatenate([np.zeros(npar, int), np.where(keep < ns, 1, 2)])
-    index = np.concatenate([np.flatnonzero(ok[:len(qp.par_b)]), np.concatenate([s, out]).take(keep)])
+    index = np.concatenate([ok[:len(qp.par_b)].nonzero()[0], np.concatenate([s, out]).take(keep)])
     return A / nrm[:, None], b / nrm, kind, index
 
 
@@ -319,7 +251,7 @@ def _affine_rows(qp, law, s, out):
     sq = np.einsum("ij,ij->j", law.mu, law.mu)
     data = math.sqrt(qp.T_norm[s] @ qp.T_norm[s]) + math.sqrt(qp.w[s] @ qp.w[s])
     n_mu = math.sqrt(sq[:n].sum()) + math.sqrt(sq[n])
-    base = qp.T_norm[out] + np.abs(qp.w[out])
+    base = qp.slack_base[out]
     mag = np.concatenate([np.full(ns, law.inv_norm * data), base + qp.M_norm[out] * n_mu])
     return X, mag, base, n_mu
 
@@ -331,7 +263,7 @@ def _exact_magnitudes(qp, X, anorm, mag, const, s, out, base, n_mu):
     constant also exceeds twice the upper bound's threshold it is satisfied (dropped) whichever
     magnitude is used; only the others need |M_jS| (few rows: the gather M_jS is the costly part)."""
     n, ns = qp.n_params, s.size
-    c = np.flatnonzero(const[ns:])
+    c = const[ns:].nonzero()[0]
     r = ns + c
     sure = (anorm[r] <= AFFINE_ZERO * np.maximum(base[c], 1e-300)) \
         & (X[r, n] > 2.0 * AFFINE_ZERO * np.maximum(mag[r], 1.0))

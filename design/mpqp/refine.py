@@ -85,13 +85,28 @@ def dare(A, B, Q, R):
     raise ArithmeticError("refine.dare: Newton iteration of the Riccati equation did not converge")
 
 
-def refine_kkt(H, G_S, C_z, rhs, X_U, X_mu, correct):
+class _Dense:
+    """A dense longdouble G_S as refine_kkt's operator."""
+
+    def __init__(self, G_S):
+        self.G, self.G_T = G_S, np.ascontiguousarray(G_S.T)
+
+    def dot(self, X):
+        return np.dot(self.G, X)
+
+    def tdot(self, Y):
+        return np.dot(self.G_T, Y)
+
+
+def refine_kkt(H, G_S, C_z, rhs, X_U, X_mu, correct, H_d=None):
     """Iterative refinement of the KKT system of an active set S (kkt.py, eq. (2.21)-(2.22)):
 
         H X_U + G_S' X_mu = -C_z,        G_S X_U = rhs
 
-    (columns: the x-coefficients and the constant of U(x) and mu_S(x)). H, G_S, C_z, rhs are
-    longdouble data; X_U, X_mu the double solution; ``correct(r1, r2)`` -> (dU, dmu) solves the
+    (columns: the x-coefficients and the constant of U(x) and mu_S(x)). H, C_z, rhs are
+    longdouble data (H_d: H in double, if known); G_S too, or an operator on it with .dot(X) =
+    G_S X and .tdot(Y) = G_S' Y (design.mpqp.basis.GRows: unit rows exactly, the others in
+    longdouble); X_U, X_mu the double solution; ``correct(r1, r2)`` -> (dU, dmu) solves the
     system with right-hand sides (r1, r2) in double. The double solve has a relative error e (its
     first correction), so each step multiplies the error by ~e: the iteration stops after the
     step whose relative correction is <= QUADRATIC (the error left is ~ its square, below the
@@ -101,11 +116,13 @@ def refine_kkt(H, G_S, C_z, rhs, X_U, X_mu, correct):
     Returns (X_U, X_mu, G_S' X_mu, steps) in longdouble, G_S' X_mu as -(H X_U + C_z) (stationarity:
     free of the cancellation; H X_U of the last step plus H dU in double)."""
     X_U, X_mu = ld(X_U), ld(X_mu)
-    G_T, H_d, last = np.ascontiguousarray(G_S.T), H.astype(float), np.inf
+    if isinstance(G_S, np.ndarray):
+        G_S = _Dense(G_S)
+    H_d, last = (H.astype(float) if H_d is None else H_d), np.inf
     for step in range(1, MAX_STEPS + 1):
         HX = np.dot(H, X_U)
-        r1 = -C_z - HX - np.dot(G_T, X_mu)
-        r2 = rhs - np.dot(G_S, X_U)
+        r1 = -C_z - HX - G_S.tdot(X_mu)
+        r2 = rhs - G_S.dot(X_U)
         dU, dmu = correct(r1.astype(float), r2.astype(float))
         X_U, X_mu = X_U + ld(dU), X_mu + ld(dmu)
         size = max(_relative(dU, X_U), _relative(dmu, X_mu))
