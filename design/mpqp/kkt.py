@@ -284,11 +284,15 @@ def _slack_lex_coef(M_js, law, s, j):
 def value_function(qp, law):
     """u_0 law (F, g) and optimal cost V(x) = x'Hv x + fv'x + cv on the region of `law`."""
     FU, gU = law.FU, law.gU
-    FUl, gUl, H, C = refine.ld(FU), refine.ld(gU), qp.ld["H"], qp.ld["Cz"][:, :-1]   # kernel-independent
-    HF = H @ FUl
+    FgUl, H, C = refine.ld(np.column_stack([FU, gU])), qp.ld["H"], qp.ld["Cz"][:, :-1]   # kernel-independent
+    FUl, gUl = FgUl[:, :-1], FgUl[:, -1]
+    # [H FU | H gU] in one np.dot (numpy's longdouble dot is ~2x faster than its matmul; the same
+    # sums in the same order, and g'H g = g'(H g) as H is exactly symmetric: bit-identical)
+    HFg = np.dot(H, FgUl)
+    HF, Hg = HFg[:, :-1], HFg[:, -1]
     Hv = FUl.T @ HF + C.T @ FUl + FUl.T @ C + qp.Y
     fv = 2.0 * (HF.T @ gUl + C.T @ gUl)
-    cv = float(gUl @ H @ gUl)
+    cv = float(np.dot(gUl, Hg))
     m = qp.n_inputs
     return FU[:m], gU[:m], refine.rounded((Hv + Hv.T) / 2), refine.rounded(fv), cv
 
