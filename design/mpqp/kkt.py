@@ -77,6 +77,7 @@ class CondensedQP:
     Cz: np.ndarray = None        # [C | 0] (basis_law)
     ld: dict = None              # longdouble copies of H, Cz, G, [E | w] (basis_law's refinement)
     par_norm: np.ndarray = None  # row norms of par_A (region_rows)
+    par_index: np.ndarray = None  # arange(len(par_b)) (region_rows)
     slack_base: np.ndarray = None  # |T_j| + |w_j|, the data part of a slack row's magnitude (region_rows)
     unit_col: np.ndarray = None  # column of the single nonzero (+-1) of a unit row of G (an input bound), else -1
 
@@ -155,6 +156,7 @@ def condense(problem):
                        Tw=np.hstack([T, w[:, None]]), GHi=GHi, M_norm=np.linalg.norm(M, axis=1),
                        Cz=np.hstack([C, np.zeros((C.shape[0], 1))]), ld=_ld_copies(H, C, G, E, w, float(np.abs(Hinv).max())),
                        unit_col=_unit_columns(G), par_norm=np.sqrt(np.einsum("ij,ij->i", par_A, par_A)),
+                       par_index=np.arange(len(par_b)),
                        slack_base=np.linalg.norm(T, axis=1) + np.abs(w))
 
 
@@ -233,9 +235,11 @@ def region_rows(qp, law):
         if np.any(b[~ok] < -1e-9):
             return None
         A, b, nrm, keep = A[ok], b[ok], nrm[ok], keep[ok[len(qp.par_b):]]
-    npar = len(b) - keep.size
-    kind = np.concatenate([np.zeros(npar, int), np.where(keep < ns, 1, 2)])
-    index = np.concatenate([ok[:len(qp.par_b)].nonzero()[0], np.concatenate([s, out]).take(keep)])
+        par = ok[:len(qp.par_b)].nonzero()[0]
+    else:
+        par = qp.par_index
+    kind = np.concatenate([np.zeros(par.size, int), np.where(keep < ns, 1, 2)])
+    index = np.concatenate([par, np.concatenate([s, out]).take(keep)])
     return A / nrm[:, None], b / nrm, kind, index
 
 
