@@ -100,7 +100,7 @@ def basis_law(qp, S):
         return BasisLaw(S, np.zeros((0, qp.n_params + 1)), -qp.Hinv @ qp.C,
                         np.zeros(qp.H.shape[0]), None, 0.0)
     s = np.array(S)
-    Mss = qp.M.take(s, axis=0).take(s, axis=1)
+    Mss = m_block(qp, s, s)
     fac, info = dpotrf(Mss, lower=1, clean=0)
     if info != 0:
         return None
@@ -120,11 +120,16 @@ def basis_law(qp, S):
     return BasisLaw(S, mu, FgU[:, :-1], FgU[:, -1], fac, inv_norm, GtL)
 
 
+def m_block(qp, rows, cols):
+    """M[rows][:, cols] gathered from the flat M (only the block is read, not whole rows of M)."""
+    return qp.M.ravel().take((rows * qp.M.shape[1])[:, None] + cols)
+
+
 def basis_factor(qp, S):
     """The Cholesky factor of M_SS of an independent basis S, as basis_law computes it (for the
     ratio test of a basis whose law has left the explorer's cache: no KKT solve, no refinement)."""
     s = np.array(S)
-    return dpotrf(qp.M.take(s, axis=0).take(s, axis=1), lower=1, clean=0)[0]
+    return dpotrf(m_block(qp, s, s), lower=1, clean=0)[0]
 
 
 def factor_solve(factor, rhs):

@@ -43,7 +43,7 @@ from design.geometry.polyhedra import LP_OPTIONS, ZERO_ROW
 from design.mpqp import refine
 # the KKT solution of one active set lives in design/mpqp/basis.py; re-exported for the callers
 from design.mpqp.basis import (LI_TOL, REFINE_ABOVE, BasisLaw, basis_factor, basis_law,  # noqa: F401
-                               factor_solve)
+                               factor_solve, m_block)
 
 ROW_ZERO = 1e-10   # |G_i| below this (relative) makes a row a parameter-only constraint
 AFFINE_ZERO = 1e-9  # relative size below which a region row's x-dependence counts as zero
@@ -273,7 +273,7 @@ def _exact_magnitudes(qp, X, anorm, mag, const, s, out, base, n_mu):
         & (X[r, n] > 2.0 * AFFINE_ZERO * np.maximum(mag[r], 1.0))
     c, r = c[~sure], r[~sure]
     if c.size:
-        Mc = qp.M.take(out[c], axis=0).take(s, axis=1)
+        Mc = m_block(qp, out[c], s)
         mag[r] = base[c] + np.sqrt(np.einsum("ij,ij->i", Mc, Mc)) * n_mu
         const[r] = anorm[r] <= AFFINE_ZERO * np.maximum(mag[r], 1e-300)
 
