@@ -71,6 +71,17 @@ def appendix_b_orbit():
 
 
 @pytest.fixture(scope="session")
+def voronoi_4d():
+    """The synthetic coupled 4-state partition (design/codegen/synth.py: 40 Voronoi cells, seed 3)
+    and its law table, built once per session (the n-D law tree takes ~4 CPU s): (regions, table).
+    Shared by the codegen (kth_diag), artifact round-trip and law-tree tests; they only read it."""
+    from design.codegen.synth import voronoi_regions
+    from design.empc.laws import law_table
+    regions = voronoi_regions(4, 40, seed=3)[0]
+    return regions, law_table(regions)
+
+
+@pytest.fixture(scope="session")
 def quick_library(tmp_path_factory):
     """Issue 13: the KTH K = 2 library plan with two representatives designed (F11 = F21 = F_max,
     F11 = F31 = F_max) at a short eMPC horizon (5: congruence does not need 50). Returns

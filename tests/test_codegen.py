@@ -124,7 +124,7 @@ def report():
 
 
 @pytest.fixture(scope="module")
-def cases(tmp_path_factory, c_build):
+def cases(tmp_path_factory, c_build, voronoi_4d):
     cc = require("cc")
     tmp = tmp_path_factory.mktemp("codegen")
     specs = {}
@@ -139,8 +139,9 @@ def cases(tmp_path_factory, c_build):
     o = _json(orbit_stage(kd))
     specs["kth_diag"] = (kd, {"orbit": o, "kappa1": kappa1_fixture(o["provenance"], seed=11),
                               "kappa2": kappa2_fixture(o["provenance"], seed=12, sides=6),
-                              "empc": voronoi_partition(4, 40, seed=3, provenance=o["provenance"])})
-    regions = {"kth_diag": voronoi_regions(4, 40, seed=3)[0]}   # what the synthetic table was built from
+                              "empc": voronoi_partition(4, 40, seed=3, provenance=o["provenance"],
+                                                        table=voronoi_4d[1])})
+    regions = {"kth_diag": voronoi_4d[0]}   # what the synthetic table was built from (conftest)
     ab = _temp_case(tmp, "astrobee_c2", "astrobee_planar.yaml", {"P_SIDE_F": 0.6, "P_SIDE_A": 0.6})
     specs["astrobee_c2"] = (ab, {"orbit": _json(orbit_stage(ab))})
     out = {}
@@ -952,12 +953,13 @@ def test_strict_templates_and_bad_inputs(cases):
         render("appendix_b", "double", dict(g.upstream, kappa1=dict(g.upstream["kappa1"], stage="kappa2")))
 
 
-def test_law_tree_matches_linear_scan():
+def test_law_tree_matches_linear_scan(voronoi_4d):
     """The law tree (design/empc/) gives every state the law of the region containing it (the
-    first, by a linear scan) and "outside" where none does; rebuilding gives the same tree."""
-    for nx, cells, seed in ((2, 200, 7), (4, 30, 8)):
-        regs = voronoi_regions(nx, cells, seed=seed)[0]
-        table = law_table(regs)
+    first, by a linear scan) and "outside" where none does; rebuilding gives the same tree (2-D,
+    and a small 4-D partition: the shared 40-cell one is built once per session)."""
+    for nx, cells, seed in ((2, 200, 7), (4, 40, 3)):
+        regs, table = voronoi_4d if nx == 4 else (voronoi_regions(nx, cells, seed=seed)[0], None)
+        table = law_table(regs) if table is None else table
         rng = np.random.default_rng(seed)
         box = np.array([5.0, 1.5] if nx == 2 else [5, 5, 1.5, 1.5])
         X = rng.uniform(-1.1 * box, 1.1 * box, (2000, nx))
@@ -967,7 +969,10 @@ def test_law_tree_matches_linear_scan():
         clear = (at_first < -1e-7) | (first < 0)
         want = np.where(first >= 0, np.asarray(table["region_law"])[np.maximum(first, 0)], -1)
         assert np.array_equal(law[clear], want[clear])
-        assert again_equal(law_table(regs)["tree"], table["tree"])
+        if nx == 2:
+            assert again_equal(law_table(regs)["tree"], table["tree"])
+    small = voronoi_regions(4, 12, seed=8)[0]
+    assert again_equal(law_table(small)["tree"], law_table(small)["tree"])
 
 
 def again_equal(a, b):

@@ -117,11 +117,13 @@ def test_verify_law_table_passes_and_catches_errors(solved):
     assert verify_law_table(prob, t, samples=300, seed=3)["holes"] > 0
 
 
-def test_synthetic_partitions_read_back():
-    for nx in (2, 4):
-        d = json.loads(dumps(voronoi_partition(nx, 40, seed=5)))
-        regs = voronoi_regions(nx, 40, seed=5)[0]
-        t = law_table(regs)
+def test_synthetic_partitions_read_back(voronoi_4d):
+    """The written synthetic partitions (2-D, and the shared 4-D one of conftest) read back to the
+    same law table, evaluated at random states."""
+    for nx, seed in ((2, 5), (4, 3)):
+        regs, t = (voronoi_regions(nx, 40, seed=seed)[0], None) if nx == 2 else voronoi_4d
+        t = law_table(regs) if t is None else t
+        d = json.loads(dumps(voronoi_partition(nx, 40, seed=seed, table=t)))
         X = np.random.default_rng(nx).uniform(-6, 6, (2000, nx))
         assert np.array_equal(table_evaluate(t, X)[0], table_evaluate(empc_table_of(d), X)[0])
         assert jsonable(read_empc_partition(d).table["law_F"]) == jsonable(t["law_F"])

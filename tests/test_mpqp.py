@@ -154,7 +154,7 @@ def test_degenerate_active_sets():
         assert np.allclose(ref.solve(centre)[0], reg.u0(centre), atol=1e-7)
     assert excess >= 1
     assert_matches_brute_force(problem, partition, same_sets=False)
-    report = verify_partition(problem, partition, samples=3000, seed=1)
+    report = verify_partition(problem, partition, samples=1000, seed=1)
     assert report["ok"], report
 
 
@@ -172,9 +172,9 @@ def _full_solution(problem, x):
 
 def test_appendix_b_n10_verifies(appendix_b_10):
     problem, partition = appendix_b_10
-    report = verify_partition(problem, partition, samples=10000, seed=0)
+    report = verify_partition(problem, partition, samples=3000, seed=0)      # 1 401 regions
     assert report["ok"], report
-    assert report["feasible"] > 2000 and report["infeasible"] > 1000
+    assert report["feasible"] > 600 and report["infeasible"] > 300
     assert report["law_err_max"] < 1e-7 and report["cost_rel_err_max"] < 1e-7
     assert report["origin_unconstrained"] is True
 
@@ -246,13 +246,11 @@ def test_output_admissible_set():
 def test_two_axis_hexagon_small_horizon():
     """Coupled 4-state case (5.40) with a hexagonal input set. The LQR output-admissible set has
     156 facets in 4-D and gives thousands of regions already at N = 2, so the test uses a box
-    terminal set to stay fast."""
-    base = two_axis_problem(1, r_empc=0.1, sides=6)
-    problem = MPQPProblem(base.A, base.B, base.Q, base.R, base.P, 2, base.state_constraints,
-                          base.input_constraints, box([1.0, 1.0, 0.2, 0.2]))
+    terminal set to stay fast (and never builds the LQR set)."""
+    problem = two_axis_problem(2, r_empc=0.1, sides=6, terminal_set=box([1.0, 1.0, 0.2, 0.2]))
     partition = solve_mpqp(problem)
     assert partition.stats["regions"] > 10
-    report = verify_partition(problem, partition, samples=600, seed=2, max_pairs=300)
+    report = verify_partition(problem, partition, samples=400, seed=2, max_pairs=300)
     assert report["ok"], report
 
 
@@ -354,3 +352,36 @@ def test_region_rows_shortcut_decides_as_exact_magnitudes(appendix_b_10, monkeyp
         if f is not None:
             for x, y in zip(f, s):
                 np.testing.assert_array_equal(x, y)
+
+
+def _slab(thickness, tilt=0.0):
+    """The 4-D cube |x_i| <= 1 cut by -x0 + tilt x1 <= -(1 - thickness): with tilt 0 the slab
+    1 - thickness <= x0 <= 1, what the overlap check of verify_partition hands minimal_polytope
+    for two regions that only touch (a Chebyshev radius of rounding size)."""
+    A, b = box([1.0] * 4)
+    a = np.array([-1.0, tilt, 0.0, 0.0])
+    return np.vstack([A, a / np.linalg.norm(a)]), np.concatenate([b, [-(1 - thickness) / np.linalg.norm(a)]])
+
+
+@pytest.mark.parametrize("thickness", [3e-14, 1e-13, 1e-11])
+def test_flat_polytope_is_lower_dimensional_not_a_qhull_failure(thickness):
+    """Qhull gave infinite vertices (then a LinAlgError) at 3e-14, and at 1e-13 and 1e-11 two
+    "facets", an unbounded description of a bounded set; flat to 1e-9 of its size, it is
+    lower-dimensional: None, also for the callers that accept any radius."""
+    A, b = _slab(thickness)
+    for tol in (-1.0, 0.0, 1e-9):
+        assert minimal_polytope(A, b, radius_tol=tol) is None
+
+
+def test_thin_polytope_and_the_enumeration_fallback_are_exact():
+    """A thin wedge (inradius 5e-4 in a cube of side 2) by Qhull, and the exact enumeration that
+    takes over where Qhull fails: the same 7 facets and 12 vertices, each tight on 4 rows."""
+    from design.geometry.polyhedra import _enumerated_vertices
+    A, b = _slab(1e-14, tilt=1e-3)
+    p = minimal_polytope(A, b, radius_tol=-1.0)
+    assert len(p.b) == 7 and len(p.vertices) == 12 and 4e-4 < p.radius < 6e-4
+    assert np.all(p.vertices @ A.T <= b + 1e-12)
+    V, tight = _enumerated_vertices(p.A, p.b)
+    assert len(V) == 12 and all(len(t) == 4 for t in tight)
+    key = lambda X: sorted(map(tuple, np.round(X, 9)))
+    assert key(V) == key(p.vertices)

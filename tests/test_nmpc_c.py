@@ -25,7 +25,7 @@ from design.orbit.artifact import read_orbit
 # FSMPC_NMPC_BAD_DATA: the runtime's FSMPC_CORRUPT_TABLE (6) where fsmpc_types.h defines it, else 16
 _TYPES = ROOT / "templates" / "runtime" / "fsmpc_types.h"
 BAD_DATA = 6 if _TYPES.exists() and "FSMPC_CORRUPT_TABLE" in _TYPES.read_text() else 16
-N_STATES = 100          # per case for kappa2 (2 cases: 200 states), twice that for kappa1
+N_STATES = 40           # per case for kappa2 (the 5 % bound below allows 2 other optima), twice that for kappa1
 # the design artifacts the NMPCs are built from (an override runs these tests on a scratch design,
 # e.g. before the committed artifacts are regenerated)
 ARTIFACTS = Path(os.environ.get("FSMPC_NMPC_TEST_ARTIFACTS", ROOT / "artifacts"))

@@ -49,7 +49,10 @@ def _solve(env):
 
 @pytest.fixture(scope="module")
 def runs():
-    return {name: _solve(env) for name, env in VARIANTS.items()}
+    """The three processes, two at a time (2 cores; each is single-threaded but threads2)."""
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(2) as pool:
+        return dict(zip(VARIANTS, pool.map(_solve, VARIANTS.values())))
 
 
 @pytest.mark.parametrize("variant", ["prescott", "threads2"])

@@ -251,8 +251,11 @@ def test_cli_bad_input_and_help(case, arts, tmp_path):
 
 
 def test_nmpc_fallback_is_shifted_plan_then_kappa_fb(case, arts):
-    """A later infeasible step (READINGS S.4): the previous plan's next input, counted."""
+    """A later infeasible step (READINGS S.4): the previous plan's next input, counted (at kappa1
+    horizon 6: every fallback step is an infeasible IPOPT solve; the chain does not depend on N)."""
+    import dataclasses
     from design.sim.controllers import build_controller
+    case = dataclasses.replace(case, tuning=dataclasses.replace(case.tuning, k1_horizon=6))
     ctrl, _ = build_controller("k1", case, read_orbit(arts / case.name, case), arts / case.name)
     mpc = ctrl.nmpc
     N = mpc.d.horizon

@@ -68,15 +68,17 @@ def voronoi_regions(nx, cells, seed=0, box=None):
     return regions, problem, "separable" if nx == 2 else "coupled"
 
 
-def voronoi_partition(nx, cells, seed=0, box=None, provenance=None):
-    """empc_partition.json (design/empc/artifact.py) of the law table of ``voronoi_regions``."""
+def voronoi_partition(nx, cells, seed=0, box=None, provenance=None, table=None):
+    """empc_partition.json (design/empc/artifact.py) of the law table of ``voronoi_regions``
+    (``table``: that law table when the caller has built it already, e.g. a test's session fixture)."""
     from design import TOOL_VERSION
     from design.artifacts import jsonable
     from design.empc.artifact import partition_json
     from design.empc.laws import law_table
     regions, problem, axes = voronoi_regions(nx, cells, seed, box)
     prov = provenance if provenance is not None else {"inputs_sha256": "synthetic", "tool_version": TOOL_VERSION}
-    out = partition_json(axes, {"kind": "own", "scale": None}, problem, law_table(regions), prov)
+    table = law_table(regions) if table is None else table
+    out = partition_json(axes, {"kind": "own", "scale": None}, problem, table, prov)
     return dict(jsonable(out), synthetic=f"voronoi_partition(nx={nx}, cells={cells}, seed={seed})")
 
 

@@ -98,7 +98,9 @@ def remove_redundant_lp(A, b, tol=1e-9):
 def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True, normalized=False, start=None):
     """Non-redundant representation, vertices and Chebyshev ball of a bounded H-polytope.
 
-    Returns None when the polytope is empty or lower-dimensional (Chebyshev radius <= radius_tol).
+    Returns None when the polytope is empty or lower-dimensional (Chebyshev radius <= radius_tol,
+    or, in n >= 3, vertices spanning fewer than n dimensions to 1e-9 of their size: a polytope flat
+    to Qhull's precision is decided by exact vertex enumeration, never a Qhull error).
     `exact_ball=False` (2-D): centre and radius may be any inscribed ball of radius > radius_tol.
     In 2-D the polygon is clipped exactly from `box` (lo, hi), a box known to contain it with a
     margin (found by LP and padded when not given), or from the convex polygon `start` (vertices
@@ -130,17 +132,61 @@ def minimal_polytope(A, b, radius_tol=1e-9, box=None, exact_ball=True, normalize
     # so that "clearly inside" holds for thin polytopes too.
     slack = (b - A @ center) / radius
     try:
-        hs = HalfspaceIntersection(np.hstack([A, -slack[:, None]]), np.zeros(A.shape[1]))
+        with np.errstate(divide="ignore", invalid="ignore"):    # a flat one: inf vertices, below
+            hs = HalfspaceIntersection(np.hstack([A, -slack[:, None]]), np.zeros(A.shape[1]))
+        verts, tight = center + radius * hs.intersections, hs.dual_facets
     except QhullError:
         pre = remove_redundant_lp(A, b)
         A, b, source, slack = A[pre], b[pre], source[pre], slack[pre]
-        hs = HalfspaceIntersection(np.hstack([A, -slack[:, None]]), np.zeros(A.shape[1]))
-    verts = center + radius * hs.intersections
-    rows = _facet_rows(verts, hs.dual_facets, A.shape[1])
+        verts = tight = None
+        try:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                hs = HalfspaceIntersection(np.hstack([A, -slack[:, None]]), np.zeros(A.shape[1]))
+            verts, tight = center + radius * hs.intersections, hs.dual_facets
+        except QhullError:
+            pass
+    rows = None if verts is None or not np.all(np.isfinite(verts)) else _facet_rows(verts, tight, A.shape[1])
+    if rows is None or len(rows) <= A.shape[1]:
+        # flat to Qhull's precision (a Chebyshev radius ~1e-14 of the size, e.g. two regions that
+        # only touch): no vertices, infinite ones, or too few facets to bound it. Decide exactly.
+        pre = remove_redundant_lp(A, b)
+        A, b, source = A[pre], b[pre], source[pre]
+        verts, tight = _enumerated_vertices(A, b)
+        if verts is None:
+            return None     # lower-dimensional: no full-dimensional polytope to describe
+        rows = _facet_rows(verts, tight, A.shape[1])
     remap = {int(r): k for k, r in enumerate(rows)}
     vrows = tuple(tuple(sorted(remap[int(i)] for i in fac if int(i) in remap))
-                  for fac in hs.dual_facets)
+                  for fac in tight)
     return Polytope(A[rows], b[rows], verts, vrows, center, radius, source[rows])
+
+
+MAX_ENUMERATED = 200_000        # n-subsets of rows tried by _enumerated_vertices
+
+
+def _enumerated_vertices(A, b, tol=1e-9):
+    """Vertices of the bounded {A x <= b} (unit rows, none redundant: remove_redundant_lp) and the
+    rows tight at each, by solving every n-subset of rows (exact where Qhull's floating-point hull
+    gives up on a polytope that is flat to its precision). Returns (None, None) when the vertices
+    span fewer than n dimensions (the polytope is lower-dimensional to `tol` of its size)."""
+    from design.errors import DesignError
+    m, n = A.shape
+    if math.comb(m, n) > MAX_ENUMERATED:
+        raise DesignError(f"minimal_polytope: Qhull cannot take the {n}-D polytope of {m} non-redundant "
+                          f"rows and enumerating its {math.comb(m, n)} vertex candidates is too much")
+    S = np.array(list(combinations(range(m), n)))
+    M = A[S]
+    ok = np.abs(np.linalg.det(M)) > 1e-12
+    X = np.linalg.solve(M[ok], b[S[ok]][..., None])[..., 0]
+    scale = tol * max(1.0, float(np.abs(b).max()))
+    X = X[np.all(X @ A.T <= b + scale, axis=1)]
+    if len(X) == 0:
+        return None, None
+    _, first = np.unique(np.round(X / scale), axis=0, return_index=True)
+    X = X[np.sort(first)]
+    if len(X) <= n or np.linalg.matrix_rank(X - X.mean(axis=0), tol=tol * max(1.0, np.abs(X).max())) < n:
+        return None, None
+    return X, [np.flatnonzero(np.abs(A @ x - b) <= scale) for x in X]
 
 
 def _facet_rows(verts, tight, n):

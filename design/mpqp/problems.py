@@ -34,10 +34,12 @@ def regular_polygon(sides, radius, phase=0.0):
     return A, b
 
 
-def lqr_empc_problem(A, B, N, state_constraints, input_constraints, Q, R):
-    """eMPC problem with DARE terminal cost and the LQR maximal output-admissible terminal set."""
+def lqr_empc_problem(A, B, N, state_constraints, input_constraints, Q, R, terminal_set=None):
+    """eMPC problem with DARE terminal cost and the LQR maximal output-admissible terminal set
+    (or the given `terminal_set` (H, h), e.g. a box for a small test problem)."""
     P, K = lqr_terminal(A, B, Q, R)
-    terminal = lqr_output_admissible_set(A, B, K, state_constraints, input_constraints)
+    terminal = lqr_output_admissible_set(A, B, K, state_constraints, input_constraints) \
+        if terminal_set is None else terminal_set
     return MPQPProblem(A, B, Q, R, P, N, state_constraints, input_constraints, terminal)
 
 
@@ -49,13 +51,13 @@ def one_axis_problem(N, u_max=0.1, delta=DELTA):
                             np.eye(2), np.array([[10.0]]))
 
 
-def two_axis_problem(N, r_empc=0.1, sides=6, delta=DELTA):
+def two_axis_problem(N, r_empc=0.1, sides=6, delta=DELTA, terminal_set=None):
     """The coupled 4-state eMPC (5.40) with a regular `sides`-gon input set of circumradius
-    r_empc (n = 4, m = 2)."""
+    r_empc (n = 4, m = 2); `terminal_set` (H, h) replaces the LQR output-admissible set."""
     A = np.eye(4)
     A[0, 2] = A[1, 3] = delta
     B = np.zeros((4, 2))
     B[2, 0] = B[3, 1] = delta
     states = box([POSITION_BOUND] * 2 + [VELOCITY_BOUND] * 2)
     return lqr_empc_problem(A, B, N, states, regular_polygon(sides, r_empc), np.eye(4),
-                            10.0 * np.eye(2))
+                            10.0 * np.eye(2), terminal_set)
