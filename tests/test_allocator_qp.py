@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 from design.orbit.allocator import allocate_qp  # noqa: E402
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
-from design.codegen.stage import RUNTIME_SOURCES, render  # noqa: E402
+from design.codegen.stage import RUNTIME_EXAMPLE, RUNTIME_HEADERS, RUNTIME_SOURCES, render  # noqa: E402
 from design.orbit.stage import orbit_stage  # noqa: E402
 
 CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]   # shared library
@@ -42,6 +42,7 @@ CASES = {"appendix_b": ROOT / "design/cases/appendix_b.yaml",
          "astrobee_c2": None,
          "hexagon_c2": ROOT / "tests/data/hexagon_c2.yaml"}
 N_REALISABLE, N_RANDOM = 150, 150
+RUNTIME_FILES = {*RUNTIME_SOURCES, *RUNTIME_HEADERS, RUNTIME_EXAMPLE}
 
 
 def _astrobee_case(tmp):
@@ -66,14 +67,21 @@ class Layout:
         self.F_fault = self.D @ self.stuck
         self.faults = {self.case.robot.index(k): v for k, v in failed.items()}
         self.libs = {}
+        # the fixed runtime in one folder for every layout (its objects compiled once per flags,
+        # conftest c_build); the case's own files beside it in the layout's folder
+        rt = tmp / "runtime"
+        rt.mkdir(exist_ok=True)
         for prec, extra in (("double", []), ("float", []), ("capped", [f"-DFSMPC_QP_MAX_STEPS={self.n + 3}"])):
             files, _ = render(name, "float" if prec == "float" else "double", {"orbit": orbit})
             d = tmp / f"{name}_{prec}"
             d.mkdir()
             for rel, text in files.items():
-                (d / Path(rel).name).write_text(text)
-            lib = c_build(cc, [*CFLAGS, *extra, f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}"],
-                          [d / f"fsmpc_{name}.c", *[d / f for f in RUNTIME_SOURCES]], d / "lib.so")
+                path = (rt if Path(rel).name in RUNTIME_FILES else d) / Path(rel).name
+                if path.parent == rt and path.exists():
+                    assert path.read_text() == text, f"runtime file {rel} differs between packages"
+                path.write_text(text)
+            lib = c_build(cc, [*CFLAGS, *extra, f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", "-I", rt],
+                          [d / f"fsmpc_{name}.c", *[rt / f for f in RUNTIME_SOURCES]], d / "lib.so")
             fn = getattr(ctypes.CDLL(str(lib)), f"fsmpc_{name}_allocate_qp")
             fn.restype = ctypes.c_int
             self.libs[prec] = (fn, np.float32 if prec == "float" else np.float64)
@@ -169,13 +177,16 @@ def test_allocation_qp_against_reference(layouts, name):
 
 
 def test_hexagon_kfb_simulation_runs(tmp_path):
-    """The reproducer of the polish failure: `simulate --controller kfb` on the hexagon."""
+    """The reproducer of the polish failure: `simulate --controller kfb` on the hexagon (its
+    orbit stage in this process, the simulation as the command line)."""
+    from conftest import run_main
     env = {"OPENBLAS_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
     art = tmp_path / "art"
     case = ROOT / "tests/data/hexagon_c2.yaml"
-    for args in (["run", case, "--out", art, "--stage", "orbit"],
-                 ["simulate", case, "--controller", "kfb", "--task", "point", "--seconds", "3", "--quiet",
-                  "--artifacts", art, "--out", tmp_path / "sim"]):
-        res = subprocess.run([sys.executable, ROOT / "pipeline.py", *map(str, args)], capture_output=True,
-                             text=True, env=env)
-        assert res.returncode == 0, res.stderr
+    res = run_main("run", case, "--out", art, "--stage", "orbit")
+    assert res.returncode == 0, res.stderr
+    args = ["simulate", case, "--controller", "kfb", "--task", "point", "--seconds", "3", "--quiet",
+            "--artifacts", art, "--out", tmp_path / "sim"]
+    res = subprocess.run([sys.executable, ROOT / "pipeline.py", *map(str, args)], capture_output=True,
+                         text=True, env=env)
+    assert res.returncode == 0, res.stderr

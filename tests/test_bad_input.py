@@ -107,7 +107,7 @@ def test_bad_case(tmp_path, write_case, appendix_b_dict, name):
 def test_failed_run_keeps_previous_artifacts(tmp_path, write_case, appendix_b_dict):
     out = tmp_path / "out"
     good = write_case(appendix_b_dict)
-    assert run_cli("run", good, "--out", out, "--stage", "orbit").returncode == 0
+    assert run_main("run", good, "--out", out, "--stage", "orbit").returncode == 0      # in-process
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     bad = copy.deepcopy(appendix_b_dict)
     bad["faults"] = {"F31": 1.75}

@@ -8,7 +8,7 @@ import pytest
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 
-from conftest import APPENDIX_B, KTH, run_cli
+from conftest import APPENDIX_B, KTH, run_cli, run_main
 from design.orbit.allocator import allocate_qp, pair_allocator
 from design.case import load_case
 from design.orbit.input_sets import u_res
@@ -231,11 +231,13 @@ def test_allocator_literal_a7(case):
 
 
 def test_run_artifacts_deterministic_and_summary(tmp_path):
+    """Two runs, one a process of its own and one in this process (other hash seeds, other import
+    order), write the same bytes."""
     a, b = tmp_path / "a", tmp_path / "b"
-    for out in (a, b):
-        r = run_cli("run", APPENDIX_B, "--out", out, "--stage", "orbit")
+    for out, run in ((a, run_cli), (b, run_main)):
+        r = run("run", APPENDIX_B, "--out", out, "--stage", "orbit")
         assert r.returncode == 0, r.stderr
-        assert run_cli("run", APPENDIX_B, "--out", out, "--stage", "summary").returncode == 0
+        assert run("run", APPENDIX_B, "--out", out, "--stage", "summary").returncode == 0
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     assert files
     for f in files:
