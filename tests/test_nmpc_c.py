@@ -443,12 +443,16 @@ def _committed_case_data(case, folder):
 
 
 def _build(d, name, prec, extra=()):
-    """The example, each source compiled by its own compiler, two at a time (2 cores), then linked."""
+    """The example, each source compiled by its own compiler, two at a time (2 cores), then linked;
+    built once per package folder (one precision each) and extra flags (the build test and the
+    valgrind test share the plain one)."""
     import subprocess
     from concurrent.futures import ThreadPoolExecutor
     from design.sim.nmpc_c import STRICT
     srcs = ["nmpc_example.c"] + sorted(p.name for p in d.glob("fsmpc_*.c"))
     tag = "".join(x.strip("-=,") for x in extra)
+    if (d / ("ex" + tag)).exists():
+        return d / ("ex" + tag)
     flags = [*STRICT, "-O1", "-g", f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", *extra]
     objs = [f"{Path(s).stem}.{tag or 'plain'}.o" for s in srcs]
     with ThreadPoolExecutor(2) as pool:
