@@ -279,8 +279,8 @@ def test_codegen_rejects_upstream_of_another_case(tmp_path):
     case = ROOT / "design/cases/appendix_b.yaml"
     env = {"OPENBLAS_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
     cli = [sys.executable, str(ROOT / "pipeline.py")]
-    res = subprocess.run([*cli, "run", str(case), "--out", str(art), "--stage", "orbit"], capture_output=True,
-                         text=True, env=env)
+    from conftest import run_main
+    res = run_main("run", case, "--out", art, "--stage", "orbit")      # set-up, in this process
     assert res.returncode == 0, res.stderr
     other = json.loads((ROOT / "artifacts/appendix_b_long/kappa1.json").read_text())
     assert other["provenance"]["inputs_sha256"] != load_case(case).inputs_sha256
