@@ -47,6 +47,11 @@ def _solve(env):
     return json.loads(res.stdout)
 
 
+# three whole processes, each solving and tabulating the N = 10 partition on another BLAS kernel:
+# end to end, run by `make test` (pytest.ini); the solver and the law table have their unit tests
+KERNELS = pytest.mark.integration
+
+
 @pytest.fixture(scope="module")
 def runs():
     """The three processes, two at a time (2 cores; each is single-threaded but threads2)."""
@@ -55,6 +60,7 @@ def runs():
         return dict(zip(VARIANTS, pool.map(_solve, VARIANTS.values())))
 
 
+@KERNELS
 @pytest.mark.parametrize("variant", ["prescott", "threads2"])
 def test_same_partition_on_every_kernel(runs, variant):
     ref, other = runs["default"]["regions"], runs[variant]["regions"]
@@ -66,6 +72,7 @@ def test_same_partition_on_every_kernel(runs, variant):
             assert np.max(np.abs(a - b), initial=0.0) <= REL * max(1.0, np.max(np.abs(a), initial=0.0)), (r["S"], k)
 
 
+@KERNELS
 @pytest.mark.parametrize("variant", ["prescott", "threads2"])
 def test_same_law_table_on_every_kernel(runs, variant):
     ref, other = runs["default"]["table"], runs[variant]["table"]
