@@ -176,6 +176,7 @@ def test_allocation_qp_against_reference(layouts, name):
     assert counts["ok"] >= n_real * 0.9 and counts["infeasible"] >= 30, counts
 
 
+@pytest.mark.integration        # the command line's kfb simulation (end to end; the QP itself above) (pytest.ini)
 def test_hexagon_kfb_simulation_runs(tmp_path):
     """The reproducer of the polish failure: `simulate --controller kfb` on the hexagon (its
     orbit stage in this process, the simulation as the command line)."""

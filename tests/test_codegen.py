@@ -878,6 +878,7 @@ def _final_error(stdout):
     return float(re.search(r"final \|e1..e5\|\^2 = (\S+)", stdout).group(1))
 
 
+@pytest.mark.integration        # the example program of whole packages under valgrind and ASan/UBSan (end to end) (pytest.ini)
 def test_example_under_valgrind_and_sanitizers(cases, tmp_path):
     cc, vg = require("cc"), require("valgrind")
     g = cases["appendix_b"]
@@ -904,6 +905,7 @@ def test_example_under_valgrind_and_sanitizers(cases, tmp_path):
         assert _final_error(res.stdout) < (1e-6 if _prec(h) == "double" else 1e-4), res.stdout
 
 
+@pytest.mark.integration        # make builds and runs a whole package from another folder (end to end) (pytest.ini)
 def test_makefile_fragment_relative_paths(cases, tmp_path):
     make = require("make")
     g = cases["astrobee_c2"]

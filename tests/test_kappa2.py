@@ -419,6 +419,7 @@ def test_nmpc_uses_closed_loop_cost_piece_consistently(coarse, orbit, tuning):
 
 
 # ------------------------------------------------------------------------------ appendix_b_5m
+@pytest.mark.integration        # the committed appendix_b_5m case's horizon study (end to end) (pytest.ini)
 def test_appendix_b_5m_horizon_is_the_bisection_result(orbit):
     """The case's N_hat is what the horizon study finds (not hand-picked): smallest N_hat with
     e1_reach >= 4.9 m; e1_reach at N_hat - 1 is below 4.9."""
@@ -431,6 +432,7 @@ def test_appendix_b_5m_horizon_is_the_bisection_result(orbit):
 
 
 # ------------------------------------------------------------------------------ appendix_b_long
+@pytest.mark.integration        # the committed appendix_b_long case's horizon threshold (end to end) (pytest.ini)
 def test_appendix_b_long_horizon_threshold(orbit, tuning):
     """N_hat = 89 (design/cases/appendix_b_long.yaml) is feasible for the NMPC from c = (5, 5, 0.1, 0,
     0, 0), verified by an Euler rollout; N_hat = 88 is not (IPOPT phase 1)."""

@@ -483,6 +483,7 @@ def test_generated_c_builds_and_closes_the_loop(generated, name, prec):
     assert fast.returncode != 0 and "ffast-math" in fast.stderr
 
 
+@pytest.mark.integration        # the NMPC example of a committed case under ASan/UBSan (end to end) (pytest.ini)
 @pytest.mark.parametrize("name", ["appendix_b", pytest.param("appendix_b_long", marks=LONG)])
 def test_example_under_sanitizers(generated, name):
     import subprocess
@@ -493,6 +494,7 @@ def test_example_under_sanitizers(generated, name):
     assert "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, r.stderr
 
 
+@pytest.mark.integration        # the NMPC example of a committed case under valgrind (end to end) (pytest.ini)
 def test_example_under_valgrind(generated):
     import shutil
     import subprocess
@@ -505,6 +507,7 @@ def test_example_under_valgrind(generated):
     assert r.returncode != 9 and "ERROR SUMMARY" not in r.stderr, r.stderr
 
 
+@pytest.mark.integration        # the closed loop of a committed case in Python and C (end to end) (pytest.ini)
 def test_simulate_runtime_c(tmp_path):
     """`simulate --runtime c` runs the same closed loop: same metrics keys, runtime "c", one solve
     time per step, and the Python run's trajectory to 1e-6 (3 s of kappa1 from Sec. 6.2's inside
@@ -525,6 +528,7 @@ def test_simulate_runtime_c(tmp_path):
                  state_box=[1, 1, 1, 1, 1], runtime="c")
 
 
+@pytest.mark.integration        # make builds and runs the committed case's NMPC example (end to end) (pytest.ini)
 def test_makefile_fragment_builds_the_example(generated):
     """c/Makefile.nmpc.inc builds and runs the example from another directory (relative paths)."""
     import shutil
