@@ -292,11 +292,12 @@ def test_codegen_rejects_upstream_of_another_case(tmp_path):
     assert not (art / "appendix_b/c").exists()
 
 
-def kappa2_value_cost_errors(folder, build, samples=300, seed=7):
+def kappa2_value_cost_errors(folder, build, samples=120, seed=7):
     """Compile a case package whose kappa2 terminal cost is the closed-loop eMPC cost
     (design/empc/closed_loop.py) and compare its C l_N with the Python formula on states inside and
     outside X_t,1: returns (max relative error inside, statuses outside). The library is built in
-    ``build``, never in the (committed) case folder."""
+    ``build``, never in the (committed) case folder. 120 states (seed 7: 73 inside, 47 outside;
+    each Python path cost is ~0.09 CPU s on appendix_b_long)."""
     from design.empc.closed_loop import closed_loop_terminal
     from design.empc.artifact import empc_table_of
     c = folder / "c"

@@ -242,7 +242,8 @@ def test_path_cost_c_against_python():
 def test_value_terminal_cost_against_python():
     """The C terminal cost with the closed-loop cost term: the pieces at e_N (fsmpc_nmpc_value_pieces)
     equal Python's (ClosedLoopTerminal.regions) to 1e-12, the value equals l_N of the design
-    (T(e5) + c sum J), the gradient central differences, the Hessian the pieces' 2H scaled, on 300 points."""
+    (T(e5) + c sum J), the gradient central differences, the Hessian the pieces' 2H scaled, on 120 points
+    (each Python piece lookup is a closed-loop path through the 28 541-region table, ~0.09 CPU s)."""
     py = _value_case()
     c = CNMPC(py.d)
     rt, R = c.rt, c.rt.real
@@ -259,10 +260,10 @@ def test_value_terminal_cost_against_python():
             out += scale * (y @ H @ y + np.dot(pc[4:6], y) + pc[6])
         return out
 
-    X1, X2 = _axis_states(py, 300, 9), _axis_states(py, 300, 10)
+    X1, X2 = _axis_states(py, 120, 9), _axis_states(py, 120, 10)
     rng = np.random.default_rng(9)
     P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
-    for k in range(300):
+    for k in range(120):
         e = np.array([X1[k, 0], X2[k, 0], X1[k, 1], X2[k, 1], *rng.uniform(-0.07, 0.07, 2)])
         pieces = v.regions(e)
         reg = np.zeros(14)
