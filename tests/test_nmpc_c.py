@@ -25,7 +25,7 @@ from design.orbit.artifact import read_orbit
 # FSMPC_NMPC_BAD_DATA: the runtime's FSMPC_CORRUPT_TABLE (6) where fsmpc_types.h defines it, else 16
 _TYPES = ROOT / "templates" / "runtime" / "fsmpc_types.h"
 BAD_DATA = 6 if _TYPES.exists() and "FSMPC_CORRUPT_TABLE" in _TYPES.read_text() else 16
-N_STATES = 100          # per case for kappa2 (2 cases: 200 states), twice that for kappa1
+N_STATES = 40           # per case for kappa2 (the 5 % bound below allows 2 other optima), twice that for kappa1
 # the design artifacts the NMPCs are built from (an override runs these tests on a scratch design,
 # e.g. before the committed artifacts are regenerated)
 ARTIFACTS = Path(os.environ.get("FSMPC_NMPC_TEST_ARTIFACTS", ROOT / "artifacts"))
@@ -242,7 +242,8 @@ def test_path_cost_c_against_python():
 def test_value_terminal_cost_against_python():
     """The C terminal cost with the closed-loop cost term: the pieces at e_N (fsmpc_nmpc_value_pieces)
     equal Python's (ClosedLoopTerminal.regions) to 1e-12, the value equals l_N of the design
-    (T(e5) + c sum J), the gradient central differences, the Hessian the pieces' 2H scaled, on 300 points."""
+    (T(e5) + c sum J), the gradient central differences, the Hessian the pieces' 2H scaled, on 120 points
+    (each Python piece lookup is a closed-loop path through the 28 541-region table, ~0.09 CPU s)."""
     py = _value_case()
     c = CNMPC(py.d)
     rt, R = c.rt, c.rt.real
@@ -259,10 +260,10 @@ def test_value_terminal_cost_against_python():
             out += scale * (y @ H @ y + np.dot(pc[4:6], y) + pc[6])
         return out
 
-    X1, X2 = _axis_states(py, 300, 9), _axis_states(py, 300, 10)
+    X1, X2 = _axis_states(py, 120, 9), _axis_states(py, 120, 10)
     rng = np.random.default_rng(9)
     P = lambda arr: arr.ctypes.data_as(ctypes.POINTER(R))
-    for k in range(300):
+    for k in range(120):
         e = np.array([X1[k, 0], X2[k, 0], X1[k, 1], X2[k, 1], *rng.uniform(-0.07, 0.07, 2)])
         pieces = v.regions(e)
         reg = np.zeros(14)
@@ -443,12 +444,16 @@ def _committed_case_data(case, folder):
 
 
 def _build(d, name, prec, extra=()):
-    """The example, each source compiled by its own compiler, two at a time (2 cores), then linked."""
+    """The example, each source compiled by its own compiler, two at a time (2 cores), then linked;
+    built once per package folder (one precision each) and extra flags (the build test and the
+    valgrind test share the plain one)."""
     import subprocess
     from concurrent.futures import ThreadPoolExecutor
     from design.sim.nmpc_c import STRICT
     srcs = ["nmpc_example.c"] + sorted(p.name for p in d.glob("fsmpc_*.c"))
     tag = "".join(x.strip("-=,") for x in extra)
+    if (d / ("ex" + tag)).exists():
+        return d / ("ex" + tag)
     flags = [*STRICT, "-O1", "-g", f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", *extra]
     objs = [f"{Path(s).stem}.{tag or 'plain'}.o" for s in srcs]
     with ThreadPoolExecutor(2) as pool:
@@ -479,6 +484,7 @@ def test_generated_c_builds_and_closes_the_loop(generated, name, prec):
     assert fast.returncode != 0 and "ffast-math" in fast.stderr
 
 
+@pytest.mark.integration        # the NMPC example of a committed case under ASan/UBSan (end to end) (pytest.ini)
 @pytest.mark.parametrize("name", ["appendix_b", pytest.param("appendix_b_long", marks=LONG)])
 def test_example_under_sanitizers(generated, name):
     import subprocess
@@ -489,6 +495,7 @@ def test_example_under_sanitizers(generated, name):
     assert "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr, r.stderr
 
 
+@pytest.mark.integration        # the NMPC example of a committed case under valgrind (end to end) (pytest.ini)
 def test_example_under_valgrind(generated):
     import shutil
     import subprocess
@@ -501,6 +508,7 @@ def test_example_under_valgrind(generated):
     assert r.returncode != 9 and "ERROR SUMMARY" not in r.stderr, r.stderr
 
 
+@pytest.mark.integration        # the closed loop of a committed case in Python and C (end to end) (pytest.ini)
 def test_simulate_runtime_c(tmp_path):
     """`simulate --runtime c` runs the same closed loop: same metrics keys, runtime "c", one solve
     time per step, and the Python run's trajectory to 1e-6 (3 s of kappa1 from Sec. 6.2's inside
@@ -521,6 +529,7 @@ def test_simulate_runtime_c(tmp_path):
                  state_box=[1, 1, 1, 1, 1], runtime="c")
 
 
+@pytest.mark.integration        # make builds and runs the committed case's NMPC example (end to end) (pytest.ini)
 def test_makefile_fragment_builds_the_example(generated):
     """c/Makefile.nmpc.inc builds and runs the example from another directory (relative paths)."""
     import shutil
