@@ -65,9 +65,19 @@ libraries: $(LIBRARY_TARGETS)
 artifacts: $(ARTIFACT_TARGETS)
 
 # --- tests ---------------------------------------------------------------------------
-# The unit tests and the regeneration check run side by side (2 cores).
+# The unit tests and the regeneration check run side by side (2 cores). The check runs one
+# process per artifact folder (`pipeline.py check --only NAME`), the cases with the largest eMPC
+# partition (the longest designs) first, so the two cores stay busy until the end instead of one
+# check running alone.
+CHECK_BIG := $(patsubst artifacts/%/empc_partition.json,%,$(shell ls -S artifacts/*/empc_partition.json 2>/dev/null))
+CHECK_FOLDERS := $(CHECK_BIG) $(filter-out $(CHECK_BIG),$(patsubst artifacts/%/.,%,$(wildcard artifacts/*/.)))
+CHECK_TARGETS := $(CHECK_FOLDERS:%=test-check-%)
+.PHONY: $(CHECK_TARGETS)
 test: $(STAMP)
-	$(MAKE) --no-print-directory -j2 -O test-unit test-check
+	$(MAKE) --no-print-directory -j2 -O test-unit $(CHECK_TARGETS)
+
+$(CHECK_TARGETS): test-check-%: $(STAMP)
+	$(PY) pipeline.py check --only $*
 
 # all tests: the unit tests (`pytest tests`, pytest.ini deselects the end-to-end ones) and the
 # tests marked integration (-m "" selects every test)
