@@ -394,6 +394,30 @@ def test_closed_loop_cost_by_direct_simulation(coarse):
     np.testing.assert_allclose(J - J1, ell, rtol=1e-9, atol=1e-12 * J.max())
 
 
+def test_closed_loop_cost_same_in_any_batch(coarse):
+    """The certificate's batch (>= GRID_BATCH states: the StartGrid walk, no pieces, compact arrays)
+    gives J, T and status bit for bit as small batches with pieces (the plain walk), and
+    ClosedLoopTerminal.values as value per state."""
+    from design.empc.closed_loop import GRID_BATCH
+    from design.kappa2.certificate import sample_polytope
+    d, part, _ = coarse
+    term = _closed_loop(d, part)
+    cl = term.cost
+    A, b = np.asarray(d["X_t1"]["axis"]["A"]), np.asarray(d["X_t1"]["axis"]["b"])
+    rng = np.random.default_rng(5)
+    X = np.vstack([sample_polytope(A, b, GRID_BATCH, rng), rng.uniform([-6, -2], [6, 2], size=(200, 2))])
+    J, T, pc, status = cl.evaluate(X, pieces=False)
+    assert pc is None and len(X) >= GRID_BATCH and np.any(status == 1) and np.any(status == 0)
+    parts = [cl.evaluate(X[k:k + 500]) for k in range(0, len(X), 500)]
+    assert cl._grid is not None
+    assert np.array_equal(J, np.concatenate([p[0] for p in parts]), equal_nan=True)
+    assert np.array_equal(T, np.concatenate([p[1] for p in parts]))
+    assert np.array_equal(status, np.concatenate([p[3] for p in parts]))
+    E = np.column_stack([X[:40, 0], X[40:80, 0], X[:40, 1], X[40:80, 1]])
+    ok = np.all(status[:80].reshape(2, 40) == 0, axis=0)
+    assert np.allclose(term.values(E[ok]), [term.value(e) for e in E[ok]], rtol=1e-14, atol=0)
+
+
 def test_nmpc_uses_closed_loop_cost_piece_consistently(coarse, orbit, tuning):
     """The NMPC with the closed-loop eMPC cost: the terminal state's piece is the one used, and the
     reported cost is the stage cost plus the true l_N."""

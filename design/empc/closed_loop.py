@@ -23,10 +23,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from design.empc.laws import table_evaluate
+from design.empc.law_tree import StartGrid
+from design.empc.laws import scale_of, table_evaluate
 from design.errors import DesignError
 
 BOUNDARY_SHRINK = 1e-7    # relative: a state this close outside the feasible set takes the law just inside
+GRID_BATCH = 4096         # batches of at least this many states walk the law tree from a StartGrid
 
 
 class ClosedLoopCost:
@@ -46,80 +48,120 @@ class ClosedLoopCost:
         nu, nx = self.nu, self.nx
         self.F = np.asarray(table["law_F"], float).reshape(-1, nu, nx)
         self.g = float(table.get("scale_a", 1.0)) * np.asarray(table["law_g"], float).reshape(-1, nu)   # a g (S13.1)
+        self._axis_rows, self._axis_bound = self._axis_prefilter()
+        self._grid = None
 
     def in_terminal_set(self, X):
-        return np.all(X @ self.Xf_A.T <= self.Xf_b, axis=1)
+        """Xf_A x <= Xf_b row by row, as one product. States that violate one of the few rows bounding
+        X_f along the axes by more than a margin (1e-9 of the data scale, far above rounding) are
+        outside without the full product (the paths spend most steps far from X_f); the others
+        get the full test."""
+        X = np.atleast_2d(X)
+        inside = np.zeros(len(X), dtype=bool)
+        near = np.flatnonzero(np.all(X @ self._axis_rows.T <= self._axis_bound, axis=1))
+        inside[near] = np.all(X[near] @ self.Xf_A.T <= self.Xf_b, axis=1)
+        return inside
+
+    def _axis_prefilter(self):
+        """Rows of X_f tightest along +-e_c (the prefilter of in_terminal_set) and their bound + margin."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rows = sorted({int(np.nanargmax(sg * self.Xf_A[:, c] / np.abs(self.Xf_b)))
+                           for c in range(self.nx) for sg in (1.0, -1.0)})
+        margin = 1e-9 * max(1.0, float(np.abs(self.Xf_b).max()))
+        return self.Xf_A[rows], self.Xf_b[rows] + margin
 
     def law(self, X):
         """Law index (-1 outside) and u0 = F x + g at the states X: the table's law at x or, where x
         is outside by at most BOUNDARY_SHRINK relative (on the boundary of the feasible set up to
         the tree's eps or the NMPC's constraint tolerance), the law at (1 - BOUNDARY_SHRINK) x."""
-        law, u = table_evaluate(self.table, X)
+        law, u = self._evaluate_table(X)
         out = np.flatnonzero(law < 0)
         if out.size:
-            law2 = table_evaluate(self.table, (1.0 - BOUNDARY_SHRINK) * X[out])[0]
+            law2 = self._evaluate_table((1.0 - BOUNDARY_SHRINK) * X[out])[0]
             law[out] = law2
             ok = out[law2 >= 0]
             u[ok] = np.einsum("kij,kj->ki", self.F[law[ok]], X[ok]) + self.g[law[ok]]
         return law, u
 
-    def evaluate(self, X):
+    def _evaluate_table(self, X):
+        """table_evaluate (design/empc/laws.py), its walk from a StartGrid for large batches (the
+        same labels; built at the first batch of GRID_BATCH states or more)."""
+        if len(X) < GRID_BATCH and self._grid is None:
+            return table_evaluate(self.table, X)
+        if self._grid is None:
+            self._grid = StartGrid(self.table["tree"], scale_of(self.table))
+        return table_evaluate(self.table, X, walker=self._grid)
+
+    def evaluate(self, X, pieces=True):
         """Per state of X (k x nx): J (NaN outside the feasible set), T (-1 outside), the piece
-        (H (k x nx x nx), f (k x nx), c (k)) and the status: 0 ok, 1 outside, 2 T_max exceeded."""
+        (H (k x nx x nx), f (k x nx), c (k); None unless ``pieces``) and the status: 0 ok, 1 outside,
+        2 T_max exceeded. The states still on their way are carried as compact arrays."""
         X = np.atleast_2d(np.asarray(X, float))
         k, n = X.shape
-        x = X.copy()
-        M = np.broadcast_to(np.eye(n), (k, n, n)).copy()
-        m = np.zeros((k, n))
-        H, f, c, J = np.zeros((k, n, n)), np.zeros((k, n)), np.zeros(k), np.zeros(k)
-        T = np.zeros(k, dtype=np.int64)
-        status = np.zeros(k, dtype=np.int64)
-        live = ~self.in_terminal_set(x)
+        J, T, status, x_T = np.zeros(k), np.zeros(k, dtype=np.int64), np.zeros(k, dtype=np.int64), X.copy()
+        pc = _Piece(k, n) if pieces else None
+        i = np.flatnonzero(~self.in_terminal_set(X))
+        x, Ji = X[i], np.zeros(len(i))
         for step in range(self.T_max + 1):
-            if not live.any():
+            if not i.size:
                 break
-            i = np.flatnonzero(live)
             if step == self.T_max:
                 status[i] = 2
                 break
-            law, u = self.law(x[i])
-            out = law < 0
-            status[i[out]] = 1
-            i, law, u = i[~out], law[~out], u[~out]
-            self._stage(i, law, u, x, M, m, H, f, c, J)
+            law, u = self.law(x)
+            keep = law >= 0
+            status[i[~keep]] = 1
+            i, x, Ji, law, u = i[keep], x[keep], Ji[keep], law[keep], u[keep]
+            Ji += np.einsum("ka,ab,kb->k", x, self.Q, x) + np.einsum("ka,ab,kb->k", u, self.R, u)
+            if pc is not None:
+                pc.stage(self, i, law)
+            x = x @ self.A.T + u @ self.B.T
             T[i] += 1
-            live[:] = False
-            live[i] = ~self.in_terminal_set(x[i])
+            done = self.in_terminal_set(x)
+            J[i[done]], x_T[i[done]] = Ji[done], x[done]
+            i, x, Ji = i[~done], x[~done], Ji[~done]
         ok = status == 0
-        PM = np.einsum("ab,kbc->kac", self.P, M)          # terminal x_T'P x_T, x_T = M x + m
-        H += np.einsum("kba,kbc->kac", M, PM)
-        f += 2.0 * np.einsum("kba,kb->ka", M, m @ self.P.T)
-        c += np.einsum("ka,ab,kb->k", m, self.P, m)
-        J += np.einsum("ka,ab,kb->k", x, self.P, x)
+        J += np.einsum("ka,ab,kb->k", x_T, self.P, x_T)
         J[~ok], T[~ok] = np.nan, -1
-        return J, T, (0.5 * (H + H.transpose(0, 2, 1)), f, c), status
-
-    def _stage(self, i, law, u, x, M, m, H, f, c, J):
-        """Add l(x_k, u_k) of the states i (laws ``law``, inputs u) to J and the piece; step x, M, m."""
-        Q, R, A, B = self.Q, self.R, self.A, self.B
-        F, g = self.F[law], self.g[law]
-        xi, Mi, mi = x[i], M[i], m[i]
-        J[i] += np.einsum("ka,ab,kb->k", xi, Q, xi) + np.einsum("ka,ab,kb->k", u, R, u)
-        Gu = np.einsum("kua,kab->kub", F, Mi)             # u_k = Gu x + gu
-        gu = np.einsum("kua,ka->ku", F, mi) + g
-        H[i] += (np.einsum("kba,bc,kcd->kad", Mi, Q, Mi) + np.einsum("kua,uv,kvb->kab", Gu, R, Gu))
-        f[i] += 2.0 * (np.einsum("kba,kb->ka", Mi, mi @ Q.T) + np.einsum("kua,kv,uv->ka", Gu, gu, R))
-        c[i] += np.einsum("ka,ab,kb->k", mi, Q, mi) + np.einsum("ku,uv,kv->k", gu, R, gu)
-        M[i] = np.einsum("ab,kbc->kac", A, Mi) + np.einsum("au,kub->kab", B, Gu)
-        m[i] = mi @ A.T + gu @ B.T
-        x[i] = xi @ A.T + u @ B.T
+        return J, T, (None if pc is None else pc.terminal(self.P)), status
 
     def cost(self, X):
         """J at the states X (NaN outside); DesignError when a path exceeds T_max."""
-        J, T, _, status = self.evaluate(X)
+        J, T, _, status = self.evaluate(X, pieces=False)
         if np.any(status == 2):
             raise DesignError(f"closed-loop cost: a path exceeds T_max = {self.T_max} (corrupted table?)")
         return J
+
+
+class _Piece:
+    """The quadratic piece x'Hx + f'x + c of J along each state's law sequence (module docstring):
+    x_k = M x + m, accumulated per stage; the terminal term x_T'P x_T added at the end."""
+
+    def __init__(self, k, n):
+        self.M = np.broadcast_to(np.eye(n), (k, n, n)).copy()
+        self.m = np.zeros((k, n))
+        self.H, self.f, self.c = np.zeros((k, n, n)), np.zeros((k, n)), np.zeros(k)
+
+    def stage(self, cost, i, law):
+        """Add l(x_k, u_k) of the states i (laws ``law``) to the piece; step M, m."""
+        Q, R, A, B = cost.Q, cost.R, cost.A, cost.B
+        F, g = cost.F[law], cost.g[law]
+        Mi, mi = self.M[i], self.m[i]
+        Gu = np.einsum("kua,kab->kub", F, Mi)             # u_k = Gu x + gu
+        gu = np.einsum("kua,ka->ku", F, mi) + g
+        self.H[i] += (np.einsum("kba,bc,kcd->kad", Mi, Q, Mi) + np.einsum("kua,uv,kvb->kab", Gu, R, Gu))
+        self.f[i] += 2.0 * (np.einsum("kba,kb->ka", Mi, mi @ Q.T) + np.einsum("kua,kv,uv->ka", Gu, gu, R))
+        self.c[i] += np.einsum("ka,ab,kb->k", mi, Q, mi) + np.einsum("ku,uv,kv->k", gu, R, gu)
+        self.M[i] = np.einsum("ab,kbc->kac", A, Mi) + np.einsum("au,kub->kab", B, Gu)
+        self.m[i] = mi @ A.T + gu @ B.T
+
+    def terminal(self, P):
+        """(H, f, c) with x_T'P x_T, x_T = M x + m, added."""
+        M, m = self.M, self.m
+        H = self.H + np.einsum("kba,kbc->kac", M, np.einsum("ab,kbc->kac", P, M))
+        f = self.f + 2.0 * np.einsum("kba,kb->ka", M, m @ P.T)
+        c = self.c + np.einsum("ka,ab,kb->k", m, P, m)
+        return 0.5 * (H + H.transpose(0, 2, 1)), f, c
 
 
 class ClosedLoopTerminal:
@@ -154,8 +196,13 @@ class ClosedLoopTerminal:
         return np.concatenate([np.asarray(p, float) for p in ids])
 
     def value(self, e):
-        e = np.asarray(e, float)
-        return float(np.sum(self.cost.cost(np.array([e[list(b)] for b in self.blocks]))))
+        return float(self.values(np.asarray(e, float)[None])[0])
+
+    def values(self, E):
+        """sum over blocks of J(e_b) for the states E (p x >= nx per block), in one batch."""
+        E = np.atleast_2d(np.asarray(E, float))
+        J = self.cost.cost(np.vstack([E[:, list(b)] for b in self.blocks]))
+        return J.reshape(len(self.blocks), len(E)).sum(axis=0)
 
 
 def closed_loop_terminal(tc, table, where="kappa2.json"):

@@ -38,6 +38,9 @@ PLANE_TOL = 1e-11     # copies of one plane: coefficients (d relative to scale) 
 STORE_DIGITS = 12     # stored plane coefficients rounded to this (d relative to scale)
 BOX_MARGIN = 0.05     # root box = feasible bounding box widened by this fraction (each side)
 OUTSIDE = -1          # label value meaning "outside the feasible set"
+GRID_CELLS = 512      # StartGrid: cells per axis over the first two coordinates of the box
+GRID_MARGIN = 1e-9    # StartGrid: a cell takes a branch when its corners clear the plane by this x scale
+GRID_PAD = 1e-6       # StartGrid: cells widened by this fraction of their width (a state's cell index rounds)
 
 
 def _box(lo, hi):
@@ -223,6 +226,41 @@ def _compact(tree, planes, eps, lo, hi, n_labels):
             "candidate_planes": len(planes.d)}
 
 
+def _arrays(tree, a):
+    """The tree's node and plane arrays for the walk at scale a (planes h.x <= a d)."""
+    return (np.asarray(tree["node_plane"], dtype=np.int64), np.asarray(tree["node_left"], dtype=np.int64),
+            np.asarray(tree["node_right"], dtype=np.int64), np.asarray(tree["planes_h"], float),
+            a * np.asarray(tree["planes_d"], float))
+
+
+def _inbox(tree, X, a):
+    return np.all((X >= a * np.asarray(tree["box_lo"])) & (X <= a * np.asarray(tree["box_hi"])), axis=1)
+
+
+def _descend(arrays, X, ref, depth):
+    """Walk the states X from the nodes ``ref`` (>= 0: a node, < 0: already a leaf) to their leaves,
+    the C's arithmetic: s = -(a d), s += h_j x_j in order; s <= 0 goes left. Only the states still
+    walking are carried from level to level. Returns ref with every entry a leaf (< 0)."""
+    plane, left, right, H, d = arrays
+    ref = np.array(ref, dtype=np.int64)
+    idx = np.flatnonzero(ref >= 0)
+    r, cols = ref[idx], [X[idx, c] for c in range(X.shape[1])]
+    for _ in range(depth):
+        if not idx.size:
+            break
+        j = plane[r]
+        s = -d[j]
+        for c, xc in enumerate(cols):
+            s = s + H[j, c] * xc
+        r = np.where(s <= 0.0, left[r], right[r])
+        leaf = r < 0
+        if leaf.any():
+            ref[idx[leaf]] = r[leaf]
+            go = ~leaf
+            idx, r, cols = idx[go], r[go], [xc[go] for xc in cols]
+    return ref
+
+
 def walk(tree, X, scale_a=1.0):
     """Python reference of the C walk (templates/runtime/fsmpc_empc.c) for states X (k x n): the
     label of each state (tree["outside_label"] outside the box or in an outside leaf). Arithmetic
@@ -232,19 +270,62 @@ def walk(tree, X, scale_a=1.0):
     X = np.atleast_2d(np.asarray(X, float))
     a = float(scale_a)
     out = np.full(len(X), tree["outside_label"], dtype=np.int64)
-    inbox = np.all((X >= a * np.asarray(tree["box_lo"])) & (X <= a * np.asarray(tree["box_hi"])), axis=1)
-    ref = np.full(len(X), tree["root"], dtype=np.int64)
-    plane = np.asarray(tree["node_plane"], dtype=np.int64)
-    left, right = np.asarray(tree["node_left"]), np.asarray(tree["node_right"])
-    H, d = np.asarray(tree["planes_h"]), a * np.asarray(tree["planes_d"])
-    for _ in range(tree["depth"]):
-        act = ref >= 0
-        if not act.any():
-            break
-        j = plane[ref[act]]
-        s = -d[j]
-        for c in range(X.shape[1]):
-            s = s + H[j, c] * X[act, c]
-        ref[act] = np.where(s <= 0.0, left[ref[act]], right[ref[act]])
-    out[inbox] = -ref[inbox] - 1
+    inbox = _inbox(tree, X, a)
+    ref = _descend(_arrays(tree, a), X[inbox], np.full(int(inbox.sum()), tree["root"]), tree["depth"])
+    out[inbox] = -ref - 1
     return out
+
+
+class StartGrid:
+    """walk(tree, ., a) with a head start, the same labels (design-time speed: the closed-loop paths
+    of kappa2's certificate walk ~10^7 states). A uniform grid of ``cells`` x ``cells`` over the
+    first two coordinates of the box a [lo, hi] (the others over their whole range) stores per cell
+    the node at which the walks of its states part: from the root, a cell follows a node's branch
+    while all its corners (the cell widened by GRID_PAD of its width) lie on one side of the plane by
+    more than GRID_MARGIN x scale. The cell is convex and s is affine, so every state of the cell
+    takes that branch exactly, and the walk's rounding (~1e-16 scale) is far below the margin: the
+    walk from the cell's node gives walk()'s label, bit for bit (tests/test_law_tree_grid.py)."""
+
+    def __init__(self, tree, scale_a=1.0, cells=GRID_CELLS):
+        self.tree, self.a, self.cells = tree, float(scale_a), int(cells)
+        self.arrays = _arrays(tree, self.a)
+        lo, hi = self.a * np.asarray(tree["box_lo"], float), self.a * np.asarray(tree["box_hi"], float)
+        self.lo, self.width = lo, (hi - lo)[:2] / self.cells
+        n = len(lo)
+        margin = GRID_MARGIN * max(1.0, float(np.abs(self.arrays[4]).max(initial=0.0)), float(np.abs(lo).max()),
+                                   float(np.abs(hi).max()))
+        bits = (np.arange(2 ** n)[:, None] >> np.arange(n)[None]) & 1            # corner k: bit c = upper in c
+        i = np.arange(self.cells ** 2)
+        cl = np.tile(lo, (len(i), 1))
+        ch = np.tile(hi, (len(i), 1))
+        for c, k in ((0, i // self.cells), (1, i % self.cells)):
+            pad = GRID_PAD * self.width[c]
+            cl[:, c], ch[:, c] = lo[c] + k * self.width[c] - pad, lo[c] + (k + 1) * self.width[c] + pad
+        corners = np.where(bits[None] == 1, ch[:, None, :], cl[:, None, :])    # (cells^2, 2^n, n)
+        self.start = self._parting_nodes(corners, margin)
+
+    def _parting_nodes(self, corners, margin):
+        plane, left, right, H, d = self.arrays
+        ref = np.full(len(corners), self.tree["root"], dtype=np.int64)
+        idx = np.flatnonzero(ref >= 0)
+        for _ in range(self.tree["depth"]):
+            if not idx.size:
+                break
+            j = plane[ref[idx]]
+            s = np.einsum("pkc,pc->pk", corners[idx], H[j]) - d[j][:, None]
+            go_left, go_right = s.max(axis=1) < -margin, s.min(axis=1) > margin
+            ref[idx[go_left]] = left[ref[idx[go_left]]]
+            ref[idx[go_right]] = right[ref[idx[go_right]]]
+            idx = idx[(go_left | go_right) & (ref[idx] >= 0)]
+        return ref
+
+    def __call__(self, X):
+        """walk(tree, X, scale_a) of the module, from each state's cell node."""
+        X = np.atleast_2d(np.asarray(X, float))
+        out = np.full(len(X), self.tree["outside_label"], dtype=np.int64)
+        inbox = _inbox(self.tree, X, self.a)
+        Xi = X[inbox]
+        k = np.clip(np.floor((Xi[:, :2] - self.lo[:2]) / self.width).astype(np.int64), 0, self.cells - 1)
+        ref = _descend(self.arrays, Xi, self.start[k[:, 0] * self.cells + k[:, 1]], self.tree["depth"])
+        out[inbox] = -ref - 1
+        return out

@@ -74,13 +74,14 @@ def scaled_table(table):
     return dict(table, scale_a=1.0, law_g=a * np.asarray(table["law_g"]), tree=tree)
 
 
-def table_evaluate(table, X):
+def table_evaluate(table, X, walker=None):
     """Python reference of the C evaluation: (law index or -1 outside, u0 (k x nu, NaN outside))
     for states X (k x nx). A table with scale_a = a evaluates u = a k(x/a) as the C does: planes
-    h.x <= a d, u0 = F x + a g (READINGS S13.1)."""
+    h.x <= a d, u0 = F x + a g (READINGS S13.1). ``walker``: a design.empc.law_tree.StartGrid of
+    this table (the same labels as walk, faster on large batches)."""
     X = np.atleast_2d(np.asarray(X, float))
     a = scale_of(table)
-    lab = walk(table["tree"], X, a)
+    lab = walk(table["tree"], X, a) if walker is None else walker(X)
     law = np.asarray(table["label_law"])[lab]
     nu, nx = table["nu"], table["nx"]
     F = np.asarray(table["law_F"]).reshape(-1, nu, nx)

@@ -339,17 +339,19 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
 
 
 def _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, closed_loop, n=64):
-    """The vectorised model and cost must agree with orbit_model.euler_step and terminal.py."""
-    for i in np.linspace(0, len(S) - 1, n).astype(int):
-        if not np.isfinite(values["decrease"][i]):
-            continue
-        e1 = euler_step(S[i], F[i], om, r, M, dl)
+    """The vectorised model and cost must agree with orbit_model.euler_step and terminal.py (the
+    closed-loop cost of the spot samples in one batch of its own)."""
+    idx = [int(i) for i in np.linspace(0, len(S) - 1, n).astype(int) if np.isfinite(values["decrease"][i])]
+    e1s = [euler_step(S[i], F[i], om, r, M, dl) for i in idx]
+    for i, e1 in zip(idx, e1s):
         if np.max(np.abs(e1 - E1[i])) > 1e-12 * max(1.0, np.abs(e1).max()):
             raise DesignError(f"kappa2 certificate: vectorised Euler step disagrees at {list(S[i])}")
-        l0, l1 = terminal.terminal_cost(tc, S[i]), terminal.terminal_cost(tc, e1)
-        if tc.get("kind") == CLOSED_LOOP_KIND:
-            l0 += float(tc["empc_cost_scale"]) * closed_loop.value(S[i])
-            l1 += float(tc["empc_cost_scale"]) * closed_loop.value(e1)
+    if tc.get("kind") == CLOSED_LOOP_KIND and idx:
+        J = float(tc["empc_cost_scale"]) * closed_loop.values(np.vstack([S[idx], e1s])).reshape(2, -1)
+    else:
+        J = np.zeros((2, len(idx)))
+    for k, (i, e1) in enumerate(zip(idx, e1s)):
+        l0, l1 = terminal.terminal_cost(tc, S[i]) + J[0, k], terminal.terminal_cost(tc, e1) + J[1, k]
         stage = S[i, :5] @ Q_e @ S[i, :5] + F[i] @ Q_u @ F[i]
         ref = (l0 - l1 - stage) / max(stage, 1e-300)
         if abs(ref - values["decrease"][i]) > 1e-8 * max(1.0, abs(ref)):
@@ -362,7 +364,7 @@ def closed_loop_checks(closed_loop, S, E1, mu):
     cost, blocks = closed_loop.cost, closed_loop.blocks
     p, nb = len(S), len(blocks)
     X = np.vstack([S[:, list(b)] for b in blocks] + [E1[:, list(b)] for b in blocks])
-    J, T, _, status = cost.evaluate(X)
+    J, T, _, status = cost.evaluate(X, pieces=False)
     J, T = J.reshape(2, nb, p), np.where(status == 0, T, 2 * cost.T_max).reshape(2, nb, p)
     U = mu.reshape(p, nb, -1).transpose(1, 0, 2)
     Xb = X[:nb * p].reshape(nb, p, -1)
