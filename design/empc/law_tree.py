@@ -196,8 +196,8 @@ def _best_split(pieces, code, piece_planes, planes, eps):
     for k in range(0, len(cand), CHUNK):
         c = cand[k:k + CHUNK]
         S = planes.H[c] @ VT - planes.d[c][:, None]
-        lmask = np.minimum.reduceat(S, starts, axis=1) < -eps      # (candidates, pieces): touches left
-        rmask = np.maximum.reduceat(S, starts, axis=1) > eps
+        lmask = np.logical_or.reduceat(S < -eps, starts, axis=1)   # (candidates, pieces): touches left
+        rmask = np.logical_or.reduceat(S > eps, starts, axis=1)
         nl, nr = lmask.sum(axis=1), rmask.sum(axis=1)
         valid = (nl < len(pieces)) & (nr < len(pieces))             # both children lose a piece
         if not valid.any():
