@@ -178,6 +178,26 @@ def test_exact_min_in_3d_against_samples():
 
 
 # ------------------------------------------------------------------------------ eMPC + P_bar
+def test_edges_2d_as_the_per_facet_loop(small):
+    """RegionSet.edges_2d (vectorised) gives the edges of the plain per-facet loop bit for bit."""
+    rs = RegionSet.from_regions(small[1].regions)
+    P0, P1, reg = rs.edges_2d()
+    ref = []
+    for i, (A, b) in enumerate(zip(rs.A, rs.b)):
+        for k in range(len(b)):
+            a, o = A[k], np.delete(np.arange(len(b)), k)
+            p, d = a * b[k] / (a @ a), np.array([-a[1], a[0]])
+            num, den = b[o] - A[o] @ p, A[o] @ d
+            pos, neg = den > 1e-14, den < -1e-14
+            hi = np.min(num[pos] / den[pos]) if pos.any() else np.inf
+            lo = np.max(num[neg] / den[neg]) if neg.any() else -np.inf
+            if not np.any(num[~(pos | neg)] < -1e-10) and hi - lo > 1e-10 and np.isfinite(lo + hi):
+                ref.append((p + lo * d, p + hi * d, i))
+    assert len(reg) == len(ref) > len(rs)
+    assert np.array_equal(P0, [r[0] for r in ref]) and np.array_equal(P1, [r[1] for r in ref])
+    assert np.array_equal(reg, [r[2] for r in ref])
+
+
 def test_feasible_set_equals_union_of_regions(small):
     d, part = small
     prob = part.problem

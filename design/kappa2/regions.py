@@ -41,32 +41,48 @@ class RegionSet:
 
     # 2-D geometry: edges of every region (vectorised checks) -----------------------------
     def edges_2d(self, tol=1e-10):
-        """All edges (p0, p1, region) of the 2-D regions, from the facet lines."""
+        """All edges (p0, p1, region) of the 2-D regions, from the facet lines, in region order and
+        facet order within a region. Vectorised over the regions with the same number of facets;
+        the dot products are stacked matmuls (the BLAS kernels of a @ a and A @ p per region, so
+        the edges are those of the per-facet loop bit for bit)."""
         if getattr(self, "_edges", None) is not None:
             return self._edges
-        P0, P1, reg = [], [], []
-        for i, (A, b) in enumerate(zip(self.A, self.b)):
-            for k in range(len(b)):
-                a = A[k]
-                p = a * b[k] / (a @ a)
-                d = np.array([-a[1], a[0]])
-                others = np.delete(np.arange(len(b)), k)
-                num = b[others] - A[others] @ p
-                den = A[others] @ d
-                lo, hi = -np.inf, np.inf
-                pos, neg = den > 1e-14, den < -1e-14
-                if np.any(pos):
-                    hi = np.min(num[pos] / den[pos])
-                if np.any(neg):
-                    lo = np.max(num[neg] / den[neg])
-                par = ~(pos | neg)
-                if np.any(num[par] < -tol) or not (hi - lo > tol) or not np.isfinite(lo + hi):
-                    continue
-                P0.append(p + lo * d)
-                P1.append(p + hi * d)
-                reg.append(i)
-        self._edges = (np.array(P0), np.array(P1), np.array(reg, dtype=int))
+        m_of = np.array([len(b) for b in self.b])
+        found = []
+        for m in np.unique(m_of):
+            ids = np.flatnonzero(m_of == m)
+            A, b = np.array([self.A[i] for i in ids]), np.array([self.b[i] for i in ids])
+            found += [(ids[ok], k, p0, p1) for k, (ok, p0, p1) in
+                      ((k, _facet_edges(A, b, k, tol)) for k in range(m))]
+        reg = np.concatenate([f[0] for f in found]) if found else np.zeros(0, dtype=int)
+        if not len(reg):
+            self._edges = (np.array([]), np.array([]), np.array([], dtype=int))
+            return self._edges
+        order = np.lexsort((np.concatenate([np.full(len(f[0]), f[1]) for f in found]), reg))
+        self._edges = (np.vstack([f[2] for f in found])[order], np.vstack([f[3] for f in found])[order],
+                       reg[order].astype(int))
         return self._edges
 
     def contains(self, i, x, tol=1e-9):
         return bool(np.all(self.A[i] @ x <= self.b[i] + tol))
+
+
+def _facet_edges(A, b, k, tol):
+    """Edge on facet k of the regions {A[r] x <= b[r]} (R, m, 2): (which regions have one, p0, p1).
+    The facet line is p + t d, p = a b_k / (a'a), d = a rotated; the other rows bound t."""
+    a = A[:, k]
+    aa = (a[:, None, :] @ a[:, :, None])[:, 0, 0]
+    p = a * b[:, k, None] / aa[:, None]
+    d = np.column_stack([-a[:, 1], a[:, 0]])
+    o = np.delete(np.arange(A.shape[1]), k)
+    Ao = A[:, o]
+    num = b[:, o] - (Ao @ p[:, :, None])[:, :, 0]
+    den = (Ao @ d[:, :, None])[:, :, 0]
+    pos, neg = den > 1e-14, den < -1e-14
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = num / den
+    hi = np.where(pos, q, np.inf).min(axis=1, initial=np.inf)
+    lo = np.where(neg, q, -np.inf).max(axis=1, initial=-np.inf)
+    bad = np.any(~(pos | neg) & (num < -tol), axis=1) | ~(hi - lo > tol) | ~np.isfinite(lo + hi)
+    ok = ~bad
+    return ok, p[ok] + lo[ok, None] * d[ok], p[ok] + hi[ok, None] * d[ok]
