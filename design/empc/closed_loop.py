@@ -58,7 +58,11 @@ class ClosedLoopCost:
         get the full test."""
         X = np.atleast_2d(X)
         inside = np.zeros(len(X), dtype=bool)
-        near = np.flatnonzero(np.all(X @ self._axis_rows.T <= self._axis_bound, axis=1))
+        S = X @ self._axis_rows.T
+        near = S[:, 0] <= self._axis_bound[0]
+        for j in range(1, len(self._axis_bound)):
+            near &= S[:, j] <= self._axis_bound[j]
+        near = np.flatnonzero(near)
         inside[near] = np.all(X[near] @ self.Xf_A.T <= self.Xf_b, axis=1)
         return inside
 
@@ -110,16 +114,17 @@ class ClosedLoopCost:
                 break
             law, u = self.law(x)
             keep = law >= 0
-            status[i[~keep]] = 1
-            i, x, Ji, law, u = i[keep], x[keep], Ji[keep], law[keep], u[keep]
+            if not keep.all():
+                status[i[~keep]] = 1
+                i, x, Ji, law, u = i[keep], x[keep], Ji[keep], law[keep], u[keep]
             Ji += np.einsum("ka,ab,kb->k", x, self.Q, x) + np.einsum("ka,ab,kb->k", u, self.R, u)
             if pc is not None:
                 pc.stage(self, i, law)
             x = x @ self.A.T + u @ self.B.T
-            T[i] += 1
             done = self.in_terminal_set(x)
-            J[i[done]], x_T[i[done]] = Ji[done], x[done]
-            i, x, Ji = i[~done], x[~done], Ji[~done]
+            if done.any():
+                J[i[done]], x_T[i[done]], T[i[done]] = Ji[done], x[done], step + 1
+                i, x, Ji = i[~done], x[~done], Ji[~done]
         ok = status == 0
         J += np.einsum("ka,ab,kb->k", x_T, self.P, x_T)
         J[~ok], T[~ok] = np.nan, -1

@@ -234,7 +234,12 @@ def _arrays(tree, a):
 
 
 def _inbox(tree, X, a):
-    return np.all((X >= a * np.asarray(tree["box_lo"])) & (X <= a * np.asarray(tree["box_hi"])), axis=1)
+    """lo <= x <= hi in every coordinate (a [lo, hi]; column by column: short rows reduce slowly)."""
+    lo, hi = a * np.asarray(tree["box_lo"], float), a * np.asarray(tree["box_hi"], float)
+    inside = (X[:, 0] >= lo[0]) & (X[:, 0] <= hi[0])
+    for c in range(1, X.shape[1]):
+        inside &= (X[:, c] >= lo[c]) & (X[:, c] <= hi[c])
+    return inside
 
 
 def _descend(arrays, X, ref, depth):
