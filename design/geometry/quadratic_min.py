@@ -62,13 +62,29 @@ def min_over_regions_2d(rs, S, s, s0):
     # interior stationary points where S is positive definite
     det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
     pd = (S[:, 0, 0] > 0) & (det > 0)
-    for i in np.flatnonzero(pd):
-        x = -0.5 * np.linalg.solve(S[i], s[i])
-        if rs.contains(i, x, tol=0.0):
-            v = float(x @ S[i] @ x + s[i] @ x + s0[i])
-            if v < best[i]:
-                best[i], arg[i] = v, x
+    i = np.flatnonzero(pd)
+    if i.size:
+        x = -0.5 * np.linalg.solve(S[i], s[i][:, :, None])[:, :, 0]
+        inside = _inside(rs, i, x)
+        i, x = i[inside], x[inside]
+        xr = x[:, None, :]
+        v = ((xr @ S[i]) @ x[:, :, None])[:, 0, 0] + (s[i][:, None, :] @ x[:, :, None])[:, 0, 0] + s0[i]
+        better = v < best[i]
+        best[i[better]], arg[i[better]] = v[better], x[better]
     return best, arg
+
+
+def _inside(rs, i, x):
+    """A_r x_r <= b_r for the regions i of rs (per-region lists A, b), one stacked product per facet
+    count (the BLAS kernel of A_r @ x_r: the same test as rs.contains(r, x_r, tol=0.0))."""
+    m_of = np.array([len(rs.b[r]) for r in i])
+    ok = np.zeros(len(i), dtype=bool)
+    for m in np.unique(m_of):
+        g = np.flatnonzero(m_of == m)
+        A = np.array([rs.A[r] for r in i[g]])
+        b = np.array([rs.b[r] for r in i[g]])
+        ok[g] = np.all((A @ x[g][:, :, None])[:, :, 0] <= b, axis=1)
+    return ok
 
 
 def min_quadratic_on_polytope(S, s, s0, A, b, vertices=None, vertex_rows=None, tol=1e-9):
