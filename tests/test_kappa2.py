@@ -178,6 +178,26 @@ def test_exact_min_in_3d_against_samples():
 
 
 # ------------------------------------------------------------------------------ eMPC + P_bar
+def test_edges_2d_as_the_per_facet_loop(small):
+    """RegionSet.edges_2d (vectorised) gives the edges of the plain per-facet loop bit for bit."""
+    rs = RegionSet.from_regions(small[1].regions)
+    P0, P1, reg = rs.edges_2d()
+    ref = []
+    for i, (A, b) in enumerate(zip(rs.A, rs.b)):
+        for k in range(len(b)):
+            a, o = A[k], np.delete(np.arange(len(b)), k)
+            p, d = a * b[k] / (a @ a), np.array([-a[1], a[0]])
+            num, den = b[o] - A[o] @ p, A[o] @ d
+            pos, neg = den > 1e-14, den < -1e-14
+            hi = np.min(num[pos] / den[pos]) if pos.any() else np.inf
+            lo = np.max(num[neg] / den[neg]) if neg.any() else -np.inf
+            if not np.any(num[~(pos | neg)] < -1e-10) and hi - lo > 1e-10 and np.isfinite(lo + hi):
+                ref.append((p + lo * d, p + hi * d, i))
+    assert len(reg) == len(ref) > len(rs)
+    assert np.array_equal(P0, [r[0] for r in ref]) and np.array_equal(P1, [r[1] for r in ref])
+    assert np.array_equal(reg, [r[2] for r in ref])
+
+
 def test_feasible_set_equals_union_of_regions(small):
     d, part = small
     prob = part.problem
@@ -392,6 +412,30 @@ def test_closed_loop_cost_by_direct_simulation(coarse):
     J1 = cl.cost(X @ prob.A.T + u @ prob.B.T)
     ell = np.einsum("ki,ij,kj->k", X, prob.Q, X) + np.einsum("ki,ij,kj->k", u, prob.R, u)
     np.testing.assert_allclose(J - J1, ell, rtol=1e-9, atol=1e-12 * J.max())
+
+
+def test_closed_loop_cost_same_in_any_batch(coarse):
+    """The certificate's batch (>= GRID_BATCH states: the StartGrid walk, no pieces, compact arrays)
+    gives J, T and status bit for bit as small batches with pieces (the plain walk), and
+    ClosedLoopTerminal.values as value per state."""
+    from design.empc.closed_loop import GRID_BATCH
+    from design.kappa2.certificate import sample_polytope
+    d, part, _ = coarse
+    term = _closed_loop(d, part)
+    cl = term.cost
+    A, b = np.asarray(d["X_t1"]["axis"]["A"]), np.asarray(d["X_t1"]["axis"]["b"])
+    rng = np.random.default_rng(5)
+    X = np.vstack([sample_polytope(A, b, GRID_BATCH, rng), rng.uniform([-6, -2], [6, 2], size=(200, 2))])
+    J, T, pc, status = cl.evaluate(X, pieces=False)
+    assert pc is None and len(X) >= GRID_BATCH and np.any(status == 1) and np.any(status == 0)
+    parts = [cl.evaluate(X[k:k + 500]) for k in range(0, len(X), 500)]
+    assert cl._grid is not None
+    assert np.array_equal(J, np.concatenate([p[0] for p in parts]), equal_nan=True)
+    assert np.array_equal(T, np.concatenate([p[1] for p in parts]))
+    assert np.array_equal(status, np.concatenate([p[3] for p in parts]))
+    E = np.column_stack([X[:40, 0], X[40:80, 0], X[:40, 1], X[40:80, 1]])
+    ok = np.all(status[:80].reshape(2, 40) == 0, axis=0)
+    assert np.allclose(term.values(E[ok]), [term.value(e) for e in E[ok]], rtol=1e-14, atol=0)
 
 
 def test_nmpc_uses_closed_loop_cost_piece_consistently(coarse, orbit, tuning):
