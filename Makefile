@@ -82,7 +82,7 @@ $(CHECK_TARGETS): test-check-%: $(STAMP)
 # all tests: the unit tests (`pytest tests`, pytest.ini deselects the end-to-end ones) and the
 # tests marked integration (-m "" selects every test)
 test-unit: $(STAMP)
-	$(PY) -m pytest -q tests -m ""
+	$(PY) -m pytest -q tests -m "" -n 0
 
 test-check: $(STAMP)
 	$(PY) pipeline.py check
