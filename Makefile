@@ -66,18 +66,20 @@ artifacts: $(ARTIFACT_TARGETS)
 
 # --- tests ---------------------------------------------------------------------------
 # The unit tests and the regeneration check run side by side (2 cores). The check runs one
-# process per artifact folder (`pipeline.py check --only NAME`), the cases with the largest eMPC
-# partition (the longest designs) first, so the two cores stay busy until the end instead of one
-# check running alone.
+# process per artifact folder (`pipeline.py check --only NAME`), the longest first (the robots'
+# fault libraries, then the cases with the largest eMPC partition), so the two cores stay busy
+# until the end instead of one check running alone. `make test` designs every library entry again
+# (--library all, KTH K = 2: ~235 CPU s); `pipeline.py check` alone designs one (its default).
+CHECK_LIBS := $(patsubst artifacts/%/library.json,%,$(wildcard artifacts/*/library.json))
 CHECK_BIG := $(patsubst artifacts/%/empc_partition.json,%,$(shell ls -S artifacts/*/empc_partition.json 2>/dev/null))
-CHECK_FOLDERS := $(CHECK_BIG) $(filter-out $(CHECK_BIG),$(patsubst artifacts/%/.,%,$(wildcard artifacts/*/.)))
+CHECK_FOLDERS := $(CHECK_LIBS) $(CHECK_BIG) $(filter-out $(CHECK_LIBS) $(CHECK_BIG),$(patsubst artifacts/%/.,%,$(wildcard artifacts/*/.)))
 CHECK_TARGETS := $(CHECK_FOLDERS:%=test-check-%)
 .PHONY: $(CHECK_TARGETS)
 test: $(STAMP)
 	$(MAKE) --no-print-directory -j2 -O test-unit $(CHECK_TARGETS)
 
 $(CHECK_TARGETS): test-check-%: $(STAMP)
-	$(PY) pipeline.py check --only $*
+	$(PY) pipeline.py check --library all --only $*
 
 # all tests: the unit tests (`pytest tests`, pytest.ini deselects the end-to-end ones) and the
 # tests marked integration (-m "" selects every test)
@@ -85,12 +87,12 @@ test-unit: $(STAMP)
 	$(PY) -m pytest -q tests -m "" -n 0
 
 test-check: $(STAMP)
-	$(PY) pipeline.py check
+	$(PY) pipeline.py check --library all
 
 check: $(STAMP)
 	$(PY) pipeline.py check
 
-# the fault libraries with every entry designed again (check designs one; KTH K = 2: ~300 CPU s)
+# the fault libraries with every entry designed again, in parallel (KTH K = 2: ~235 CPU s)
 check-library-full: $(STAMP)
 	$(PY) pipeline.py check --library all -j $(LIBRARY_JOBS) $(foreach r,$(LIBRARY_TARGETS:library-%=%),--only $(r))
 
