@@ -47,7 +47,7 @@ int main(int argc, char **argv)
     for (q = 0; q < N_QUERIES; ++q) {
         fsmpc_status st;
         if (evaluate) {
-            st = fsmpc_CASE_empc_evaluate(queries[q], u, COST_ARG, &r);
+            st = fsmpc_CASE_empc_evaluate(queries[q], u COST_ARG, &r);
             sum += (st == FSMPC_OK) ? (long)(1e6 * (double)u[0]) : 0;
             continue;
         }
@@ -178,14 +178,14 @@ def main(argv=None):
               "law_tree_depth": {"max_over_inside_queries": dmax, "mean_over_inside_queries": round(dmean, 2)}}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        pkgs = {"law_table": (pkg, "NULL")}
+        pkgs = {"law_table": (pkg, "")}          # evaluate(x, u, law) since the cost argument went
         if args.baseline:
             base = tmp / "base"
             base.mkdir()
             tar = subprocess.run(["git", "-C", str(ROOT), "archive", args.baseline, f"artifacts/{args.case}/c"],
                                  check=True, capture_output=True).stdout
             subprocess.run(["tar", "-x", "-C", str(base)], input=tar, check=True)
-            pkgs[f"baseline_{args.baseline}"] = (base / "artifacts" / args.case / "c", "&cost")
+            pkgs[f"baseline_{args.baseline}"] = (base / "artifacts" / args.case / "c", ", &cost")
         for name, (p, cost) in pkgs.items():
             r = {"inside_partition": measure(vg, cc, p, args.case, inside, tmp / name / "in", cost),
                  "bounding_box": measure(vg, cc, p, args.case, raw, tmp / name / "box", cost),

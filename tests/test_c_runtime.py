@@ -157,7 +157,7 @@ int main(void)
             fsmpc_status st;
             x[0] = (fsmpc_real)((double)(next_random() % 20001) / 2000.0 - 5.0);
             x[1] = (fsmpc_real)((double)(next_random() % 20001) / 6000.0 - 1.5);
-            st = fsmpc_rt_empc_evaluate(&m, x, u, NULL, &region);
+            st = fsmpc_rt_empc_evaluate(&m, x, u, &region);
             if (st < 0 || st > 7 || (st == FSMPC_OK && (region < 0 || region >= m.n_laws))) {
                 printf("bad: status %d region %d\n", (int)st, (int)region);
                 return 1;
@@ -227,7 +227,7 @@ def test_outputs_satisfy_their_sets_exactly(packages, prec):
     for k in range(1500):
         x = (rng.uniform(-1, 1, 2) * [5, 1.5]).astype(dt)
         u, reg = np.full(1, 7.0, dt), ctypes.c_int32(-7)
-        st = _call(lib, "fsmpc_rtc_empc_evaluate", x, u, None, ctypes.byref(reg))
+        st = _call(lib, "fsmpc_rtc_empc_evaluate", x, u, ctypes.byref(reg))
         assert st in (OK, OUTSIDE_PARTITION), st
         if st == OK:
             inside += 1

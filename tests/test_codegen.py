@@ -598,7 +598,7 @@ def _c_evaluator(g, nu):
         st, U = np.zeros(len(X), np.int32), np.full((len(X), nu), np.nan)
         for i, x in enumerate(X):
             u, law = g.c.out(nu), ctypes.c_int32(-7)
-            st[i] = g.c(f"fsmpc_{g.name}_empc_evaluate", np.ascontiguousarray(x, g.c.dtype), u, None, law)
+            st[i] = g.c(f"fsmpc_{g.name}_empc_evaluate", np.ascontiguousarray(x, g.c.dtype), u, law)
             if st[i] == OK:
                 U[i] = u
         return st, U
@@ -634,7 +634,7 @@ def test_empc(cases, name):
     for i, x in enumerate(X):
         xc = np.ascontiguousarray(x, g.c.dtype)
         u, law, law_loc = g.c.out(nu), ctypes.c_int32(-7), ctypes.c_int32(-7)
-        st = g.c(sym + "evaluate", xc, u, None, law)
+        st = g.c(sym + "evaluate", xc, u, law)
         st_loc = g.c(sym + "locate", xc, law_loc)
         t.status(st)
         if not fin[i]:
@@ -682,7 +682,7 @@ def _check_mu(g, table, margins, X, k, band, merge, rng):
     tm = Tally(g, "empc_mu")
     for i, e in enumerate(E):
         mu = g.c.out(2)
-        st = g.c(f"fsmpc_{g.name}_empc_mu", np.ascontiguousarray(e, g.c.dtype), mu, None)
+        st = g.c(f"fsmpc_{g.name}_empc_mu", np.ascontiguousarray(e, g.c.dtype), mu)
         tm.status(st)
         if not finite(e):
             if st != NONFINITE:
@@ -779,7 +779,7 @@ def test_null_arguments(cases, name):
              ("local_to_body", (None, o)), ("thrust_resultant", (x, None)), ("evaluate_kfb", (x, None, None))]
     calls += [("allocate", (None, o)), ("allocate", (x, None)), ("allocate_qp", (None, o))]
     if g.meta["parts"]["empc"]:
-        calls += [("empc_locate", (x, None)), ("empc_evaluate", (x, None, None, None)), ("empc_mu", (None, o, None))]
+        calls += [("empc_locate", (x, None)), ("empc_evaluate", (x, None, None)), ("empc_mu", (None, o))]
     if g.meta["parts"]["kappa1"]:
         calls += [("kappa1_terminal_cost", (x, None)), ("kappa1_in_terminal_set", (None, None, None)),
                   ("kappa1_in_terminal_set", (x, None, o))]
@@ -1016,14 +1016,13 @@ def test_handmade_partition(cases, tmp_path, split):
     X = rng.uniform([-4, -3], [4, 3], (2000, 2))
     for x in X:
         u, reg = c.out(1), ctypes.c_int32(-7)
-        st = c("fsmpc_hand_empc_evaluate", np.ascontiguousarray(x), u, None, reg)
+        st = c("fsmpc_hand_empc_evaluate", np.ascontiguousarray(x), u, reg)
         if abs(x[0]) <= 3 and abs(x[1]) <= 2:
             assert st == OK and u[0] == (np.clip(-x[0], -1, 1) if split else -x[0])
             want = built["region_law"][int(np.searchsorted([-1, 1], x[0]))] if split else 0
             assert reg.value == want
         else:
             assert st == OUTSIDE_PARTITION and reg.value == -1 and u[0] == SENTINEL
-    mu, cost = c.out(2), c.out(1)
-    assert c("fsmpc_hand_empc_mu", np.array([0.5, -2.0, 0.1, 0.0]), mu, None) == OK
+    mu = c.out(2)
+    assert c("fsmpc_hand_empc_mu", np.array([0.5, -2.0, 0.1, 0.0]), mu) == OK
     assert mu.tolist() == [-0.5, 1.0 if split else 2.0]
-    assert c("fsmpc_hand_empc_mu", np.array([0.5, -2.0, 0.1, 0.0]), mu, cost) == CORRUPT   # no value stored

@@ -146,7 +146,7 @@ int main(void)
     for (k = 0; k < 4; ++k) {
         fsmpc_empc m = fsmpc_scaled_empc;
         m.scale = (fsmpc_real)bad[k];
-        printf("%d %d\n", (int)fsmpc_rt_empc_evaluate(&m, x, u, NULL, &law), (int)fsmpc_rt_empc_locate(&m, x, &law));
+        printf("%d %d\n", (int)fsmpc_rt_empc_evaluate(&m, x, u, &law), (int)fsmpc_rt_empc_locate(&m, x, &law));
     }
     return 0;
 }

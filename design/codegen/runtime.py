@@ -8,4 +8,4 @@ RUNTIME_HEADERS = ("fsmpc_types.h", "fsmpc_runtime.h", "fsmpc_rt_util.h")
 RUNTIME_SOURCES = ("fsmpc_kfb.c", "fsmpc_alloc.c", "fsmpc_alloc_qp.c", "fsmpc_empc.c", "fsmpc_empc_path.c", "fsmpc_terminal.c")
 RUNTIME_EXAMPLE = "example_main.c"        # fixed example program (not linked into libraries)
 TYPES_VERSION = 2         # FSMPC_TYPES_VERSION of templates/runtime/fsmpc_types.h
-RUNTIME_VERSION = 4       # FSMPC_RUNTIME_VERSION of templates/runtime/fsmpc_runtime.h
+RUNTIME_VERSION = 5       # FSMPC_RUNTIME_VERSION of templates/runtime/fsmpc_runtime.h

@@ -31,14 +31,14 @@ def compiled_evaluator(c_dir, case_name, precision):
         raise DesignError("verify: no C compiler 'cc' on PATH to compile the generated C")
     if not src.exists():
         raise DesignError(f"verify: {src} does not exist: run the codegen stage first")
-    tmp = Path(tempfile.mkdtemp(prefix="fsmpc_verify_"))
-    lib = tmp / "libcase.so"
-    cmd = [cc, *CFLAGS, f"-DFSMPC_REAL_IS_FLOAT={int(precision == 'float')}", "-o", str(lib), str(src),
-           *[str(c_dir / f) for f in RUNTIME_SOURCES], "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise DesignError(f"verify: compiling {src} failed:\n{res.stderr}")
-    dll = ctypes.CDLL(str(lib))
+    with tempfile.TemporaryDirectory(prefix="fsmpc_verify_") as tmp:
+        lib = Path(tmp) / "libcase.so"
+        cmd = [cc, *CFLAGS, f"-DFSMPC_REAL_IS_FLOAT={int(precision == 'float')}", "-o", str(lib), str(src),
+               *[str(c_dir / f) for f in RUNTIME_SOURCES], "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise DesignError(f"verify: compiling {src} failed:\n{res.stderr}")
+        dll = ctypes.CDLL(str(lib))            # loaded: the mapping outlives the removed file
     fn = getattr(dll, f"fsmpc_{case_name}_empc_evaluate")
     fn.restype = ctypes.c_int32
     dt = np.float32 if precision == "float" else np.float64
@@ -51,8 +51,7 @@ def compiled_evaluator(c_dir, case_name, precision):
         law = ctypes.c_int32(-1)
         for k, x in enumerate(X):
             xc = np.ascontiguousarray(x, dt)
-            status[k] = fn(xc.ctypes.data_as(ctypes.c_void_p), u.ctypes.data_as(ctypes.c_void_p), None,
-                           ctypes.byref(law))
+            status[k] = fn(xc.ctypes.data_as(ctypes.c_void_p), u.ctypes.data_as(ctypes.c_void_p), ctypes.byref(law))
             if status[k] == 0:
                 U[k] = u
         return status, U
