@@ -13,6 +13,7 @@ simulation start outside the controller's feasible set.
 import argparse
 import os
 import sys
+import warnings
 from pathlib import Path
 
 # one BLAS thread before numpy is imported, as make sets it: the same numbers on every call
@@ -446,5 +447,12 @@ def main(argv=None):
         return 2
 
 
+def _warning_line(message, category, filename, lineno, line=None):
+    """The design's warnings (loose symmetry, tiny terminal sets, ...) as one stderr line for a
+    user of the command line: what and which tuning to change, not the source line that warned."""
+    return f"warning: {message}\n"
+
+
 if __name__ == "__main__":
+    warnings.formatwarning = _warning_line
     sys.exit(main())

@@ -228,6 +228,8 @@ def test_warns_when_rounding_drops_symmetry(tmp_path):
     assert (exact, loose) == (2, 8)
     r = run_cli("scenarios", "--robot", rounded, "--no-write")
     assert r.returncode == 0 and "drop symmetries" in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if "drop symmetries" in ln]   # one line for the user
+    assert len(lines) == 1 and lines[0].startswith("warning: rounded.yaml: ") and "UserWarning" not in r.stderr
 
 
 def test_tiny_terminal_set_warning_names_the_tuning():
