@@ -514,19 +514,19 @@ def test_simulate_runtime_c(tmp_path):
     time per step, and the Python run's trajectory to 1e-6 (3 s of kappa1 from Sec. 6.2's inside
     start); --state-box is refused for the C runtime."""
     from design.errors import InputError
-    from design.sim.simulate import simulate
+    from design.sim.simulate import Experiment, simulate
     case = load_case(ROOT / "design" / "cases" / "appendix_b.yaml")
     start = (0.4, 0.16, 0.08, -0.08, 0.5, 0.0)
-    runs = {rt: simulate(case, ROOT / "artifacts", "k1", "point", start, 3.0, 0, tmp_path / rt, progress=False,
-                         runtime=rt) for rt in ("python", "c")}
+    runs = {rt: simulate(case, ROOT / "artifacts", Experiment("k1", "point", start, 3.0, runtime=rt), tmp_path / rt,
+                         progress=False) for rt in ("python", "c")}
     p, c = runs["python"], runs["c"]
     assert c["runtime"] == "c" and p["runtime"] == "python" and set(c) == set(p)
     assert len(c["solve_time"]["per_step"]) == c["controller_steps"] == 30
     assert c["constraint_violations"] == 0 and c["fallback_steps"] == 0
     assert abs(c["final_error"] - p["final_error"]) <= 1e-6
     with pytest.raises(InputError, match="state constraint"):
-        simulate(case, ROOT / "artifacts", "k1", "point", start, 1.0, 0, tmp_path / "box", progress=False,
-                 state_box=[1, 1, 1, 1, 1], runtime="c")
+        simulate(case, ROOT / "artifacts", Experiment("k1", "point", start, 1.0, state_box=(1, 1, 1, 1, 1),
+                                                      runtime="c"), tmp_path / "box", progress=False)
 
 
 @pytest.mark.integration        # make builds and runs the committed case's NMPC example (end to end) (pytest.ini)

@@ -17,7 +17,7 @@ from design.orbit.stage import orbit_stage
 from design.sim.plant import Plant, rk4_step
 from design.sim.cli import register
 from design.sim.references import CircleReference, SplineReference, disk_radius_U
-from design.sim.simulate import simulate
+from design.sim.simulate import Experiment, simulate
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +154,7 @@ def test_spline_reference_from_csv(tmp_path):
 # ------------------------------------------------------------------ closed loop
 def test_kfb_from_thesis_start(case, arts, tmp_path):
     out = tmp_path / "kfb"
-    m = simulate(case, arts, "kfb", "point", (5, 5, 0.1, 0, 0, 0), 8.0, 0, out, progress=False)
+    m = simulate(case, arts, Experiment("kfb", "point", (5, 5, 0.1, 0, 0, 0), 8.0, 0), out, progress=False)
     assert m["constraint_violations"] == 0
     rows = _log(out)
     e5 = np.array([abs(float(r["e5"])) for r in rows])
@@ -169,8 +169,9 @@ def test_kfb_from_thesis_start(case, arts, tmp_path):
 
 
 def test_kfb_converges_near_origin_and_is_deterministic(case, arts, tmp_path):
-    a = simulate(case, arts, "kfb", "point", (0.3, 0.2, 0, 0, 0.5, 0), 20.0, 7, tmp_path / "a", progress=False)
-    b = simulate(case, arts, "kfb", "point", (0.3, 0.2, 0, 0, 0.5, 0), 20.0, 7, tmp_path / "b", progress=False)
+    ex = Experiment("kfb", "point", (0.3, 0.2, 0, 0, 0.5, 0), 20.0, 7)
+    a = simulate(case, arts, ex, tmp_path / "a", progress=False)
+    b = simulate(case, arts, ex, tmp_path / "b", progress=False)
     assert (tmp_path / "a" / "log.csv").read_bytes() == (tmp_path / "b" / "log.csv").read_bytes()
     strip = lambda m: {k: v for k, v in m.items() if k != "solve_time"}  # noqa: E731
     assert strip(a) == strip(b)
@@ -181,7 +182,7 @@ def test_kfb_converges_near_origin_and_is_deterministic(case, arts, tmp_path):
 
 def test_nmpc_kappa1_made_up_near_origin(case, arts, tmp_path):
     out = tmp_path / "k1"
-    m = simulate(case, arts, "k1", "point", (0.1, 0.05, 0.0, 0.0, 0.49, 0.0), 6.0, 0, out, progress=False)
+    m = simulate(case, arts, Experiment("k1", "point", (0.1, 0.05, 0.0, 0.0, 0.49, 0.0), 6.0, 0), out, progress=False)
     rows = _log(out)
     assert m["constraint_violations"] == 0 and m["fallback_steps"] == 0
     assert _err(rows[-1]) < 0.5 * _err(rows[0])
@@ -191,7 +192,7 @@ def test_nmpc_kappa1_made_up_near_origin(case, arts, tmp_path):
 
 def test_nmpc_kappa2_made_up_tracks_circle(case, arts, tmp_path):
     out = tmp_path / "k2c"
-    m = simulate(case, arts, "k2", "circle", (0.4, 0.3, 0.0, 0.3, 0.49, 0.0), 6.0, 0, out, progress=False)
+    m = simulate(case, arts, Experiment("k2", "circle", (0.4, 0.3, 0.0, 0.3, 0.49, 0.0), 6.0, 0), out, progress=False)
     rows = _log(out)
     assert m["constraint_violations"] == 0
     assert _err(rows[-1]) < 0.5 * _err(rows[0])
@@ -201,7 +202,7 @@ def test_nmpc_kappa2_made_up_tracks_circle(case, arts, tmp_path):
 def test_real_kappa1(case, tmp_path):
     """The committed kappa1.json (missing or stale committed artifacts fail here: the typed readers
     check their provenance)."""
-    m = simulate(case, ROOT / "artifacts", "k1", "point", (0.3, 0.1, 0.0, 0.0, 0.4913, 0.0), 6.0, 0,
+    m = simulate(case, ROOT / "artifacts", Experiment("k1", "point", (0.3, 0.1, 0.0, 0.0, 0.4913, 0.0), 6.0, 0),
                  tmp_path / "k1real", progress=False)
     rows = _log(tmp_path / "k1real")
     errs = [_err(r) for r in rows[::10]]                  # once a second
@@ -280,11 +281,11 @@ def test_simulation_checks_terminal_provenance_and_schema(case, arts, tmp_path):
     k1 = read_json(folder / "kappa1.json")
     write_json(folder / "kappa1.json", dict(k1, provenance=dict(k1["provenance"], inputs_sha256="0" * 64)))
     with pytest.raises(InputError, match="kappa1.json: provenance.inputs_sha256: made from other inputs"):
-        simulate(case, tmp_path / "art", "k1", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0, tmp_path / "o")
+        simulate(case, tmp_path / "art", Experiment("k1", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0), tmp_path / "o")
     write_json(folder / "kappa1.json", dict(k1, provenance=dict(k1["provenance"], tool_version="0.0.1")))
     with pytest.raises(InputError, match="tool_version"):
-        simulate(case, tmp_path / "art", "k1", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0, tmp_path / "o")
+        simulate(case, tmp_path / "art", Experiment("k1", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0), tmp_path / "o")
     write_json(folder / "kappa2.json", dict(read_json(folder / "kappa2.json"), stage="kappa1"))
     with pytest.raises(InputError, match="kappa2.json: stage"):
-        simulate(case, tmp_path / "art", "k2", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0, tmp_path / "o")
+        simulate(case, tmp_path / "art", Experiment("k2", "point", (0.1, 0.05, 0, 0, 0.49, 0), 1.0, 0), tmp_path / "o")
     assert not (tmp_path / "o").exists()

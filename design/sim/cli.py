@@ -7,8 +7,8 @@ from pathlib import Path
 from design.case import load_case
 from design.errors import InputError
 from design.sim.references import CIRCLE_PERIOD, SplineReference
-from design.sim.simulate import (CONTROLLERS, DEFAULT_ARTIFACTS, EXIT_INFEASIBLE, InfeasibleStartError,
-                                 default_start, parse_start, simulate)
+from design.sim.simulate import (CONTROLLERS, DEFAULT_ARTIFACTS, EXIT_INFEASIBLE, Experiment,
+                                 InfeasibleStartError, default_start, parse_start, simulate)
 
 HELP = """\
 Closed-loop simulation of one controller on one task (thesis Ch. 6, Appendix B).
@@ -75,9 +75,9 @@ def cmd_simulate(args):
         if len(box) != 5 or not all(v > 0 and math.isfinite(v) for v in box):
             raise InputError("--state-box", "-", "expected five positive numbers e1,e2,e3,e4,e5")
     try:
-        m = simulate(case, args.artifacts, args.controller, task, start, seconds, args.seed, out,
-                     progress=not args.quiet, circle_period=args.circle_period, state_box=box,
-                     runtime=args.runtime)
+        ex = Experiment(args.controller, task, start, seconds, args.seed, args.circle_period,
+                        None if box is None else tuple(box), args.runtime)
+        m = simulate(case, args.artifacts, ex, out, progress=not args.quiet)
     except InfeasibleStartError as exc:
         print(f"error: infeasible start: {exc}", file=sys.stderr)
         print(f"(diagnosis written to {out / 'metrics.json'})", file=sys.stderr)

@@ -95,6 +95,22 @@ def default_start(controller, task):
 
 
 @dataclass(frozen=True)
+class Experiment:
+    """One closed-loop run to simulate: ``controller`` kfb, k1 or k2; ``task`` "point", "circle" or a
+    CSV path; ``start`` c = (c1, c2, c3, c4, omega, alpha) (4.17); ``seconds`` of simulated time;
+    the noise ``seed``; the circle's period; the NMPC's state box X (five positive bounds, or None);
+    ``runtime`` "python" or "c" (the generated C NMPC)."""
+    controller: str
+    task: str
+    start: tuple
+    seconds: float
+    seed: int = 0
+    circle_period: float = CIRCLE_PERIOD
+    state_box: tuple = None
+    runtime: str = "python"
+
+
+@dataclass(frozen=True)
 class _Run:
     """What the sampling loop needs: the case, its orbit artifact, the reference and the controller."""
     case: object
@@ -211,28 +227,27 @@ def _closed_loop(run, plant, meta, start, out_dir, bar):
     return rows, log
 
 
-def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_dir, progress=True,
-             circle_period=CIRCLE_PERIOD, state_box=None, runtime="python"):
-    """Run one closed-loop simulation and write log.csv, path.png, states.png and
-    metrics.json into ``out_dir``. ``case`` is a Case or a path; ``task`` is "point",
-    "circle" or a CSV path; ``start`` is c = (c1, c2, c3, c4, omega, alpha).
-    Returns the metrics dict. Raises InfeasibleStartError (after writing metrics.json)
-    if an NMPC start is outside its feasible set, InputError for bad input."""
+def simulate(case, artifacts_dir, experiment, out_dir, progress=True):
+    """Run one closed-loop simulation (an Experiment) and write log.csv, path.png, states.png and
+    metrics.json into ``out_dir``. ``case`` is a Case or a path. Returns the metrics dict. Raises
+    InfeasibleStartError (after writing metrics.json) if an NMPC start is outside its feasible set,
+    InputError for bad input."""
     from design.sim import plots as sim_plots
-    case, start = _checked(case, controller, seconds, start, runtime, state_box)
+    ex = experiment
+    case, start = _checked(case, ex.controller, ex.seconds, ex.start, ex.runtime, ex.state_box)
     folder = Path(artifacts_dir) / case.name
     orbit = read_orbit(folder, case)
-    ref = make_reference(task, circle_period)
-    feasibility = _reference_feasibility(case, orbit, ref, task)
-    ctrl, terminal = build_controller(controller, case, orbit, folder, state_box, runtime)
-    run = _Run(case, orbit, ref, ctrl, controller, orbit.omega0, orbit.radius, orbit.frame_angle,
-               int(round(seconds / case.tuning.delta)))
-    plant = Plant.from_artifacts(case, orbit, robot_state(np.array(start), run.radius, run.frame_angle), seed)
+    ref = make_reference(ex.task, ex.circle_period)
+    feasibility = _reference_feasibility(case, orbit, ref, ex.task)
+    ctrl, terminal = build_controller(ex.controller, case, orbit, folder, ex.state_box, ex.runtime)
+    run = _Run(case, orbit, ref, ctrl, ex.controller, orbit.omega0, orbit.radius, orbit.frame_angle,
+               int(round(ex.seconds / case.tuning.delta)))
+    plant = Plant.from_artifacts(case, orbit, robot_state(np.array(start), run.radius, run.frame_angle), ex.seed)
     out_dir = Path(out_dir)
-    meta = _meta(run, start, seed, feasibility, terminal, runtime)
-    bar = Progress(run.steps, f"simulate {case.name} {controller} {ref.name}", progress)
+    meta = _meta(run, start, ex.seed, feasibility, terminal, ex.runtime)
+    bar = Progress(run.steps, f"simulate {case.name} {ex.controller} {ref.name}", progress)
     rows, log = _closed_loop(run, plant, meta, start, out_dir, bar)
-    metrics = closed_loop_metrics(meta, rows, plant, ctrl, log, controller == "kfb")
+    metrics = closed_loop_metrics(meta, rows, plant, ctrl, log, ex.controller == "kfb")
     with _FreshDir(out_dir) as tmp:
         tmp = Path(tmp)
         write_atomic(tmp / "log.csv", log_csv(rows, case.robot.names))
