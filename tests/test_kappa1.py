@@ -135,6 +135,22 @@ def test_appendix_b_beta_independent_and_closed_form(appb):
     assert d["e1_max"] == pytest.approx(np.sqrt(d["beta"] * Pi[0, 0]), rel=1e-12)
 
 
+@pytest.mark.parametrize("c1", [0.5, 0.0058, 1e-4])
+def test_sdp_beta_matches_the_closed_form_for_small_input_balls(c1):
+    """The S-procedure SDP (5.36) against its closed form c1^2 / lambda_max(C P^-1) when beta is
+    tiny beside ||P||: a layout with a small input ball (c1 = 0.0058, beta ~ 4e-4, ||P|| ~ 1e2: a
+    random robot of the new-user trial) gave 6e-6 relative error unscaled, over the 1e-6 the design
+    requires (READINGS K1.10)."""
+    rng = np.random.default_rng(17)
+    Qm = np.linalg.qr(rng.normal(size=(5, 5)))[0]
+    P = Qm @ np.diag([13.7, 13.7, 32.1, 103.8, 103.8]) @ Qm.T
+    C = k1.c_tilde(c1, 0.5, 1.046)
+    b, lam, res = k1.beta_sdp(P, C, c1)
+    cf = k1.beta_closed_form(P, C, c1)
+    assert abs(b - cf) <= 1e-7 * cf and lam > 0 and res <= k1.SDP_TOL
+    assert lam == pytest.approx(cf / c1**2, rel=1e-7)        # lossless S-procedure: beta = lambda c1^2
+
+
 def test_c_tilde_implies_ball_condition():
     """e'C~e <= c1^2  =>  c2 e5^2 + c3 ||e|| <= c1 (READINGS K1.6), on random boundary
     points of {e'C~e = c1^2}, and the converse direction fails for C~ = c3^2 I alone."""

@@ -197,16 +197,22 @@ def beta_closed_form(P, C, c1):
 def beta_sdp(P, C, c1):
     """S-procedure SDP (5.36) with cvxpy + Clarabel: max beta s.t.
     [[P, 0], [0, -beta]] - lambda [[C, 0], [0, -c1^2]] >= 0, lambda > 0.
-    Returns (beta, lambda, relative residual)."""
+    Returns (beta, lambda, relative residual).
+
+    Solved scaled (READINGS K1.10): with p = ||P||, c = ||C||, lambda = mu p / c and
+    beta = t p c1^2 / c the LMI is [[P/p - mu C/c, 0], [0, mu - t]] >= 0 (its blocks scaled
+    separately, which keeps a block-diagonal matrix semidefinite), every entry O(1); unscaled, a
+    small c1 (beta ~ 1e-4 beside ||P|| ~ 1e2) left beta at the solver's absolute tolerance."""
     n = P.shape[0]
-    lam, beta = cp.Variable(nonneg=True), cp.Variable()
+    p, c = float(np.linalg.norm(P, 2)), float(np.linalg.norm(C, 2))
+    mu, t = cp.Variable(nonneg=True), cp.Variable()
     Z = np.zeros((n, 1))
-    lmi = cp.bmat([[P - lam * C, Z], [Z.T, cp.reshape(lam * c1**2 - beta, (1, 1), order="C")]])
-    prob = cp.Problem(cp.Maximize(beta), [lmi >> 0])
+    lmi = cp.bmat([[_sym(P / p) - mu * _sym(C / c), Z], [Z.T, cp.reshape(mu - t, (1, 1), order="C")]])
+    prob = cp.Problem(cp.Maximize(t), [lmi >> 0])
     prob.solve(solver=cp.CLARABEL)
     if prob.status != cp.OPTIMAL:
         raise DesignError(f"kappa1: S-procedure SDP (5.36): solver status {prob.status}")
-    b, l = float(beta.value), float(lam.value)
+    b, l = float(t.value) * p * c1**2 / c, float(mu.value) * p / c
     if not l > 0:
         raise DesignError(f"kappa1: S-procedure SDP (5.36): lambda = {l!r} is not > 0")
     res = max(0.0, -float(np.linalg.eigvalsh(_sym(P - l * C)).min()) / float(np.linalg.norm(P, 2)),
