@@ -1,4 +1,5 @@
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -11,6 +12,22 @@ sys.path.insert(0, str(ROOT))
 KTH = ROOT / "design" / "robots" / "kth_freeflyer.yaml"
 ASTROBEE = ROOT / "design" / "robots" / "astrobee_planar.yaml"
 APPENDIX_B = ROOT / "design" / "cases" / "appendix_b.yaml"
+
+
+def _one_highs_options_manager():
+    """scipy 1.17's HiGHS wrapper builds a fresh HighsOptionsManager (the table of every HiGHS
+    option, only read: option types and value checks) once per linprog call and once more per
+    option passed, ~30 % of a small LP's time; the mpQP and geometry tests solve thousands of small LPs.
+    The tests share one manager: the same checks, the same LP, the same result."""
+    try:
+        from scipy.optimize._highspy import _highs_options as hopt
+        shared = hopt.HighsOptionsManager()
+    except (ImportError, AttributeError):
+        return
+    hopt.HighsOptionsManager = lambda: shared
+
+
+_one_highs_options_manager()
 
 
 def run_cli(*args, cwd=ROOT):
@@ -85,9 +102,11 @@ def voronoi_4d():
 def quick_library(tmp_path_factory):
     """Issue 13: the KTH K = 2 library plan with two representatives designed (F11 = F21 = F_max,
     F11 = F31 = F_max) at a short eMPC horizon (5: congruence does not need 50). Returns
-    (plan, library folder, tuning mapping)."""
+    (plan, library folder, tuning mapping). Each job runs as `pipeline.py library-job CASE` in this
+    process (run_main: no interpreter start and imports, ~3 CPU s a job); the jobs as processes
+    (run_jobs, the `library` command) are run by make test's `pipeline.py check --library all`."""
     from design.library.plan import plan_library
-    from design.library.jobs import case_name, library_tuning, run_jobs, write_jobs
+    from design.library.jobs import case_name, library_tuning, write_jobs
     from design.scenarios.robot import load_robot
     robot = load_robot(KTH)
     tuning, t, _ = library_tuning(APPENDIX_B, [(("kappa2", "empc", "horizon"), 5)])
@@ -96,7 +115,9 @@ def quick_library(tmp_path_factory):
     jobs = write_jobs(plan, KTH, tuning, lib)
     wanted = {case_name(robot, c.representative) for c in plan.classes
               if c.representative in (((0, 1.75), (2, 1.75)), ((0, 1.75), (4, 1.75)))}
-    run_jobs([j for j in jobs if j[0].stem in wanted], workers=2)
+    for case, _ in (j for j in jobs if j[0].stem in wanted):
+        r = run_main("library-job", case)
+        assert r.returncode == 0, f"library-job {case.name} failed ({r.returncode}):\n{r.stdout}{r.stderr}"
     return plan, lib, tuning
 
 
@@ -132,26 +153,57 @@ def pytest_terminal_summary(terminalreporter):
 
 # --- compiled C objects, once per session --------------------------------------------------
 # The fixed runtime is byte-identical in every case package: its objects are compiled once per
-# (compiler flags, source bytes, bytes of the headers beside it and in the -I folders) and linked
-# into every library that needs them; the compilers run two at a time (2 cores).
+# (compiler, flags, source bytes, bytes of the headers it includes) and linked into every library
+# that needs them; the compilers run two at a time (2 cores). The headers are the closure of the
+# source's #include "..." lines, resolved as the compiler does (the including file's folder, then
+# the -I folders in order): a case's own header beside a runtime source does not enter that
+# source's key (it did: every case recompiled the whole runtime). A quoted include found nowhere
+# (the compiler will fail on it) or a forced -include hashes every header of those folders.
+_INCLUDE = re.compile(r'^\s*#\s*include\s*"([^"]+)"', re.M)
+
+
+def _include_dirs(flags):
+    dirs = [Path(flags[i + 1]) for i, f in enumerate(flags[:-1]) if f == "-I"]
+    return dirs + [Path(f[2:]) for f in flags if f.startswith("-I") and len(f) > 2]
+
+
+def _included_headers(src, dirs):
+    """[(include name, bytes)] of the quoted-include closure of src (each header searched in its
+    includer's folder, then ``dirs``), or None if one is found nowhere."""
+    seen, out, todo = set(), [], [Path(src)]
+    while todo:
+        current = todo.pop()
+        for name in _INCLUDE.findall(current.read_text(errors="replace")):
+            found = next((d / name for d in [current.parent, *dirs] if (d / name).is_file()), None)
+            if found is None:
+                return None
+            if found.resolve() not in seen:
+                seen.add(found.resolve())
+                out.append((name, found.read_bytes()))
+                todo.append(found)
+    return out
+
+
 def _object_key(cc, flags, src):
     import hashlib
-    src = Path(src)
-    h = hashlib.sha256("\0".join([str(cc), *map(str, flags)]).encode())
+    src, flags = Path(src), [str(f) for f in flags]
+    h = hashlib.sha256("\0".join([str(cc), *flags]).encode())
     h.update(src.read_bytes())
-    dirs = [src.parent] + [Path(flags[i + 1]) for i, f in enumerate(flags[:-1]) if f == "-I"]
-    dirs += [Path(f[2:]) for f in map(str, flags) if f.startswith("-I") and len(f) > 2]
-    for d in dirs:
-        for header in sorted(Path(d).glob("*.h")):
-            h.update(header.name.encode() + b"\0" + header.read_bytes())
+    dirs = _include_dirs(flags)
+    headers = None if "-include" in flags else _included_headers(src, dirs)
+    if headers is None:
+        headers = [(p.name, p.read_bytes()) for d in [src.parent, *dirs] for p in sorted(Path(d).glob("*.h"))]
+    for name, data in sorted(headers):
+        h.update(name.encode() + b"\0" + data + b"\0")
     return h.hexdigest()[:24]
 
 
 @pytest.fixture(scope="session")
 def c_build(tmp_path_factory):
-    """build(cc, flags, sources, out, libs=("-lm",), shared=True): compile each source with flags
-    (cached objects), link them into out (a shared library, or an executable); returns out.
-    A compiler error fails the test with its message."""
+    """build(cc, flags, sources, out, libs=("-lm",), shared=True, source_flags=None): compile each
+    source with flags (cached objects; ``source_flags`` maps a source's file name to extra flags for
+    it alone, e.g. a -D only that file reads), link them into out (a shared library, or an
+    executable); returns out. A compiler error fails the test with its message."""
     from concurrent.futures import ThreadPoolExecutor
     objects = tmp_path_factory.mktemp("objects")
 
@@ -166,10 +218,11 @@ def c_build(tmp_path_factory):
             os.replace(tmp, obj)
         return obj
 
-    def build(cc, flags, sources, out, libs=("-lm",), shared=True):
+    def build(cc, flags, sources, out, libs=("-lm",), shared=True, source_flags=None):
         flags = [str(f) for f in flags] + (["-fPIC"] if shared else [])
+        extra = {k: [str(f) for f in v] for k, v in (source_flags or {}).items()}
         with ThreadPoolExecutor(2) as pool:
-            objs = list(pool.map(lambda s: compile_one(cc, flags, s), sources))
+            objs = list(pool.map(lambda s: compile_one(cc, flags + extra.get(Path(s).name, []), s), sources))
         errors = [o for o in objs if isinstance(o, str)]
         if errors:
             pytest.fail("\n".join(errors))

@@ -71,7 +71,9 @@ class Layout:
         # conftest c_build); the case's own files beside it in the layout's folder
         rt = tmp / "runtime"
         rt.mkdir(exist_ok=True)
-        for prec, extra in (("double", []), ("float", []), ("capped", [f"-DFSMPC_QP_MAX_STEPS={self.n + 3}"])):
+        # the step cap is read by fsmpc_alloc_qp.c alone: only it is compiled again for "capped"
+        cap = {"fsmpc_alloc_qp.c": [f"-DFSMPC_QP_MAX_STEPS={self.n + 3}"]}
+        for prec, extra in (("double", {}), ("float", {}), ("capped", cap)):
             files, _ = render(name, "float" if prec == "float" else "double", {"orbit": orbit})
             d = tmp / f"{name}_{prec}"
             d.mkdir()
@@ -80,8 +82,8 @@ class Layout:
                 if path.parent == rt and path.exists():
                     assert path.read_text() == text, f"runtime file {rel} differs between packages"
                 path.write_text(text)
-            lib = c_build(cc, [*CFLAGS, *extra, f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", "-I", rt],
-                          [d / f"fsmpc_{name}.c", *[rt / f for f in RUNTIME_SOURCES]], d / "lib.so")
+            lib = c_build(cc, [*CFLAGS, f"-DFSMPC_REAL_IS_FLOAT={int(prec == 'float')}", "-I", rt],
+                          [d / f"fsmpc_{name}.c", *[rt / f for f in RUNTIME_SOURCES]], d / "lib.so", source_flags=extra)
             fn = getattr(ctypes.CDLL(str(lib)), f"fsmpc_{name}_allocate_qp")
             fn.restype = ctypes.c_int
             self.libs[prec] = (fn, np.float32 if prec == "float" else np.float64)
