@@ -24,7 +24,26 @@ def lqr_terminal(A, B, Q, R):
     return refine.rounded(P), refine.rounded(K)
 
 
+_MEMO = {}                  # (data bytes) -> (H, h): O_inf is a pure function of its data
+_MEMO_SIZE = 64
+
+
 def maximal_output_admissible_set(A_cl, Y, y, max_steps=1000, tol=1e-9):
+    """O_inf of (A_cl, Y, y), memoized in this process on the exact bytes of the data (the
+    one-axis problem's terminal set is asked for many times with the same data, e.g. by the
+    normalized table and by every test building the problem): a fresh copy of the one result."""
+    A_cl, Y = np.atleast_2d(np.asarray(A_cl, float)), np.atleast_2d(np.asarray(Y, float))
+    y = np.asarray(y, float).ravel()
+    key = (A_cl.shape, Y.shape, A_cl.tobytes(), Y.tobytes(), y.tobytes(), int(max_steps), float(tol))
+    if key not in _MEMO:
+        if len(_MEMO) >= _MEMO_SIZE:
+            _MEMO.pop(next(iter(_MEMO)))
+        _MEMO[key] = _maximal_output_admissible_set(A_cl, Y, y, max_steps, tol)
+    H, h = _MEMO[key]
+    return H.copy(), h.copy()
+
+
+def _maximal_output_admissible_set(A_cl, Y, y, max_steps, tol):
     """O_inf = {x : Y A_cl^k x <= y for all k >= 0} as a non-redundant H-polytope (H, h).
 
     Gilbert & Tan (1991), Algorithm 3.2: O_t = {x : Y A_cl^k x <= y, k = 0..t}; stop at the first t
@@ -32,8 +51,6 @@ def maximal_output_admissible_set(A_cl, Y, y, max_steps=1000, tol=1e-9):
     Finite determination needs A_cl Schur stable, (A_cl, Y) observable and 0 in the interior of
     {Y x <= y}; a ValueError is raised if it does not terminate within `max_steps`.
     """
-    A_cl, Y = np.atleast_2d(np.asarray(A_cl, float)), np.atleast_2d(np.asarray(Y, float))
-    y = np.asarray(y, float).ravel()
     if np.max(np.abs(np.linalg.eigvals(A_cl))) >= 1.0:
         raise ValueError("closed loop is not Schur stable")
     if np.any(y <= 0):
