@@ -169,9 +169,10 @@ def test_kfb_from_thesis_start(case, arts, tmp_path):
 
 
 def test_kfb_converges_near_origin_and_is_deterministic(case, arts, tmp_path):
-    a = simulate(case, arts, "kfb", "point", (0.3, 0.2, 0, 0, 0.5, 0), 20.0, 7, tmp_path / "a", progress=False)
-    b = simulate(case, arts, "kfb", "point", (0.3, 0.2, 0, 0, 0.5, 0), 20.0, 7, tmp_path / "b", progress=False)
+    a, b = (simulate(case, arts, "kfb", "point", (0.3, 0.2, 0, 0, 0.5, 0), 20.0, 7, tmp_path / d, progress=False,
+                     plots=False) for d in "ab")        # the plots: test_kfb_from_thesis_start
     assert (tmp_path / "a" / "log.csv").read_bytes() == (tmp_path / "b" / "log.csv").read_bytes()
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["log.csv", "metrics.json"]
     strip = lambda m: {k: v for k, v in m.items() if k != "solve_time"}  # noqa: E731
     assert strip(a) == strip(b)
     assert a["constraint_violations"] == 0
@@ -181,7 +182,7 @@ def test_kfb_converges_near_origin_and_is_deterministic(case, arts, tmp_path):
 
 def test_nmpc_kappa1_made_up_near_origin(case, arts, tmp_path):
     out = tmp_path / "k1"
-    m = simulate(case, arts, "k1", "point", (0.1, 0.05, 0.0, 0.0, 0.49, 0.0), 6.0, 0, out, progress=False)
+    m = simulate(case, arts, "k1", "point", (0.1, 0.05, 0.0, 0.0, 0.49, 0.0), 6.0, 0, out, progress=False, plots=False)
     rows = _log(out)
     assert m["constraint_violations"] == 0 and m["fallback_steps"] == 0
     assert _err(rows[-1]) < 0.5 * _err(rows[0])
@@ -191,7 +192,7 @@ def test_nmpc_kappa1_made_up_near_origin(case, arts, tmp_path):
 
 def test_nmpc_kappa2_made_up_tracks_circle(case, arts, tmp_path):
     out = tmp_path / "k2c"
-    m = simulate(case, arts, "k2", "circle", (0.4, 0.3, 0.0, 0.3, 0.49, 0.0), 6.0, 0, out, progress=False)
+    m = simulate(case, arts, "k2", "circle", (0.4, 0.3, 0.0, 0.3, 0.49, 0.0), 6.0, 0, out, progress=False, plots=False)
     rows = _log(out)
     assert m["constraint_violations"] == 0
     assert _err(rows[-1]) < 0.5 * _err(rows[0])
@@ -202,7 +203,7 @@ def test_real_kappa1(case, tmp_path):
     """The committed kappa1.json (missing or stale committed artifacts fail here: the typed readers
     check their provenance)."""
     m = simulate(case, ROOT / "artifacts", "k1", "point", (0.3, 0.1, 0.0, 0.0, 0.4913, 0.0), 6.0, 0,
-                 tmp_path / "k1real", progress=False)
+                 tmp_path / "k1real", progress=False, plots=False)
     rows = _log(tmp_path / "k1real")
     errs = [_err(r) for r in rows[::10]]                  # once a second
     assert m["constraint_violations"] == 0 and m["fallback_steps"] == 0

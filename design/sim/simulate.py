@@ -212,10 +212,12 @@ def _closed_loop(run, plant, meta, start, out_dir, bar):
 
 
 def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_dir, progress=True,
-             circle_period=CIRCLE_PERIOD, state_box=None, runtime="python"):
+             circle_period=CIRCLE_PERIOD, state_box=None, runtime="python", plots=True):
     """Run one closed-loop simulation and write log.csv, path.png, states.png and
     metrics.json into ``out_dir``. ``case`` is a Case or a path; ``task`` is "point",
-    "circle" or a CSV path; ``start`` is c = (c1, c2, c3, c4, omega, alpha).
+    "circle" or a CSV path; ``start`` is c = (c1, c2, c3, c4, omega, alpha). ``plots=False``
+    leaves out the two PNGs (~1 CPU s of matplotlib a run), for callers that read only the log
+    and the metrics (the closed-loop tests); the command line always writes them.
     Returns the metrics dict. Raises InfeasibleStartError (after writing metrics.json)
     if an NMPC start is outside its feasible set, InputError for bad input."""
     from design.sim import plots as sim_plots
@@ -236,7 +238,8 @@ def simulate(case, artifacts_dir, controller, task, start, seconds, seed, out_di
     with _FreshDir(out_dir) as tmp:
         tmp = Path(tmp)
         write_atomic(tmp / "log.csv", log_csv(rows, case.robot.names))
-        sim_plots.plot_path(tmp / "path.png", rows, case.robot, case.faults, run.frame_angle, run.radius, ref, meta)
-        sim_plots.plot_states(tmp / "states.png", rows, orbit, meta)
+        if plots:
+            sim_plots.plot_path(tmp / "path.png", rows, case.robot, case.faults, run.frame_angle, run.radius, ref, meta)
+            sim_plots.plot_states(tmp / "states.png", rows, orbit, meta)
         write_json(tmp / "metrics.json", metrics)
     return metrics
