@@ -53,19 +53,19 @@ def test_normalise_when_told(tmp_path):
     def mutate(d):
         d["normalise_directions"] = True
         d["thrusters"][0]["direction"] = [2.0, 0.0]
-    r = run_cli("scenarios", "--robot", _robot(tmp_path, mutate), "--out", tmp_path / "out", "--json")
+    r = run_main("scenarios", "--robot", _robot(tmp_path, mutate), "--out", tmp_path / "out", "--json")
     assert r.returncode == 0, r.stderr
 
 
 def test_invalid_yaml(tmp_path):
     p = tmp_path / "robot.yaml"
     p.write_text("name: [unclosed\n")
-    r = run_cli("scenarios", "--robot", p, "--out", tmp_path / "out")
+    r = run_main("scenarios", "--robot", p, "--out", tmp_path / "out")
     _assert_clean_failure(r, tmp_path / "out", "robot.yaml", "YAML")
 
 
 def test_missing_file(tmp_path):
-    r = run_cli("scenarios", "--robot", tmp_path / "nope.yaml", "--out", tmp_path / "out")
+    r = run_main("scenarios", "--robot", tmp_path / "nope.yaml", "--out", tmp_path / "out")
     _assert_clean_failure(r, tmp_path / "out", "nope.yaml", "cannot read")
 
 

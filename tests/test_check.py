@@ -4,7 +4,7 @@ orbit/kappa1 stages: fast; the full check runs in `make test`)."""
 import json
 import shutil
 
-from conftest import ROOT, run_cli
+from conftest import ROOT, run_cli, run_main
 
 
 def _copy(tmp_path, name):
@@ -23,7 +23,7 @@ def test_check_passes_then_flags_hand_edits(tmp_path):
     data["by_failures"][2]["unique"] = 7             # a combinatorial number: exact
     data["group"][1]["Q"][0][1] += 1e-3              # a float beyond tolerance
     (folder / "scenarios.json").write_text(json.dumps(data, indent=1))
-    r = run_cli("check", "--artifacts", art)
+    r = run_main("check", "--artifacts", art)           # in-process (the exit status of the process: above)
     assert r.returncode == 1
     assert "scenarios.json/by_failures[2]/unique: committed 7, regenerated 6" in r.stdout
     assert "group[1]/Q[0][1]" in r.stdout and "beyond tolerance" in r.stdout
@@ -36,7 +36,7 @@ def test_check_float_tolerance_and_missing_files(tmp_path):
     data["group"][1]["Q"][0][1] = q * (1 + 1e-9) if q else 1e-12   # within tolerance
     (folder / "scenarios.json").write_text(json.dumps(data, indent=1))
     (folder / "extra.json").write_text("{}")
-    r = run_cli("check", "--artifacts", tmp_path / "artifacts")
+    r = run_main("check", "--artifacts", tmp_path / "artifacts")
     assert r.returncode == 1
     assert "extra.json: only in the committed artifacts" in r.stdout
     assert "Q[0][1]" not in r.stdout

@@ -6,7 +6,7 @@ from math import comb
 import numpy as np
 import pytest
 
-from conftest import ASTROBEE, KTH, run_cli
+from conftest import ASTROBEE, KTH, run_cli, run_main
 from design.orbit.input_sets import fault_case, u_res
 from design.scenarios.robot import load_robot
 from design.scenarios.table import scenario_table
@@ -200,7 +200,7 @@ def test_cli_json_and_file(tmp_path):
 
 
 def test_cli_table_and_given_scenario(tmp_path):
-    r = run_cli("scenarios", "--robot", KTH, "--fault", "F31=1.75", "--fault", "F41=1.75", "--out", tmp_path)
+    r = run_main("scenarios", "--robot", KTH, "--fault", "F31=1.75", "--fault", "F41=1.75", "--out", tmp_path)
     assert r.returncode == 0, r.stderr
     assert "Table 3.1" in r.stdout and "43" in r.stdout
     assert "case C2" in r.stdout
@@ -226,7 +226,7 @@ def test_warns_when_rounding_drops_symmetry(tmp_path):
     with pytest.warns(UserWarning, match="drop symmetries"):
         exact, loose = warn_loose_symmetry(load_robot(rounded))
     assert (exact, loose) == (2, 8)
-    r = run_cli("scenarios", "--robot", rounded, "--no-write")
+    r = run_main("scenarios", "--robot", rounded, "--no-write")
     assert r.returncode == 0 and "drop symmetries" in r.stderr
 
 

@@ -1,6 +1,6 @@
 """The stage table (design/stages.py), the make rules derived from it (design/makerules.py) and the
-command line that lists it."""
-import subprocess
+command line that lists it (in this process: conftest.run_main; the process itself is tested by
+test_bad_input, test_check and test_scenarios through run_cli)."""
 import sys
 from pathlib import Path
 
@@ -8,6 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from conftest import run_main  # noqa: E402
 from design.artifacts import CreatedDirs  # noqa: E402
 from design.makerules import Target, all_targets, fresh_targets, inputs_hash, make_rules  # noqa: E402
 from design.stages import FILES, PRODUCER, STAGES  # noqa: E402
@@ -26,8 +27,9 @@ def test_table_is_ordered_and_closed():
 
 
 def test_help_lists_every_stage():
-    out = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "run", "--help"], capture_output=True,
-                         text=True, check=True).stdout
+    r = run_main("run", "--help")
+    assert r.returncode == 0
+    out = r.stdout
     for s in STAGES:
         assert f"{s.name}:" in out
 
@@ -83,8 +85,7 @@ def test_created_dirs_removed_on_failure(tmp_path):
 
 def test_failed_stage_run_leaves_nothing(tmp_path):
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "run", str(APPENDIX_B), "--stage", "kappa1",
-                        "--out", str(out)], capture_output=True, text=True)
+    r = run_main("run", APPENDIX_B, "--stage", "kappa1", "--out", out)
     assert r.returncode == 2 and "virtual_fault.json" in r.stderr
     assert not out.exists()
 
@@ -97,14 +98,12 @@ def test_own_robot_and_case_never_write_into_artifacts(tmp_path):
     robot = tmp_path / "my_robot.yaml"
     robot.write_text((ROOT / "design" / "robots" / "astrobee_planar.yaml").read_text())
     before = sorted(p.name for p in (ROOT / "artifacts").iterdir())
-    r = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "scenarios", "--robot", str(robot)],
-                       capture_output=True, text=True)
+    r = run_main("scenarios", "--robot", robot)
     assert r.returncode == 0 and "not written" in r.stderr
     case = tmp_path / "my_case.yaml"
     case.write_text(APPENDIX_B.read_text().replace("../robots/kth_freeflyer.yaml",
                                                    str(ROOT / "design" / "robots" / "kth_freeflyer.yaml")))
-    r = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "run", str(case), "--stage", "orbit"],
-                       capture_output=True, text=True)
+    r = run_main("run", case, "--stage", "orbit")
     assert r.returncode == 2 and "--out" in r.stderr
     assert sorted(p.name for p in (ROOT / "artifacts").iterdir()) == before
 
@@ -122,6 +121,5 @@ def test_status_line_is_not_one_line_per_message():
 
 
 def test_summary_without_stage_files_is_an_input_error(tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "pipeline.py"), "run", str(APPENDIX_B), "--stage", "summary",
-                        "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    r = run_main("run", APPENDIX_B, "--stage", "summary", "--out", tmp_path / "out")
     assert r.returncode == 2 and "stage summary needs virtual_fault.json" in r.stderr, r.stderr
