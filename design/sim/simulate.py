@@ -227,9 +227,11 @@ def _closed_loop(run, plant, meta, start, out_dir, bar):
     return rows, log
 
 
-def simulate(case, artifacts_dir, experiment, out_dir, progress=True):
+def simulate(case, artifacts_dir, experiment, out_dir, progress=True, plots=True):
     """Run one closed-loop simulation (an Experiment) and write log.csv, path.png, states.png and
-    metrics.json into ``out_dir``. ``case`` is a Case or a path. Returns the metrics dict. Raises
+    metrics.json into ``out_dir``. ``case`` is a Case or a path. ``plots=False`` leaves out the
+    two PNGs (~1 CPU s of matplotlib a run), for callers that read only the log and the metrics
+    (the closed-loop tests); the command line always writes them. Returns the metrics dict. Raises
     InfeasibleStartError (after writing metrics.json) if an NMPC start is outside its feasible set,
     InputError for bad input."""
     from design.sim import plots as sim_plots
@@ -251,7 +253,8 @@ def simulate(case, artifacts_dir, experiment, out_dir, progress=True):
     with _FreshDir(out_dir) as tmp:
         tmp = Path(tmp)
         write_atomic(tmp / "log.csv", log_csv(rows, case.robot.names))
-        sim_plots.plot_path(tmp / "path.png", rows, case.robot, case.faults, run.frame_angle, run.radius, ref, meta)
-        sim_plots.plot_states(tmp / "states.png", rows, orbit, meta)
+        if plots:
+            sim_plots.plot_path(tmp / "path.png", rows, case.robot, case.faults, run.frame_angle, run.radius, ref, meta)
+            sim_plots.plot_states(tmp / "states.png", rows, orbit, meta)
         write_json(tmp / "metrics.json", metrics)
     return metrics
