@@ -11,7 +11,7 @@ sys.path.insert(0, str(ROOT))
 
 from design.kappa2 import cylinder as cyl  # noqa: E402
 from design.kappa2.stage import Kappa2Tuning, design_kappa2, upstream_inputs  # noqa: E402
-from design.kappa2.certificate import Locator, kappa2_certificate  # noqa: E402
+from design.kappa2.certificate import CertifiedTerminal, Locator, kappa2_certificate  # noqa: E402
 from design.kappa2.cost import bound_quadratics, decrease_quadratics, q_tilde  # noqa: E402
 from design.kappa2.regions import RegionSet  # noqa: E402
 from design.geometry.quadratic_min import min_over_regions_2d, min_quadratic_on_polytope  # noqa: E402
@@ -287,9 +287,9 @@ def _recertify(d, part, orbit, tuning, tc=None, ts=None, n=20000):
     up = upstream_inputs(orbit)
     rs = RegionSet.from_regions(part.regions)
     ax = (np.asarray(d["X_t1"]["axis"]["A"]), np.asarray(d["X_t1"]["axis"]["b"]))
-    return kappa2_certificate(up, tuning.k_w, tc or d["terminal_cost"], ts or d["terminal_set"], "separable",
-                              Locator(rs), ax, tuning.k2_Q_e, tuning.k2_Q_u, n_samples=n, seed=7,
-                              raise_on_violation=False)
+    terminal = CertifiedTerminal(tuning.k_w, tc or d["terminal_cost"], ts or d["terminal_set"], "separable",
+                                 Locator(rs), ax)
+    return kappa2_certificate(up, terminal, tuning.k2_Q_e, tuning.k2_Q_u, n_samples=n, seed=7, raise_on=())
 
 
 def test_tampered_P_bar_fails(small, orbit, tuning):

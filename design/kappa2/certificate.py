@@ -19,10 +19,12 @@ Sampling is evidence, not proof (the per-region conditions on P_bar are proved i
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from design.terminal import certificate as cert
-from design.terminal import ingredients as terminal
+from design.terminal import ingredients
 from design.errors import DesignError
 from design.geometry.polygons import polygon_vertices
 from design.orbit.orbit_model import euler_step, f_e5
@@ -265,56 +267,87 @@ def emc_law(E, axes, locator):
     return locator.law(X, i), locator.value(X, i), i >= 0
 
 
-def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
-                       n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, raise_on=None, tc_alt=None,
-                       raise_on_violation=None, closed_loop=None):
-    """The sampled certificate (module docstring). `orbit`: dict with M, omega0, radius, delta,
-    A_U, b_U (as kappa1.upstream_inputs). `raise_on`: the conditions whose violation raises
-    DesignError (default: all; () for none). `tc_alt`: the scaled eMPC value terminal cost (kappa2
-    READINGS K2.7), checked as "decrease_alternative". `closed_loop`: the design.empc.closed_loop
-    ClosedLoopTerminal of an "empc_closed_loop_cost" terminal cost. Returns the certificate dict."""
-    if raise_on_violation is not None:
-        raise_on = None if raise_on_violation else ()
+@dataclass(frozen=True)
+class CertifiedTerminal:
+    """What the certificate checks: the terminal controller (5.43) (its k_w and the eMPC law: the
+    point locator of the partition, "separable" or "coupled" axes), the published terminal cost and
+    set (kappa2.json's "terminal_cost", "terminal_set"), X_t,1 per axis (A, b) for the sampling, and
+    optionally the scaled eMPC value cost (READINGS K2.7, checked as "decrease_alternative") and the
+    design.empc.closed_loop ClosedLoopTerminal of an "empc_closed_loop_cost" terminal cost."""
+    k_w: float
+    cost: dict
+    terminal_set: dict
+    axes: str
+    locator: Locator
+    axis_poly: tuple
+    cost_alternative: dict | None = None
+    closed_loop: object = None
+
+
+@dataclass(frozen=True)
+class _Batch:
+    """The samples S, their terminal inputs F and successors E1 = Phi(S, F) (5.10)."""
+    S: np.ndarray
+    F: np.ndarray
+    E1: np.ndarray
+
+
+def kappa2_certificate(orbit, terminal, Q_e, Q_u, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, raise_on=None):
+    """The sampled certificate (module docstring) of ``terminal`` (CertifiedTerminal) with kappa2's
+    stage weights Q_e, Q_u. `orbit`: dict with M, omega0, radius, delta, A_U, b_U (as
+    kappa1.upstream_inputs). `raise_on`: the conditions whose violation raises DesignError
+    (default: all; () for none). Returns the certificate dict."""
+    t = terminal
     M, om, r, dl = (orbit[k] for k in ("M", "omega0", "radius", "delta"))
     A_U, b_U = np.asarray(orbit["A_U"], float), np.asarray(orbit["b_U"], float)
     Q_e, Q_u = np.asarray(Q_e, float), np.asarray(Q_u, float)
     rng = np.random.default_rng(seed)
-    S = sample_terminal_set(ts, axes, axis_poly, n_samples, rng)
-    mu, V, found = emc_law(S, axes, locator)
+    S = sample_terminal_set(t.terminal_set, t.axes, t.axis_poly, n_samples, rng)
+    mu, V, found = emc_law(S, t.axes, t.locator)
     mu0 = np.where(found[:, None], mu, 0.0)
-    F = terminal_control_batch(S, mu0, M, om, r, dl, k_w)
+    F = terminal_control_batch(S, mu0, M, om, r, dl, t.k_w)
     E1 = euler_step_batch(S, F, om, r, M, dl)
+    ts = t.terminal_set
     A_t, b_t, e5m = np.asarray(ts["A"], float), np.asarray(ts["b"], float), float(ts["e5_max"])
     inp = np.min((b_U - F @ A_U.T) / b_U, axis=1)
     inv = np.minimum(np.min((b_t - E1[:, :4] @ A_t.T) / b_t, axis=1), (e5m - np.abs(E1[:, 4])) / e5m)
-    l0, l1 = terminal_cost_batch(tc, S), terminal_cost_batch(tc, E1)
-    closed = tc.get("kind") == CLOSED_LOOP_KIND
+    l0, l1 = terminal_cost_batch(t.cost, S), terminal_cost_batch(t.cost, E1)
+    closed = t.cost.get("kind") == CLOSED_LOOP_KIND
     if closed:           # l_N = generic part + scale sum_b J(e_b) (design/empc/closed_loop.py)
-        cl_values = closed_loop_checks(closed_loop, S, E1, mu0)
-        l0 = l0 + float(tc["empc_cost_scale"]) * cl_values.pop("J0")
-        l1 = np.where(np.isfinite(cl_values["J1"]), l1 + float(tc["empc_cost_scale"]) * cl_values.pop("J1"), np.inf)
+        cl_values = closed_loop_checks(t.closed_loop, S, E1, mu0)
+        l0 = l0 + float(t.cost["empc_cost_scale"]) * cl_values.pop("J0")
+        l1 = np.where(np.isfinite(cl_values["J1"]), l1 + float(t.cost["empc_cost_scale"]) * cl_values.pop("J1"),
+                      np.inf)
     stage = np.einsum("pi,ij,pj->p", S[:, :5], Q_e, S[:, :5]) + np.einsum("pi,ij,pj->p", F, Q_u, F)
     dec = (l0 - l1 - stage) / np.maximum(stage, 1e-300)
     values = {"input": inp, "invariance": inv, "decrease": dec, "located": np.where(found, 0.0, -1.0)}
     if closed:
         values.update(cl_values)
     else:   # the quadratic's bound of l_eMPC (5.48)
-        W4 = np.asarray(tc["W"], float)[:4, :4]
+        W4 = np.asarray(t.cost["W"], float)[:4, :4]
         xPx = np.einsum("pi,ij,pj->p", S[:, :4], W4, S[:, :4])
         values["bound"] = (xPx - V) / np.maximum(V, 1e-300)
-    if tc_alt is not None:
-        _, V1, found1 = emc_law(E1, axes, locator)
-        c_ = float(tc_alt["scale"])
-        a1 = float(tc_alt["e5_abs"])
-        a2, a3, a4 = (float(v) for v in tc_alt["e5_poly"])
-        T = lambda z: a1 * np.abs(z) + a2 * z ** 2 + a3 * z ** 3 + a4 * z ** 4
-        la0, la1 = c_ * V + T(S[:, 4]), c_ * V1 + T(E1[:, 4])
-        values["decrease_alternative"] = np.where(found1, (la0 - la1 - stage) / np.maximum(stage, 1e-300),
-                                                  -np.inf)
+    if t.cost_alternative is not None:
+        values["decrease_alternative"] = _alternative_decrease(t, S, E1, V, stage)
     for k in values:
         if k != "located":
             values[k] = np.where(found, values[k], -np.inf)
-    _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, closed_loop)
+    _spot_check(orbit, t, Q_e, Q_u, _Batch(S, F, E1), values["decrease"])
+    return _report(values, S, n_samples, seed, raise_on)
+
+
+def _alternative_decrease(t, S, E1, V, stage):
+    """(5.58) for l_N = scale V_eMPC(e1..e4) + T(e5) (READINGS K2.7), relative to the stage cost."""
+    _, V1, found1 = emc_law(E1, t.axes, t.locator)
+    alt = t.cost_alternative
+    c_, a1 = float(alt["scale"]), float(alt["e5_abs"])
+    a2, a3, a4 = (float(v) for v in alt["e5_poly"])
+    T = lambda z: a1 * np.abs(z) + a2 * z ** 2 + a3 * z ** 3 + a4 * z ** 4  # noqa: E731
+    la0, la1 = c_ * V + T(S[:, 4]), c_ * V1 + T(E1[:, 4])
+    return np.where(found1, (la0 - la1 - stage) / np.maximum(stage, 1e-300), -np.inf)
+
+
+def _report(values, S, n_samples, seed, raise_on):
     report = cert.margin_report([cert.Margin(k, v, MARGIN_SCALES[k]) for k, v in values.items()],
                                 S, CERT_TOL)
     # The input margin is 0 in exact arithmetic on whole faces (the cylinder touches U), so the argmin
@@ -338,23 +371,25 @@ def kappa2_certificate(orbit, k_w, tc, ts, axes, locator, axis_poly, Q_e, Q_u,
                         f"orientations"}
 
 
-def _spot_check(S, F, E1, values, tc, M, om, r, dl, A_U, b_U, Q_e, Q_u, closed_loop, n=64):
+def _spot_check(orbit, t, Q_e, Q_u, batch, decrease, n=64):
     """The vectorised model and cost must agree with orbit_model.euler_step and terminal.py (the
     closed-loop cost of the spot samples in one batch of its own)."""
-    idx = [int(i) for i in np.linspace(0, len(S) - 1, n).astype(int) if np.isfinite(values["decrease"][i])]
-    e1s = [euler_step(S[i], F[i], om, r, M, dl) for i in idx]
+    S, F, E1 = batch.S, batch.F, batch.E1
+    idx = [int(i) for i in np.linspace(0, len(S) - 1, n).astype(int) if np.isfinite(decrease[i])]
+    e1s = [euler_step(S[i], F[i], orbit["omega0"], orbit["radius"], orbit["M"], orbit["delta"]) for i in idx]
     for i, e1 in zip(idx, e1s):
         if np.max(np.abs(e1 - E1[i])) > 1e-12 * max(1.0, np.abs(e1).max()):
             raise DesignError(f"kappa2 certificate: vectorised Euler step disagrees at {list(S[i])}")
+    tc = t.cost
     if tc.get("kind") == CLOSED_LOOP_KIND and idx:
-        J = float(tc["empc_cost_scale"]) * closed_loop.values(np.vstack([S[idx], e1s])).reshape(2, -1)
+        J = float(tc["empc_cost_scale"]) * t.closed_loop.values(np.vstack([S[idx], e1s])).reshape(2, -1)
     else:
         J = np.zeros((2, len(idx)))
     for k, (i, e1) in enumerate(zip(idx, e1s)):
-        l0, l1 = terminal.terminal_cost(tc, S[i]) + J[0, k], terminal.terminal_cost(tc, e1) + J[1, k]
+        l0, l1 = ingredients.terminal_cost(tc, S[i]) + J[0, k], ingredients.terminal_cost(tc, e1) + J[1, k]
         stage = S[i, :5] @ Q_e @ S[i, :5] + F[i] @ Q_u @ F[i]
         ref = (l0 - l1 - stage) / max(stage, 1e-300)
-        if abs(ref - values["decrease"][i]) > 1e-8 * max(1.0, abs(ref)):
+        if abs(ref - decrease[i]) > 1e-8 * max(1.0, abs(ref)):
             raise DesignError(f"kappa2 certificate: vectorised cost disagrees at {list(S[i])}")
 
 

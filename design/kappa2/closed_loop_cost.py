@@ -190,19 +190,20 @@ def certify_closed_loop_cost(prob, K, rs, X_A, X_b, Qs, lam, eps=1e-6, geometry=
     return out
 
 
-def closed_loop_terminal_cost(prob, K, rs, axis_poly, Qs, lam, eps, geo, coef, blocks):
-    """kappa2.json's published terminal cost of this kind (e5 terms ``coef`` = (a1..a4) of K2.5, the
-    eMPC blocks of e1..e4) and its exact certificate."""
-    a1, a2, a3, a4 = coef
+def closed_loop_terminal_cost(empc, Qs, lam, eps, coef):
+    """kappa2.json's published terminal cost of this kind on ``empc`` (a design.kappa2.terminal_cost
+    EmpcDesign; e5 terms ``coef`` = (a1..a4) of K2.5) and its exact certificate."""
+    prob, a1, a2, a3, a4 = empc.prob, *coef
     formula = ("l_N(e) = e'We + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4) + empc_cost_scale * "
                "sum over blocks b of J(e_b), J(x) = sum_{k < T(x)} (x_k'Q x_k + u_k'R u_k) + x_T'P x_T along "
                "x_{k+1} = A x_k + B u_k, u_k = the law table's u0 at x_k, T(x) = first k with Xf_A x_k <= Xf_b")
-    vc = certify_closed_loop_cost(prob, K, rs, *axis_poly, Qs, lam, eps=eps, geometry=geo)
+    vc = certify_closed_loop_cost(prob, empc.lq["lqr_K"], empc.rs, *empc.axis_poly, Qs, lam, eps=eps,
+                                  geometry=empc.geo)
     W = np.zeros((5, 5))
     W[4, 4] = a2
     Ht, ht = prob.terminal_set
     tc = {"kind": KIND, "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4],
-          "empc_cost_scale": vc["scale"], "empc_cost_blocks": blocks, "T_max": vc["path"]["T_max"],
+          "empc_cost_scale": vc["scale"], "empc_cost_blocks": empc.blocks, "T_max": vc["path"]["T_max"],
           "closed_loop": {"A": prob.A, "B": prob.B, "Q": prob.Q, "R": prob.R, "P": prob.P,
                           "Xf_A": Ht, "Xf_b": ht},
           "law_table": "empc_partition.json", "formula": formula, "decrease_certified": True,

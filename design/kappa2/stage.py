@@ -42,17 +42,19 @@ from scipy.optimize import linprog
 from design.kappa2 import cylinder as cyl
 from design.artifacts import provenance
 from design.errors import DesignError
-from design.kappa2.certificate import DEFAULT_SAMPLES, DEFAULT_SEED, Locator, kappa2_certificate
+from design.kappa2.certificate import (DEFAULT_SAMPLES, DEFAULT_SEED, CertifiedTerminal, Locator,
+                                       kappa2_certificate)
 from design.geometry.polygons import regular_polygon
 from design.geometry.quadratic_min import region_geometry
-from design.kappa2.cost import NoQuadratic, design_P_bar, e5_terms, lyapunov_margin_bound, q_tilde
+from design.kappa2.cost import q_tilde
 from design.kappa2.normalized_table import empc_table
 from design.kappa2.regions import RegionSet
+from design.kappa2.terminal_cost import (AX1, AX2, EmpcDesign, e1_to_e4_and_e5_terms, p_bar, p_bar_record,
+                                         published_terminal_cost)
 from design.orbit.artifact import orbit_from_json
 from design.orbit.stage import orbit_inputs
 from design.terminal.ingredients import warn_if_tiny
 
-AX1, AX2 = [0, 2], [1, 3]
 AGREE_TOL = 1e-6
 
 
@@ -226,63 +228,6 @@ def _terminal_set_1(prob, part, rs, axes):
     return Af, bf, A4, b4, xcheck
 
 
-def _P_bar(rs, prob, Qs, lam, geo, tu, eps, progress):
-    """Step 4a: P_bar bounding l_eMPC and, when some quadratic can, decreasing (READINGS K2.4, K2.7)."""
-    rep = None if progress is None else (
-        lambda it, h: progress(f"kappa2: P_bar iteration {it}: trace {h['trace']:.6g}, {h['new_cuts']} new cuts"))
-    theta, _ = lyapunov_margin_bound(rs, prob.A, prob.B, Qs, lam, geo)
-    pb, why = None, None
-    if theta > 0:
-        try:
-            pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=eps, progress=rep, geometry=geo)
-            decrease_certified = True
-        except NoQuadratic as exc:
-            why = str(exc)
-    else:
-        why = (f"best relative decrease of any quadratic (trace 1) at the region vertices is {theta:.3g} "
-               f"<= 0")
-    if pb is None:
-        # READINGS K2.7: no quadratic decreases along the eMPC closed loop on X_t,1; the terminal
-        # cost is then the closed-loop eMPC cost (certified exactly in design/kappa2/closed_loop_cost.py);
-        # the bound-only P_bar is still published (the quadratic upper bound of l_eMPC, not used).
-        warnings.warn(f"kappa2: no quadratic terminal cost can satisfy the decrease (5.58) on X_t,1 "
-                      f"(N_hat = {tu.empc_horizon}; {why}): using the closed-loop eMPC cost", stacklevel=3)
-        pb = design_P_bar(rs, prob.A, prob.B, Qs, lam, eps=eps, conditions=("bound",), progress=rep,
-                          geometry=geo)
-        decrease_certified = False
-    return pb, decrease_certified, why, theta
-
-
-def _terminal_costs(P_ax, axes, Qt, Q_e, orbit, tu, r_e):
-    """Step 4b: P_bar on e1..e4 and the e5 terms of the terminal cost (5.48) (READINGS K2.5)."""
-    if axes == "separable":
-        P4 = np.zeros((4, 4))
-        P4[np.ix_(AX1, AX1)] = P_ax
-        P4[np.ix_(AX2, AX2)] = P_ax
-    else:
-        P4 = P_ax
-    e5t = e5_terms(Qt, float(Q_e[4, 4]), orbit["omega0"], orbit["radius"], orbit["delta"], tu.k_w, mu_max=r_e)
-    a1, a2, a3, a4 = e5t["coefficients"]
-    return P4, e5t, (a1, a2, a3, a4)
-
-
-def _P_bar_record(pb, P4, P_ax, axes, lam, Qs, eps, decrease_certified, why, theta):
-    return {"matrix": P4, "axis_block": P_ax if axes == "separable" else None,
-            "trace": float(np.trace(P4)), "eigenvalues": np.linalg.eigvalsh(P4),
-            "lambda_q": lam, "Q_s": Qs, "eps": eps, "certificate": pb["certificate"],
-            "certified": ("on every region, exactly (face enumeration): "
-                          + " and ".join({"bound": f"x'P_bar x - V_i(x) >= {eps / 2:g} V_i(x)",
-                                          "decrease": f"x'P_bar x - y'P_bar y - x'Q_s x - lambda_q |mu|^2 "
-                                                      f">= {eps / 2:g} (x'Q_s x + lambda_q |mu|^2)"}[k]
-                                         for k in pb["certificate"])),
-            "conditions_binding": pb["binding"], "decrease_certified": decrease_certified,
-            "decrease_not_certifiable": why,
-            "quadratic_lyapunov_margin_bound": theta,
-            "quadratic_lyapunov_margin_bound_meaning": (
-                "max over P >= 0, trace 1, of min over region vertices of (x'Px - y'Py) / stage; "
-                "<= 0 proves no quadratic terminal cost can satisfy (5.58) on X_t,1")}
-
-
 def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certify=True, progress=None,
                   P_eps=1e-6):
     """All kappa2 ingredients from the orbit data (M, omega0, radius, delta, A_U, b_U: orbit_inputs)
@@ -295,16 +240,14 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
     axes, prob, lq, part = _empc(orbit, tu, Q_e, cy["r_empc"], progress)              # 2. eMPC
     rs = RegionSet.from_regions(part.regions)
     Af, bf, A4, b4, xcheck = _terminal_set_1(prob, part, rs, axes)                     # 3. X_t,1
+    empc = EmpcDesign(axes, prob, lq, rs, region_geometry(rs), (Af, bf))
     Qt = q_tilde(orbit["M"], Q_u)                                                      # 4. terminal cost
     lam = float(np.linalg.eigvalsh(Qt[:2, :2]).max())
     qhat = float(np.linalg.eigvalsh(np.asarray(tu.empc_R, float)).min())
     Qs = Q_e[np.ix_(AX1, AX1)] if axes == "separable" else Q_e[:4, :4]
-    geo = region_geometry(rs)
-    pb, decrease_certified, why, theta = _P_bar(rs, prob, Qs, lam, geo, tu, P_eps, progress)
-    P4, e5t, coef = _terminal_costs(pb["P_bar"], axes, Qt, Q_e, orbit, tu, cy["r_empc"])
-    locator = Locator(rs, geometry=geo)
-    tc, tc_alt, value_cert = _terminal_cost(decrease_certified, P4, coef, prob, lq, rs, (Af, bf), Qs, lam,
-                                            geo, axes, P_eps)
+    pbar = p_bar(empc, Qs, lam, tu.empc_horizon, P_eps, progress)
+    P4, e5t, coef = e1_to_e4_and_e5_terms(pbar.record["P_bar"], axes, Qt, Q_e, orbit, tu, cy["r_empc"])
+    tc, tc_alt, value_cert = published_terminal_cost(pbar.decrease_certified, P4, coef, empc, Qs, lam, P_eps)
     ts = {"kind": "polytope_interval", "A": A4, "b": b4, "e5_max": cy["e5_max"]}
     out = {
         "input_set": {"space": "u_check = M F (local frame; m/s^2, m/s^2, rad/s^2)",
@@ -323,8 +266,7 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
         "X_t1": {"A": A4, "b": b4, "e1_reach": e1_reach(A4, b4), "cross_check": xcheck,
                  **({"axis": {"A": Af, "b": bf, "coordinates": "(position, velocity) of one axis"}}
                     if axes == "separable" else {})},
-        "P_bar": dict(_P_bar_record(pb, P4, pb["P_bar"], axes, lam, Qs, P_eps, decrease_certified, why, theta),
-                      used_online=value_cert is None),
+        "P_bar": dict(p_bar_record(pbar, P4, axes, lam, Qs, P_eps), used_online=value_cert is None),
         "assumption_thesis_Q_u": {
             "condition": "Q_hat_u - R^-T Q~_u R^-1 >= 0 for all alpha (Sec. 5.3.2), Q~_u = M^-T Q_u M^-1",
             "lambda_max_Q_tilde_u12": lam, "lambda_min_Q_hat_u": qhat, "holds": bool(qhat >= lam),
@@ -341,48 +283,25 @@ def design_kappa2(orbit, tu, n_samples=DEFAULT_SAMPLES, seed=DEFAULT_SEED, certi
         if value_cert is not None:          # the closed-loop cost on the law table (design/empc/closed_loop.py)
             from design.empc.closed_loop import closed_loop_terminal
             closed_loop = closed_loop_terminal(tc, law_table_of(part))
-        out["certificate"] = _certify(orbit, tu, out, axes, locator, (Af, bf), closed_loop,
-                                      n_samples, seed, progress)
+        terminal = CertifiedTerminal(tu.k_w, tc, ts, axes, Locator(rs, geometry=empc.geo), (Af, bf), tc_alt,
+                                     closed_loop)
+        out["certificate"] = _certify(orbit, tu, terminal, n_samples, seed, progress)
     return out, part
 
 
-def _certify(orbit, tu, out, axes, locator, axis_poly, closed_loop, n_samples, seed, progress):
-    """Step 5: the sampled certificate (READINGS K2.8) of the terminal ingredients in ``out``."""
-    tc, ts, tc_alt = out["terminal_cost"], out["terminal_set"], out.get("terminal_cost_alternative")
+def _certify(orbit, tu, terminal, n_samples, seed, progress):
+    """Step 5: the sampled certificate (READINGS K2.8) of the terminal ingredients ``terminal``."""
     _progress(progress, f"kappa2: certificate on {n_samples} samples")
     # what the design claims must hold (READINGS K2.8, K2.11) under the adopted reading: the decrease
     # of the published terminal cost; for a quadratic also its bound and the recorded alternative
     must = ("input", "invariance", "located", "decrease")
-    must += ("bound", "decrease_alternative") if closed_loop is None else ("closed_loop_identity", "path_length")
-    c = kappa2_certificate(orbit, tu.k_w, tc, ts, axes, locator, axis_poly, np.asarray(tu.Q_e, float),
-                           np.asarray(tu.Q_u, float), n_samples, seed,
-                           raise_on=must if tu.interpretation == "adopted" else (), tc_alt=tc_alt,
-                           closed_loop=closed_loop)
+    must += (("bound", "decrease_alternative") if terminal.closed_loop is None
+             else ("closed_loop_identity", "path_length"))
+    c = kappa2_certificate(orbit, terminal, tu.Q_e, tu.Q_u, n_samples, seed,
+                           raise_on=must if tu.interpretation == "adopted" else ())
     c["passed"] = not any(c["violations"].values())
     c["must_hold"] = list(must)
     return c
-
-
-def _terminal_cost(quadratic_ok, P4, coef, prob, lq, rs, axis_poly, Qs, lam, geo, axes, eps):
-    """The published terminal cost (design/terminal.py form) and, when no quadratic certifies the
-    decrease, the exactly certified closed-loop cost of the eMPC law instead (READINGS K2.7, "Issue 11/14
-    (closed-loop terminal cost)"). Returns (terminal_cost, alternative or None, its certificate or None)."""
-    from design.kappa2.closed_loop_cost import closed_loop_terminal_cost, value_scale
-    a1, a2, a3, a4 = coef
-    if quadratic_ok:
-        W = np.zeros((5, 5))
-        W[:4, :4], W[4, 4] = P4, a2
-        tc = {"kind": "quadratic", "W": W, "e5_abs": a1, "e5_poly": [0.0, a3, a4], "decrease_certified": True,
-              "certified": "P_bar: bound and decrease on every region, exactly (READINGS K2.4-K2.6)"}
-        scale, scale_from = value_scale(prob.Q, prob.R, Qs, lam)
-        alt = {"kind": "scaled_empc_value", "scale": scale, "e5_abs": a1, "e5_poly": [a2, a3, a4],
-               "partition": "empc_partition.json", "axes": axes, "scale_from": scale_from,
-               "l_N": "scale * V_eMPC(e1..e4) + e5_abs |e5| + e5_poly . (e5^2, e5^3, e5^4)"
-                      + (" with V_eMPC = V(e1, e3) + V(e2, e4)" if axes == "separable" else "")}
-        return tc, alt, None
-    blocks = [AX1, AX2] if axes == "separable" else [[0, 1, 2, 3]]
-    tc, vc = closed_loop_terminal_cost(prob, lq["lqr_K"], rs, axis_poly, Qs, lam, eps, geo, coef, blocks)
-    return tc, None, vc
 
 
 _LAW_TABLES = weakref.WeakKeyDictionary()
