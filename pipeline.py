@@ -208,54 +208,10 @@ def cmd_horizon(args):
     return 0
 
 
-def _check_library(folder, tmp, args, drift):
-    """Regenerate a robot's library (its recorded K, tuning) into TMP/<robot>/, in artifacts/ also
-    check design/libraries.yaml; returns the prefixes of the entries reused (files match manifests)."""
-    from design.library.committed import committed_libraries
-    from design.library.jobs import regenerate_library, spec_drift
-    if Path(args.artifacts).resolve() == DEFAULT_OUT.resolve():
-        drift += spec_drift(folder, committed_libraries().get(folder.name), f"artifacts/{folder.name}")
-    if not (folder / "library.json").exists():
-        return []
-    _, timings = regenerate_library(folder, tmp, ROOT / "design" / "robots" / f"{folder.name}.yaml",
-                                    args.library, args.jobs, _progress)
-    return [f"library/entries/{n}/" for n, (_, how) in timings.items() if how == "reused"]
-
-
 def cmd_check(args):
     """Regenerate every committed case, robot scenario table and fault library, and diff."""
-    import tempfile
-    from design.check import diff_folders, REL_TOL, ABS_TOL
-    from design.case import load_case
-    from design.scenarios.robot import load_robot
-    from design.scenarios.table import scenario_table
-    from design.artifacts import write_json
-    from design.stages import run_stages
-    art = Path(args.artifacts)
-    drift = []
-    folders = sorted(p for p in art.iterdir() if p.is_dir() and not p.name.startswith("."))
-    unknown = sorted(set(args.only or ()) - {p.name for p in folders})
-    if unknown:
-        raise InputError("--only", ", ".join(unknown), f"no such folder in {art}")
-    with tempfile.TemporaryDirectory() as tmpdir:
-        tmp = Path(tmpdir)
-        for folder in (p for p in folders if not args.only or p.name in args.only):
-            case_file = ROOT / "design" / "cases" / f"{folder.name}.yaml"
-            robot_file = ROOT / "design" / "robots" / f"{folder.name}.yaml"
-            out, verified = tmp / folder.name, []
-            if case_file.exists():
-                case = load_case(case_file)
-                out.mkdir()
-                run_stages(case, out, STAGE_NAMES)
-            elif robot_file.exists():
-                write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
-                verified = _check_library(folder, tmp, args, drift)
-            else:
-                drift.append(f"{folder.name}: no case or robot file in design/ produces it")
-                continue
-            d = diff_folders(folder, out, f"artifacts/{folder.name}", verified)
-            print(f"check {folder.name}: {'ok' if not d else f'{len(d)} differences'}", file=sys.stderr)
-            drift += d
+    from design.check import REL_TOL, ABS_TOL, check_artifacts
+    drift = check_artifacts(Path(args.artifacts), args.only or (), args.library, args.jobs, _progress)
     if drift:
         print("\n".join(drift))
         print(f"check: {len(drift)} differences (floats compared with rel {REL_TOL:g}, abs {ABS_TOL:g})",

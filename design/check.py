@@ -22,9 +22,13 @@ again. ``--only NAME`` checks one artifact folder (a case, or a robot and its li
 
 import json
 import re
+import sys
+import tempfile
 from pathlib import Path
 
 from design.artifacts import SIM_DIR
+from design.errors import InputError
+from design.sources import ROOT
 
 REL_TOL = 1e-6
 ABS_TOL = 1e-8
@@ -131,3 +135,61 @@ def _hash_drift(d, root, path, where):
         elif hashlib.sha256(f.read_bytes()).hexdigest() != digest:
             out.append(f"{where}/sha256/{rel}: does not match the file")
     return out
+
+
+def check_artifacts(art, only=(), library="one", jobs=1, progress=None):
+    """Regenerate each artifact folder of ``art`` (those named in ``only``, or all) into a temporary
+    directory from the case or robot file in design/ that produces it, and diff (diff_folders).
+    ``library``: the fault-library entries designed again ("one", "all" or "none"). Returns the drift
+    lines; prints one "check NAME: ok | N differences" line per folder on stderr."""
+    folders = sorted(p for p in Path(art).iterdir() if p.is_dir() and not p.name.startswith("."))
+    unknown = sorted(set(only) - {p.name for p in folders})
+    if unknown:
+        raise InputError("--only", ", ".join(unknown), f"no such folder in {art}")
+    drift = []
+    with tempfile.TemporaryDirectory() as tmpdir:
+        for folder in (p for p in folders if not only or p.name in only):
+            out = Path(tmpdir) / folder.name
+            verified = _regenerate(folder, out, Path(tmpdir), (library, jobs, progress), drift)
+            if verified is None:
+                continue
+            d = diff_folders(folder, out, f"artifacts/{folder.name}", verified)
+            print(f"check {folder.name}: {'ok' if not d else f'{len(d)} differences'}", file=sys.stderr)
+            drift += d
+    return drift
+
+
+def _regenerate(folder, out, tmp, how, drift):
+    """One folder of check_artifacts into ``out``: a case's stages, or a robot's scenario table and
+    fault library. Returns the prefixes of library entries reused (files match manifests), or None
+    (with a drift line) when no file in design/ produces the folder."""
+    from design.artifacts import write_json
+    from design.case import load_case
+    from design.scenarios.robot import load_robot
+    from design.scenarios.table import scenario_table
+    from design.stages import STAGES, run_stages
+    case_file = ROOT / "design" / "cases" / f"{folder.name}.yaml"
+    robot_file = ROOT / "design" / "robots" / f"{folder.name}.yaml"
+    if case_file.exists():
+        out.mkdir()
+        run_stages(load_case(case_file), out, [s.name for s in STAGES])
+        return []
+    if robot_file.exists():
+        write_json(out / "scenarios.json", scenario_table(load_robot(robot_file)))
+        return _check_library(folder, tmp, robot_file, how, drift)
+    drift.append(f"{folder.name}: no case or robot file in design/ produces it")
+    return None
+
+
+def _check_library(folder, tmp, robot_file, how, drift):
+    """Regenerate a robot's library (its recorded K, tuning) into TMP/<robot>/, in artifacts/ also
+    check design/libraries.yaml; returns the prefixes of the entries reused (files match manifests)."""
+    from design.library.committed import committed_libraries
+    from design.library.jobs import regenerate_library, spec_drift
+    library, jobs, progress = how
+    if folder.parent.resolve() == (ROOT / "artifacts").resolve():
+        drift += spec_drift(folder, committed_libraries().get(folder.name), f"artifacts/{folder.name}")
+    if not (folder / "library.json").exists():
+        return []
+    _, timings = regenerate_library(folder, tmp, robot_file, library, jobs, progress)
+    return [f"library/entries/{n}/" for n, (_, how_) in timings.items() if how_ == "reused"]

@@ -99,6 +99,16 @@ def voronoi_4d():
 
 
 @pytest.fixture(scope="session")
+def cases(tmp_path_factory, c_build, voronoi_4d):
+    """The generated and compiled C cases of tests/codegen_harness.py (appendix_b, appendix_b_f32,
+    kth_diag, astrobee_c2), built once per session for tests/test_codegen*.py; afterwards the max
+    C-vs-Python error per function is printed (pytest -s)."""
+    from codegen_harness import build_cases, print_report
+    yield build_cases(tmp_path_factory.mktemp("codegen"), c_build, voronoi_4d)
+    print_report()
+
+
+@pytest.fixture(scope="session")
 def quick_library(tmp_path_factory):
     """Issue 13: the KTH K = 2 library plan with two representatives designed (F11 = F21 = F_max,
     F11 = F31 = F_max) at a short eMPC horizon (5: congruence does not need 50). Returns

@@ -12,6 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from design.kappa1 import stage as k1  # noqa: E402
+from design.kappa1 import terminal_ellipsoid as te  # noqa: E402
 from design.terminal import ingredients as terminal  # noqa: E402
 from design.artifacts import dumps  # noqa: E402
 from design.case import load_case  # noqa: E402
@@ -144,10 +145,10 @@ def test_sdp_beta_matches_the_closed_form_for_small_input_balls(c1):
     rng = np.random.default_rng(17)
     Qm = np.linalg.qr(rng.normal(size=(5, 5)))[0]
     P = Qm @ np.diag([13.7, 13.7, 32.1, 103.8, 103.8]) @ Qm.T
-    C = k1.c_tilde(c1, 0.5, 1.046)
-    b, lam, res = k1.beta_sdp(P, C, c1)
-    cf = k1.beta_closed_form(P, C, c1)
-    assert abs(b - cf) <= 1e-7 * cf and lam > 0 and res <= k1.SDP_TOL
+    C = te.c_tilde(c1, 0.5, 1.046)
+    b, lam, res = te.beta_sdp(P, C, c1)
+    cf = te.beta_closed_form(P, C, c1)
+    assert abs(b - cf) <= 1e-7 * cf and lam > 0 and res <= te.SDP_TOL
     assert lam == pytest.approx(cf / c1**2, rel=1e-7)        # lossless S-procedure: beta = lambda c1^2
 
 
@@ -156,7 +157,7 @@ def test_c_tilde_implies_ball_condition():
     points of {e'C~e = c1^2}, and the converse direction fails for C~ = c3^2 I alone."""
     rng = np.random.default_rng(0)
     for c1, c2, c3 in [(0.12, 0.5, 1.04), (2.0, 3.0, 0.1), (0.03, 0.5, 1.13)]:
-        C = k1.c_tilde(c1, c2, c3)
+        C = te.c_tilde(c1, c2, c3)
         E = sample_ellipsoid(C, c1**2, 20000, rng, boundary_fraction=0.5)
         lhs = c2 * E[:, 4] ** 2 + c3 * np.linalg.norm(E, axis=1)
         assert lhs.max() <= c1 * (1 + 1e-12)
@@ -281,12 +282,12 @@ def test_c3_alpha_dependent_gain_is_maximised():
     """c3 is not assumed alpha-independent: with unequal x/y gains it varies with alpha
     and c3_bound finds the maximum of the grid search (and the refinement is >= it)."""
     K = np.array([[0.3, 0, 0.85, 0, 0], [0, 1.2, 0, 0.4, 0.0], [0, 0, 0, 0, 0.31]])
-    c3, a_star, spread = k1.c3_bound(K, 0.49, 0.5)
+    c3, a_star, spread = te.c3_bound(K, 0.49, 0.5)
     grid = np.linspace(0, 2 * np.pi, 200001)
-    brute = max(np.linalg.norm(k1.k_tilde(a, K, 0.49, 0.5), 2) for a in grid[::50])
+    brute = max(np.linalg.norm(te.k_tilde(a, K, 0.49, 0.5), 2) for a in grid[::50])
     assert spread > 1e-3
     assert c3 >= brute - 1e-12
-    assert c3 == pytest.approx(np.linalg.norm(k1.k_tilde(a_star, K, 0.49, 0.5), 2), rel=1e-14)
+    assert c3 == pytest.approx(np.linalg.norm(te.k_tilde(a_star, K, 0.49, 0.5), 2), rel=1e-14)
 
 
 def test_coupled_e5_loop_rejected(appb):

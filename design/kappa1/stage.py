@@ -21,7 +21,8 @@ Pipeline of the design (every step checks its own residual, DesignError otherwis
      c3^2 ||e||^2 <= c1^2 - 2 c1 c2 e5^2 <= (c1 - c2 e5^2)^2, and the first inequality
      gives c2 e5^2 <= c1 / 2, so c1 - c2 e5^2 > 0 and the square root may be taken.
   4. beta from the S-procedure SDP (5.36) (cvxpy + Clarabel, lambda > 0), checked
-     against the closed form c1^2 / lambda_max(C~ P^-1) (READINGS K1.7).
+     against the closed form c1^2 / lambda_max(C~ P^-1) (READINGS K1.7). Steps 3-4:
+     design/kappa1/terminal_ellipsoid.py.
   5. Certificate (beyond the thesis; READINGS K1.8): >= 100 000 samples of
      X_term = {e'Pe <= beta} x [0, 2 pi): the terminal law (5.13) on the Euler model
      (5.10) must give (a) F in U, (b) e+ in X_term, (c) the decrease (5.39); also the
@@ -35,12 +36,12 @@ The terminal cost and set are published only in the generic form of
 from dataclasses import dataclass
 
 import casadi as ca
-import cvxpy as cp
 import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
-from scipy.optimize import minimize_scalar
 
 from design.kappa1.eigen import canonical_eigenvectors
+from design.kappa1.terminal_ellipsoid import (SDP_AGREE, beta_closed_form, beta_sdp, c3_bound, c_tilde,
+                                              input_ball_radius, sym)
 from design.terminal import certificate as cert
 from design.terminal import ingredients as terminal
 from design.artifacts import provenance
@@ -49,24 +50,14 @@ from design.orbit.orbit_model import A_FL, B_FL, euler_step, f_e5, rot3
 from design.orbit.stage import orbit_inputs
 
 RES_TOL = 1e-9          # relative residual of Riccati / Lyapunov equations, decoupling
-SDP_TOL = 1e-7          # relative feasibility residual of the SDP solution
-SDP_AGREE = 1e-6        # relative agreement of SDP and closed-form beta
 CERT_TOL = 1e-10        # relative margins below -CERT_TOL are violations (rounding)
 DEFAULT_SAMPLES = 100_000
 DEFAULT_SEED = 20240401
-ALPHA_GRID = 3600       # grid for c3 (0.1 degree)
 CERT_ALPHA_GRID = 64    # orientations crossed with special / extra boundary directions
 CERT_GRID_DIRECTIONS = 400
 
-E55 = np.diag([0.0, 0.0, 0.0, 0.0, 1.0])
-
-
 def _rel(residual, scale):
     return float(np.abs(residual).max() / max(1.0, float(np.abs(scale).max())))
-
-
-def _sym(X):
-    return 0.5 * (X + X.T)
 
 
 # ------------------------------------------------------------------ 1. K, P, P_Q, P_K
@@ -79,7 +70,7 @@ def linearised_system(delta):
 def dlqr(A, B, Q, R):
     """Discrete LQR: P solves the DARE, K = (R + B'PB)^-1 B'PA (READINGS K1.2).
     Returns (K, P, relative DARE residual)."""
-    P = _sym(solve_discrete_are(A, B, Q, R))
+    P = sym(solve_discrete_are(A, B, Q, R))
     G = R + B.T @ P @ B
     K = np.linalg.solve(G, B.T @ P @ A)
     res = A.T @ P @ A - P - A.T @ P @ B @ np.linalg.solve(G, B.T @ P @ A) + Q
@@ -94,7 +85,7 @@ def dlqr(A, B, Q, R):
 def dlyap(A_K, Q):
     """X with A_K' X A_K - X + Q = 0 (SciPy solves a X a^H - X + q = 0: pass A_K').
     Returns (X, relative residual)."""
-    X = _sym(solve_discrete_lyapunov(A_K.T, Q))
+    X = sym(solve_discrete_lyapunov(A_K.T, Q))
     r = _rel(A_K.T @ X @ A_K - X + Q, X)
     if not r <= RES_TOL:
         raise DesignError(f"kappa1: Lyapunov residual {r!r} above {RES_TOL}")
@@ -121,7 +112,7 @@ def e5_loop_factor(A_K, K, delta):
 def q_u_tilde_norm(M, Q_u):
     """||Q~_u||_2 with Q~_u = M^-T Q_u M^-1 (5.22)."""
     Mi = np.linalg.inv(M)
-    return float(np.linalg.norm(_sym(Mi.T @ Q_u @ Mi), 2))
+    return float(np.linalg.norm(sym(Mi.T @ Q_u @ Mi), 2))
 
 
 def terminal_cost_form(P_Q, P_K, qn, omega0, radius, K_w, e5_cubic="corrected"):
@@ -133,93 +124,7 @@ def terminal_cost_form(P_Q, P_K, qn, omega0, radius, K_w, e5_cubic="corrected"):
     q = 1.0 - K_w
     cubic = {"corrected": 4.0 * omega0 * radius**2, "thesis_printed": 4.0 * omega0 * radius}[e5_cubic]
     poly = [(2.0 * omega0 * radius) ** 2 / (1.0 - q**2), cubic / (1.0 - q**3), radius**2 / (1.0 - q**4)]
-    return {"W": _sym(P_Q + 2.0 * qn * P_K), "e5_abs": 0.0, "e5_poly": [2.0 * qn * a for a in poly]}
-
-
-# --------------------------------------------------------------------- 3. c1, c2, c3
-def input_ball_radius(A_U, b_U, M):
-    """Radius of the largest ball centred at 0 in M.U = {u : A M^-1 u <= b}
-    (READINGS K1.4): min_i b_i / ||(A M^-1)_i||. 0 must be interior to U."""
-    A_U, b_U = np.asarray(A_U, float), np.asarray(b_U, float)
-    if b_U.min() <= 0:
-        raise DesignError(f"kappa1: 0 is not in the interior of U (min b = {b_U.min()!r})")
-    rows = A_U @ np.linalg.inv(M)
-    return float(np.min(b_U / np.linalg.norm(rows, axis=1)))
-
-
-def k_tilde(alpha, K, omega0, radius):
-    """K~(alpha) of (5.32): K~ e = 2 w0 r e5 (-sin a, cos a, 0)' - K e. alpha may be an
-    array (returns (n, 3, 5))."""
-    a = np.atleast_1d(np.asarray(alpha, float))
-    v = np.stack([-np.sin(a), np.cos(a), np.zeros_like(a)], axis=1)          # (n, 3)
-    Kt = 2.0 * omega0 * radius * v[:, :, None] * np.eye(5)[4][None, None, :] - K[None]
-    return Kt if np.ndim(alpha) else Kt[0]
-
-
-FLAT = 1e-12       # c3_bound: relative spread below which ||K~(alpha)|| counts as constant
-
-
-def c3_bound(K, omega0, radius, n_grid=ALPHA_GRID):
-    """c3 = max over alpha of ||K~(alpha)||_2 (READINGS K1.5): dense grid, then bounded
-    scalar refinement around the best grid points. Returns (c3, alpha*, spread) with
-    spread = max - min of the norm over the grid (0 up to rounding when K treats x and y
-    alike, but this is not assumed; then alpha* is the grid's first point, issue 14 item 5)."""
-    grid = cert.alpha_grid(n_grid)
-    norms = np.linalg.norm(k_tilde(grid, K, omega0, radius), ord=2, axis=(1, 2))
-    h = cert.TAU / n_grid
-    best_a, best = float(grid[int(np.argmax(norms))]), float(norms.max())
-    for i in np.argsort(-norms, kind="stable")[:8]:
-        res = minimize_scalar(lambda a: -np.linalg.norm(k_tilde(a, K, omega0, radius), 2),
-                              bounds=(grid[i] - h, grid[i] + h), method="bounded",
-                              options={"xatol": 1e-12})
-        if -res.fun > best:
-            best, best_a = float(-res.fun), float(np.mod(res.x, cert.TAU))
-    spread = float(norms.max() - norms.min())
-    if spread <= FLAT * best:      # the norm does not depend on alpha: alpha* is rounding noise
-        best_a = float(grid[0])    # (it moved by 0.34 rad with the BLAS kernel), so publish grid[0]
-    return best, best_a, spread
-
-
-def c_tilde(c1, c2, c3):
-    """C~ = c3^2 I + 2 c1 c2 E55 (READINGS K1.6): e'C~e <= c1^2 implies
-    c2 e5^2 + c3 ||e|| <= c1 (so the compensating input lies in the ball)."""
-    return c3**2 * np.eye(5) + 2.0 * c1 * c2 * E55
-
-
-# ------------------------------------------------------------------------- 4. beta
-def beta_closed_form(P, C, c1):
-    """max beta with e'Ce <= c1^2 on {e'Pe <= beta}: c1^2 / lambda_max(C P^-1)."""
-    L = np.linalg.cholesky(P)
-    Li = np.linalg.inv(L)
-    return float(c1**2 / np.linalg.eigvalsh(_sym(Li @ C @ Li.T)).max())
-
-
-def beta_sdp(P, C, c1):
-    """S-procedure SDP (5.36) with cvxpy + Clarabel: max beta s.t.
-    [[P, 0], [0, -beta]] - lambda [[C, 0], [0, -c1^2]] >= 0, lambda > 0.
-    Returns (beta, lambda, relative residual).
-
-    Solved scaled (READINGS K1.10): with p = ||P||, c = ||C||, lambda = mu p / c and
-    beta = t p c1^2 / c the LMI is [[P/p - mu C/c, 0], [0, mu - t]] >= 0 (its blocks scaled
-    separately, which keeps a block-diagonal matrix semidefinite), every entry O(1); unscaled, a
-    small c1 (beta ~ 1e-4 beside ||P|| ~ 1e2) left beta at the solver's absolute tolerance."""
-    n = P.shape[0]
-    p, c = float(np.linalg.norm(P, 2)), float(np.linalg.norm(C, 2))
-    mu, t = cp.Variable(nonneg=True), cp.Variable()
-    Z = np.zeros((n, 1))
-    lmi = cp.bmat([[_sym(P / p) - mu * _sym(C / c), Z], [Z.T, cp.reshape(mu - t, (1, 1), order="C")]])
-    prob = cp.Problem(cp.Maximize(t), [lmi >> 0])
-    prob.solve(solver=cp.CLARABEL)
-    if prob.status != cp.OPTIMAL:
-        raise DesignError(f"kappa1: S-procedure SDP (5.36): solver status {prob.status}")
-    b, l = float(t.value) * p * c1**2 / c, float(mu.value) * p / c
-    if not l > 0:
-        raise DesignError(f"kappa1: S-procedure SDP (5.36): lambda = {l!r} is not > 0")
-    res = max(0.0, -float(np.linalg.eigvalsh(_sym(P - l * C)).min()) / float(np.linalg.norm(P, 2)),
-              -(l * c1**2 - b) / max(abs(b), 1e-300))
-    if not res <= SDP_TOL:
-        raise DesignError(f"kappa1: S-procedure SDP (5.36): residual {res!r} above {SDP_TOL}")
-    return b, l, res
+    return {"W": sym(P_Q + 2.0 * qn * P_K), "e5_abs": 0.0, "e5_poly": [2.0 * qn * a for a in poly]}
 
 
 # ----------------------------------------------------------- terminal law (5.13)
@@ -322,7 +227,7 @@ def extreme_directions(P, C):
     """Generalised eigenvectors of (C, P): the directions where e'Ce is extremal on
     the ellipsoid {e'Pe = const} (the tangent points of the S-procedure bound)."""
     Li = np.linalg.inv(np.linalg.cholesky(P))
-    _, V = canonical_eigenvectors(_sym(Li @ C @ Li.T))     # kernel-independent (issue 14 item 5)
+    _, V = canonical_eigenvectors(sym(Li @ C @ Li.T))     # kernel-independent (issue 14 item 5)
     return list((Li.T @ V).T)
 
 
