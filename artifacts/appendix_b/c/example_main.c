@@ -67,12 +67,23 @@ static int example_report(const char *what, fsmpc_status st, int32_t inside, fsm
     return st != FSMPC_OK && st != FSMPC_OUTSIDE_PARTITION;
 }
 
+/* one controller's terminal set membership (its status st, inside, margin) and terminal cost at e;
+ * the number of calls that returned an error */
+static int example_ingredients(const char *set_what, const char *cost_what, fsmpc_status st, int32_t inside,
+                               fsmpc_real margin, const fsmpc_terminal_cost *tc, const fsmpc_real e[6])
+{
+    fsmpc_real cost = 0;
+    const int bad = example_report(set_what, st, inside, margin);
+    st = fsmpc_rt_terminal_cost(tc, e, &cost);
+    return bad + example_report(cost_what, st, -1, cost);
+}
+
 /* terminal ingredients and eMPC on e and on e + offset; 0 unless a call returned an error */
 static int example_terminal(const fsmpc_scenario *s, const fsmpc_real e[6])
 {
     static const fsmpc_real offset[6] = {(fsmpc_real)2, (fsmpc_real)-1.5, (fsmpc_real)0.3, (fsmpc_real)0.2,
                                          (fsmpc_real)0.05, (fsmpc_real)0};
-    fsmpc_real ee[6], cost, margin, mu[2];
+    fsmpc_real ee[6], margin, mu[2];
     int32_t inside;
     fsmpc_status st;
     int k, i, bad = 0;
@@ -84,19 +95,17 @@ static int example_terminal(const fsmpc_scenario *s, const fsmpc_real e[6])
         if (s->kappa1 != NULL) {
             inside = -1;
             st = fsmpc_rt_kappa1_in_terminal_set(s->kappa1, ee, &inside, &margin);
-            bad += example_report("kappa1 terminal set (margin)", st, inside, margin);
-            st = fsmpc_rt_terminal_cost(&s->kappa1->cost, ee, &cost);
-            bad += example_report("kappa1 terminal cost", st, -1, cost);
+            bad += example_ingredients("kappa1 terminal set (margin)", "kappa1 terminal cost", st, inside, margin,
+                                       &s->kappa1->cost, ee);
         }
         if (s->kappa2 != NULL) {
             inside = -1;
             st = fsmpc_rt_kappa2_in_terminal_set(s->kappa2, ee, &inside, &margin);
-            bad += example_report("kappa2 terminal set (margin)", st, inside, margin);
-            st = fsmpc_rt_terminal_cost(&s->kappa2->cost, ee, &cost);
-            bad += example_report("kappa2 terminal cost", st, -1, cost);
+            bad += example_ingredients("kappa2 terminal set (margin)", "kappa2 terminal cost", st, inside, margin,
+                                       &s->kappa2->cost, ee);
         }
         if (s->empc != NULL) {
-            st = fsmpc_rt_empc_mu(s->empc, ee, mu, NULL);
+            st = fsmpc_rt_empc_mu(s->empc, ee, mu);
             bad += example_report("eMPC mu1", st, -1, mu[0]);
             if (st == FSMPC_OK) {
                 printf("  eMPC mu2 %.6e m/s^2\n", (double)mu[1]);

@@ -130,17 +130,13 @@ fsmpc_status fsmpc_rt_empc_locate(const fsmpc_empc *m, const fsmpc_real *x, int3
     return FSMPC_OK;
 }
 
-fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fsmpc_real *u, fsmpc_real *cost,
-                                    int32_t *law)
+fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fsmpc_real *u, int32_t *law)
 {
     fsmpc_real uu[FSMPC_EMPC_MAX_NU], g;
     int32_t r, i, nx, nu;
     fsmpc_status st;
     if (m == NULL || x == NULL || u == NULL) {
         return FSMPC_NULL_ARGUMENT;
-    }
-    if (cost != NULL) {
-        return FSMPC_CORRUPT_TABLE;            /* the table stores no value function */
     }
     st = fsmpc_rt_empc_locate(m, x, &r);
     if (st != FSMPC_OK) {
@@ -154,18 +150,24 @@ fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fs
     }
     nx = m->nx;
     nu = m->nu;
-    if (nx == 2 && nu == 1) {                  /* u0 = F x + a g (unrolled: the separable partition) */
-        uu[0] = m->law_F[2 * r] * x[0];
-        uu[0] += m->law_F[2 * r + 1] * x[1];
-        uu[0] += m->scale * m->law_g[r];
-    } else {
-        for (i = 0; i < nu; ++i) {
-            const fsmpc_real *F = &m->law_F[(r * nu + i) * nx];
-            int32_t j;
-            uu[i] = m->scale * m->law_g[r * nu + i];
-            for (j = 0; j < nx; ++j) {
-                uu[i] += F[j] * x[j];
-            }
+    if (nx == 2 && nu == 1) {                  /* the separable partition, unrolled: u0 = F x + a g */
+        fsmpc_real v = m->law_F[2 * r] * x[0];
+        v += m->law_F[2 * r + 1] * x[1];
+        v += m->scale * m->law_g[r];
+        g = fsmpc_rt_truncation_factor1(m->u_A, m->u_b, m->u_rows, v);   /* Def. 10, as below */
+        v *= g;
+        if (!isfinite(v) || !(g > (fsmpc_real)0)) {
+            return FSMPC_NONFINITE_INPUT;
+        }
+        u[0] = v;
+        return FSMPC_OK;
+    }
+    for (i = 0; i < nu; ++i) {
+        const fsmpc_real *F = &m->law_F[(r * nu + i) * nx];
+        int32_t j;
+        uu[i] = m->scale * m->law_g[r * nu + i];
+        for (j = 0; j < nx; ++j) {
+            uu[i] += F[j] * x[j];
         }
     }
     /* within the tree's boundary tolerance, or by rounding, F x + g may leave the input set:
@@ -181,15 +183,12 @@ fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fs
     return FSMPC_OK;
 }
 
-fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_real mu[2], fsmpc_real *cost)
+fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_real mu[2])
 {
     fsmpc_real x1[2], x2[2], m1[FSMPC_EMPC_MAX_NU], m2[FSMPC_EMPC_MAX_NU];
     fsmpc_status st;
     if (m == NULL || e == NULL || mu == NULL) {
         return FSMPC_NULL_ARGUMENT;
-    }
-    if (cost != NULL) {
-        return FSMPC_CORRUPT_TABLE;            /* the table stores no value function */
     }
     if (!fsmpc_rt_finite(e, 4)) {
         return FSMPC_NONFINITE_INPUT;
@@ -202,9 +201,9 @@ fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_
         x1[1] = e[2];
         x2[0] = e[1];                          /* axis 2: (e2, e4) */
         x2[1] = e[3];
-        st = fsmpc_rt_empc_evaluate(m, x1, m1, NULL, NULL);
+        st = fsmpc_rt_empc_evaluate(m, x1, m1, NULL);
         if (st == FSMPC_OK) {
-            st = fsmpc_rt_empc_evaluate(m, x2, m2, NULL, NULL);
+            st = fsmpc_rt_empc_evaluate(m, x2, m2, NULL);
         }
         if (st != FSMPC_OK) {
             return st;
@@ -215,7 +214,7 @@ fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_
         if (m->nx != 4 || m->nu != 2) {
             return FSMPC_CORRUPT_TABLE;
         }
-        st = fsmpc_rt_empc_evaluate(m, e, m1, NULL, NULL);
+        st = fsmpc_rt_empc_evaluate(m, e, m1, NULL);
         if (st != FSMPC_OK) {
             return st;
         }

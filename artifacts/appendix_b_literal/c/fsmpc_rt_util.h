@@ -38,25 +38,45 @@ static inline void fsmpc_rt_copy(fsmpc_real *dst, const fsmpc_real *src, int32_t
  * the scaling (|A_i||v| times 8 unit roundoffs), so the promise holds in float and double.
  * Returns 0 when a product overflows (the caller reports FSMPC_NONFINITE_INPUT). READINGS C2.
  */
+static inline fsmpc_real fsmpc_rt_truncation_row(fsmpc_real gamma, fsmpc_real b, fsmpc_real av, fsmpc_real aabs)
+{
+    const fsmpc_real den = av + (fsmpc_real)8 * FSMPC_EPS * aabs;   /* row A_i v = av, |A_i||v| = aabs */
+    if (den > (fsmpc_real)0) {
+        const fsmpc_real q = b * ((fsmpc_real)1 - (fsmpc_real)4 * FSMPC_EPS) / den;
+        if (!(q >= gamma)) {                      /* also catches q = NaN (inf / inf) */
+            gamma = (q > (fsmpc_real)0) ? q : (fsmpc_real)0;
+        }
+    }
+    return gamma;
+}
+
 static inline fsmpc_real fsmpc_rt_truncation_factor(const fsmpc_real *A, const fsmpc_real *b, int32_t rows,
                                                     int32_t n, const fsmpc_real *v)
 {
     fsmpc_real gamma = (fsmpc_real)1;
     int32_t i, j;
     for (i = 0; i < rows; ++i) {
-        fsmpc_real av = (fsmpc_real)0, aabs = (fsmpc_real)0, den;
+        fsmpc_real av = (fsmpc_real)0, aabs = (fsmpc_real)0;
         for (j = 0; j < n; ++j) {
             const fsmpc_real t = A[i * n + j] * v[j];
             av += t;
             aabs += FSMPC_FABS(t);
         }
-        den = av + (fsmpc_real)8 * FSMPC_EPS * aabs;
-        if (den > (fsmpc_real)0) {
-            const fsmpc_real q = b[i] * ((fsmpc_real)1 - (fsmpc_real)4 * FSMPC_EPS) / den;
-            if (!(q >= gamma)) {                  /* also catches q = NaN (inf / inf) */
-                gamma = (q > (fsmpc_real)0) ? q : (fsmpc_real)0;
-            }
-        }
+        gamma = fsmpc_rt_truncation_row(gamma, b[i], av, aabs);
+    }
+    return gamma;
+}
+
+/* The same factor for a scalar v (n = 1), without the inner loop: 0 + t = t and 0 + |t| = |t|
+ * exactly, so the result equals fsmpc_rt_truncation_factor(A, b, rows, 1, &v) bit for bit. */
+static inline fsmpc_real fsmpc_rt_truncation_factor1(const fsmpc_real *A, const fsmpc_real *b, int32_t rows,
+                                                     fsmpc_real v)
+{
+    fsmpc_real gamma = (fsmpc_real)1;
+    int32_t i;
+    for (i = 0; i < rows; ++i) {
+        const fsmpc_real t = A[i] * v;
+        gamma = fsmpc_rt_truncation_row(gamma, b[i], t, FSMPC_FABS(t));
     }
     return gamma;
 }

@@ -42,8 +42,8 @@
 #include <stdint.h>
 #include "fsmpc_runtime.h"
 
-#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 4
-#error "fsmpc_appendix_b_long.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 4"
+#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 5
+#error "fsmpc_appendix_b_long.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 5"
 #endif
 #if FSMPC_REAL_IS_FLOAT != 0
 #error "fsmpc_appendix_b_long was generated for double: compile it with FSMPC_REAL_IS_FLOAT=0"
@@ -104,7 +104,7 @@ extern "C" {
 #define FSMPC_APPENDIX_B_LONG_K1 0.31622776601683783   /**< kappa_fb gain k1 (5.3), 1/s^2 */
 #define FSMPC_APPENDIX_B_LONG_K2 0.8558361595735932   /**< kappa_fb gain k2 (5.3), 1/s */
 #define FSMPC_APPENDIX_B_LONG_K3 0.31622776601683816   /**< kappa_fb gain k3 (5.3), 1/s */
-#define FSMPC_APPENDIX_B_LONG_KAPPA1_BETA 0.1844260765430141   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
+#define FSMPC_APPENDIX_B_LONG_KAPPA1_BETA 0.18442607654303245   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_E5_MAX 0.07287580134291263   /**< kappa2 terminal set |e5| <= e5_max (5.57), rad/s */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_EMPC_COST_SCALE 2.1025021025   /**< c of kappa2's l_N = c (J(e1, e3) + J(e2, e4)) + (5.48), J the closed-loop eMPC cost; 0: l_N is (5.48) alone */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_PATH_T_MAX 3816   /**< certified bound on the closed-loop path length of J (steps) */
@@ -251,27 +251,22 @@ fsmpc_status fsmpc_appendix_b_long_empc_locate(const fsmpc_real x[FSMPC_APPENDIX
  *        rounding), so u0 satisfies its constraints in float and double.
  * @param[in]  x     eMPC state
  * @param[out] u     first optimal input (m/s^2)
- * @param[out] cost  must be NULL: the table stores no value function (FSMPC_CORRUPT_TABLE otherwise)
-
  * @param[out] law   law index, -1 when outside (may be NULL); written on FSMPC_OK and on
  *                   FSMPC_OUTSIDE_PARTITION
- * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION (u, cost not written), FSMPC_NONFINITE_INPUT,
+ * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION (u not written), FSMPC_NONFINITE_INPUT,
  *         FSMPC_NULL_ARGUMENT or FSMPC_CORRUPT_TABLE
  */
-fsmpc_status fsmpc_appendix_b_long_empc_evaluate(const fsmpc_real x[FSMPC_APPENDIX_B_LONG_EMPC_NX], fsmpc_real u[FSMPC_APPENDIX_B_LONG_EMPC_NU], fsmpc_real *cost,
-                                   int32_t *law);
+fsmpc_status fsmpc_appendix_b_long_empc_evaluate(const fsmpc_real x[FSMPC_APPENDIX_B_LONG_EMPC_NX], fsmpc_real u[FSMPC_APPENDIX_B_LONG_EMPC_NU], int32_t *law);
 
 /**
  * @brief eMPC control mu(e1..e4) of kappa2's terminal controller (5.42-5.43).
- *        Separable partition: mu1 from axis (e1, e3), mu2 from axis (e2, e4); cost = sum of both.
+ *        Separable partition: mu1 from axis (e1, e3), mu2 from axis (e2, e4).
  * @param[in]  e     error state (at least e1..e4)
  * @param[out] mu    (mu1, mu2) in m/s^2
- * @param[out] cost  must be NULL (no value function stored)
-
  * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION, FSMPC_NONFINITE_INPUT, FSMPC_NULL_ARGUMENT or
  *         FSMPC_CORRUPT_TABLE
  */
-fsmpc_status fsmpc_appendix_b_long_empc_mu(const fsmpc_real e[4], fsmpc_real mu[2], fsmpc_real *cost);
+fsmpc_status fsmpc_appendix_b_long_empc_mu(const fsmpc_real e[4], fsmpc_real mu[2]);
 
 /**
  * @brief kappa1 terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (5.23).

@@ -236,7 +236,7 @@ fsmpc_lib_status fsmpc_lib_empc_terminal(const fsmpc_lib_handle *h, const fsmpc_
     if (s->empc == NULL || s->M_inv == NULL) {
         return FSMPC_LIB_NOT_AVAILABLE;
     }
-    st = fsmpc_rt_empc_mu(s->empc, e, mu, NULL);
+    st = fsmpc_rt_empc_mu(s->empc, e, mu);
     if (st != FSMPC_LIB_OK) {
         return st;
     }

@@ -446,8 +446,8 @@ static const fsmpc_real fsmpc_kth_freeflyer_empc0_law_F[3386] = {
     -0.4738056282822, -2.202502237047,
     -0.4731769102197, -1.406032413585,
     -0.4731769102197, -1.406032413585,
-    -0.4717263559418, -2.218548826161,
-    -0.4717263559418, -2.218548826161,
+    -0.4717263559417, -2.218548826161,
+    -0.4717263559417, -2.218548826161,
     -0.4712297700657, -1.680696548632,
     -0.4712297700657, -1.680696548632,
     -0.470172167158, -3.476153644225,
@@ -514,8 +514,8 @@ static const fsmpc_real fsmpc_kth_freeflyer_empc0_law_F[3386] = {
     -0.4312834921971, -1.603738257508,
     -0.431036232419, -1.386976451113,
     -0.431036232419, -1.386976451113,
-    -0.4309589790838, -1.712438471653,
-    -0.4309589790838, -1.712438471653,
+    -0.4309589790839, -1.712438471653,
+    -0.4309589790839, -1.712438471653,
     -0.4304417313721, -1.578812958183,
     -0.4304417313721, -1.578812958183,
     -0.4301514578521, -1.731234582781,
@@ -1453,8 +1453,8 @@ static const fsmpc_real fsmpc_kth_freeflyer_empc0_law_F[3386] = {
     -0.2993817322954, -0.8934143740102,
     -0.2993321607563, -0.8835818567966,
     -0.2993321607563, -0.8835818567966,
-    -0.2991943250157, -1.057117071403,
-    -0.2991943250157, -1.057117071403,
+    -0.2991943250157, -1.057117071404,
+    -0.2991943250157, -1.057117071404,
     -0.2991810741177, -0.8709476009283,
     -0.2991810741177, -0.8709476009283,
     -0.2991720752664, -1.011946026063,
@@ -7252,10 +7252,10 @@ static const fsmpc_real fsmpc_kth_freeflyer_empc0_planes[11520] = {
     -36.8039949118752, 0.988977297607, 0.148067230737,
     36.8039949118752, 0.988977297607, 0.148067230737,
     37.539916755497096, 0.988977297607, 0.148067230737,
-    -36.8040993357023, 0.988978804394, 0.148057166188,
+    -36.8040993357023, 0.988978804394, 0.148057166189,
     -36.052999809496896, 0.988978804394, 0.148057166188,
     36.052999809496896, 0.988978804394, 0.148057166188,
-    36.8040993357023, 0.988978804394, 0.148057166188,
+    36.8040993357023, 0.988978804394, 0.148057166189,
     -36.053092265058794, 0.98898013883, 0.148048252268,
     -35.290335554588296, 0.98898013883, 0.148048252268,
     35.290335554588296, 0.98898013883, 0.148048252268,
@@ -8451,13 +8451,13 @@ static const int32_t fsmpc_kth_freeflyer_empc0_nodes[16161] = {
 };
 
 
-/* entry 4 (kth_freeflyer_F11_0_F12_max): scale a = 0.013790425803435225 */
+/* entry 4 (kth_freeflyer_F11_0_F12_max): scale a = 0.013790425803435206 */
 /** input set {u : A u <= b} of the eMPC problem (2 x 1), m/s^2 */
 static const fsmpc_real fsmpc_kth_freeflyer_e4_empc_u_A[2] = {
     1.0,
     -1.0
 };
-static const fsmpc_real fsmpc_kth_freeflyer_e4_empc_u_b[2] = {0.013790425803435225, 0.013790425803435225};
+static const fsmpc_real fsmpc_kth_freeflyer_e4_empc_u_b[2] = {0.013790425803435206, 0.013790425803435206};
 const fsmpc_empc fsmpc_kth_freeflyer_F11_0_F12_max_empc = {
     .nx = FSMPC_KTH_FREEFLYER_F11_0_F12_MAX_EMPC_NX,
     .nu = FSMPC_KTH_FREEFLYER_F11_0_F12_MAX_EMPC_NU,
@@ -8478,7 +8478,7 @@ const fsmpc_empc fsmpc_kth_freeflyer_F11_0_F12_max_empc = {
     .max_depth = FSMPC_KTH_FREEFLYER_F11_0_F12_MAX_EMPC_MAX_DEPTH,
     .root = 0,
     .nodes = fsmpc_kth_freeflyer_empc0_nodes,
-    .scale = 0.013790425803435225
+    .scale = 0.013790425803435206
 };
 
 /* entry 6 (kth_freeflyer_F11_0_F21_0): scale a = 0.05814543605239868 */
@@ -8571,13 +8571,13 @@ const fsmpc_empc fsmpc_kth_freeflyer_F12_0_F21_max_empc = {
     .scale = 0.0581454360523987
 };
 
-/* entry 12 (kth_freeflyer_F11_0_F31_0): scale a = 0.05729716888587784 */
+/* entry 12 (kth_freeflyer_F11_0_F31_0): scale a = 0.05729716888587794 */
 /** input set {u : A u <= b} of the eMPC problem (2 x 1), m/s^2 */
 static const fsmpc_real fsmpc_kth_freeflyer_e12_empc_u_A[2] = {
     1.0,
     -1.0
 };
-static const fsmpc_real fsmpc_kth_freeflyer_e12_empc_u_b[2] = {0.05729716888587784, 0.05729716888587784};
+static const fsmpc_real fsmpc_kth_freeflyer_e12_empc_u_b[2] = {0.05729716888587794, 0.05729716888587794};
 const fsmpc_empc fsmpc_kth_freeflyer_F11_0_F31_0_empc = {
     .nx = FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_NX,
     .nu = FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_NU,
@@ -8598,16 +8598,16 @@ const fsmpc_empc fsmpc_kth_freeflyer_F11_0_F31_0_empc = {
     .max_depth = FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_MAX_DEPTH,
     .root = 0,
     .nodes = fsmpc_kth_freeflyer_empc0_nodes,
-    .scale = 0.05729716888587784
+    .scale = 0.05729716888587794
 };
 
-/* entry 15 (kth_freeflyer_F11_max_F31_max): scale a = 0.057297168885877915 */
+/* entry 15 (kth_freeflyer_F11_max_F31_max): scale a = 0.057297168885877846 */
 /** input set {u : A u <= b} of the eMPC problem (2 x 1), m/s^2 */
 static const fsmpc_real fsmpc_kth_freeflyer_e15_empc_u_A[2] = {
     1.0,
     -1.0
 };
-static const fsmpc_real fsmpc_kth_freeflyer_e15_empc_u_b[2] = {0.057297168885877915, 0.057297168885877915};
+static const fsmpc_real fsmpc_kth_freeflyer_e15_empc_u_b[2] = {0.057297168885877846, 0.057297168885877846};
 const fsmpc_empc fsmpc_kth_freeflyer_F11_max_F31_max_empc = {
     .nx = FSMPC_KTH_FREEFLYER_F11_MAX_F31_MAX_EMPC_NX,
     .nu = FSMPC_KTH_FREEFLYER_F11_MAX_F31_MAX_EMPC_NU,
@@ -8628,16 +8628,16 @@ const fsmpc_empc fsmpc_kth_freeflyer_F11_max_F31_max_empc = {
     .max_depth = FSMPC_KTH_FREEFLYER_F11_MAX_F31_MAX_EMPC_MAX_DEPTH,
     .root = 0,
     .nodes = fsmpc_kth_freeflyer_empc0_nodes,
-    .scale = 0.057297168885877915
+    .scale = 0.057297168885877846
 };
 
-/* entry 17 (kth_freeflyer_F21_0_F31_max): scale a = 0.05729716888587789 */
+/* entry 17 (kth_freeflyer_F21_0_F31_max): scale a = 0.05729716888587796 */
 /** input set {u : A u <= b} of the eMPC problem (2 x 1), m/s^2 */
 static const fsmpc_real fsmpc_kth_freeflyer_e17_empc_u_A[2] = {
     1.0,
     -1.0
 };
-static const fsmpc_real fsmpc_kth_freeflyer_e17_empc_u_b[2] = {0.05729716888587789, 0.05729716888587789};
+static const fsmpc_real fsmpc_kth_freeflyer_e17_empc_u_b[2] = {0.05729716888587796, 0.05729716888587796};
 const fsmpc_empc fsmpc_kth_freeflyer_F21_0_F31_max_empc = {
     .nx = FSMPC_KTH_FREEFLYER_F21_0_F31_MAX_EMPC_NX,
     .nu = FSMPC_KTH_FREEFLYER_F21_0_F31_MAX_EMPC_NU,
@@ -8658,16 +8658,16 @@ const fsmpc_empc fsmpc_kth_freeflyer_F21_0_F31_max_empc = {
     .max_depth = FSMPC_KTH_FREEFLYER_F21_0_F31_MAX_EMPC_MAX_DEPTH,
     .root = 0,
     .nodes = fsmpc_kth_freeflyer_empc0_nodes,
-    .scale = 0.05729716888587789
+    .scale = 0.05729716888587796
 };
 
-/* entry 20 (kth_freeflyer_F12_0_F31_max): scale a = 0.057297168885877915 */
+/* entry 20 (kth_freeflyer_F12_0_F31_max): scale a = 0.057297168885877846 */
 /** input set {u : A u <= b} of the eMPC problem (2 x 1), m/s^2 */
 static const fsmpc_real fsmpc_kth_freeflyer_e20_empc_u_A[2] = {
     1.0,
     -1.0
 };
-static const fsmpc_real fsmpc_kth_freeflyer_e20_empc_u_b[2] = {0.057297168885877915, 0.057297168885877915};
+static const fsmpc_real fsmpc_kth_freeflyer_e20_empc_u_b[2] = {0.057297168885877846, 0.057297168885877846};
 const fsmpc_empc fsmpc_kth_freeflyer_F12_0_F31_max_empc = {
     .nx = FSMPC_KTH_FREEFLYER_F12_0_F31_MAX_EMPC_NX,
     .nu = FSMPC_KTH_FREEFLYER_F12_0_F31_MAX_EMPC_NU,
@@ -8688,7 +8688,7 @@ const fsmpc_empc fsmpc_kth_freeflyer_F12_0_F31_max_empc = {
     .max_depth = FSMPC_KTH_FREEFLYER_F12_0_F31_MAX_EMPC_MAX_DEPTH,
     .root = 0,
     .nodes = fsmpc_kth_freeflyer_empc0_nodes,
-    .scale = 0.057297168885877915
+    .scale = 0.057297168885877846
 };
 
 static const fsmpc_real fsmpc_kth_freeflyer_f_max[8] = {

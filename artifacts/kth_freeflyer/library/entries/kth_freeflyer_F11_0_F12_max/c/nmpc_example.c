@@ -89,12 +89,12 @@ int main(int argc, char **argv)
     }
     {
         static fsmpc_kth_freeflyer_F11_0_F12_max_kappa1_workspace ws;
-        static const double start[6] = {0.011468474153030173, 0.011468474153030173, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {0.011468474153030742, 0.011468474153030742, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa1 (Sec. 5.2)", &fsmpc_kth_freeflyer_F11_0_F12_max_kappa1_nmpc, &ws.mem, ws.work, FSMPC_KTH_FREEFLYER_F11_0_F12_MAX_KAPPA1_WORK_LEN, start, steps);
     }
     {
         static fsmpc_kth_freeflyer_F11_0_F12_max_kappa2_workspace ws;
-        static const double start[6] = {0.31919412505772976, 0.31919412505772976, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {0.31919412505772954, 0.31919412505772954, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa2 (Sec. 5.3)", &fsmpc_kth_freeflyer_F11_0_F12_max_kappa2_nmpc, &ws.mem, ws.work, FSMPC_KTH_FREEFLYER_F11_0_F12_MAX_KAPPA2_WORK_LEN, start, steps);
     }
     return fail;

@@ -34,7 +34,7 @@ extern "C" {
 #endif
 
 /** Version of the runtime's data layout; generated scenarios record it. */
-#define FSMPC_RUNTIME_VERSION 4
+#define FSMPC_RUNTIME_VERSION 5
 /** Largest number of thrusters the runtime accepts (n_thrusters of a scenario). */
 #define FSMPC_MAX_THRUSTERS 20
 /** Largest eMPC state and input length. */
@@ -275,14 +275,13 @@ fsmpc_status fsmpc_rt_empc_path_cost(const fsmpc_empc_path *p, const fsmpc_real 
 fsmpc_status fsmpc_rt_empc_piece_value(int32_t nx, const fsmpc_real *piece, const fsmpc_real *x, fsmpc_real *value,
                                        fsmpc_real *grad, fsmpc_real *hess);
 
-/** u0 = F_l x + g_l of the law l of x, truncated into the input set; law (if not NULL) = l. cost
- *  must be NULL (the table stores no value function; CORRUPT_TABLE otherwise).
- *  OUTSIDE_PARTITION outside the feasible set (law = -1 written). */
-fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fsmpc_real *u, fsmpc_real *cost,
-                                    int32_t *law);
+/** u0 = F_l x + g_l of the law l of x, truncated into the input set; law (if not NULL) = l.
+ *  OUTSIDE_PARTITION outside the feasible set (law = -1 written). The table stores no value
+ *  function: the closed-loop cost of the law is fsmpc_rt_empc_path_cost. */
+fsmpc_status fsmpc_rt_empc_evaluate(const fsmpc_empc *m, const fsmpc_real *x, fsmpc_real *u, int32_t *law);
 
-/** mu(e1..e4) of kappa2's terminal controller (5.42-5.43); cost as in fsmpc_rt_empc_evaluate. */
-fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_real mu[2], fsmpc_real *cost);
+/** mu(e1..e4) of kappa2's terminal controller (5.42-5.43). */
+fsmpc_status fsmpc_rt_empc_mu(const fsmpc_empc *m, const fsmpc_real e[4], fsmpc_real mu[2]);
 
 /* --- terminal ingredients (fsmpc_terminal.c) --------------------------------------------------- */
 

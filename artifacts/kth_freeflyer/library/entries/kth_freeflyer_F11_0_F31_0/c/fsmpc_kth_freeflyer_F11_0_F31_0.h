@@ -42,8 +42,8 @@
 #include <stdint.h>
 #include "fsmpc_runtime.h"
 
-#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 4
-#error "fsmpc_kth_freeflyer_F11_0_F31_0.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 4"
+#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 5
+#error "fsmpc_kth_freeflyer_F11_0_F31_0.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 5"
 #endif
 #if FSMPC_REAL_IS_FLOAT != 0
 #error "fsmpc_kth_freeflyer_F11_0_F31_0 was generated for double: compile it with FSMPC_REAL_IS_FLOAT=0"
@@ -93,23 +93,23 @@ extern "C" {
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_MASS 14.5             /**< robot mass, kg */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_INERTIA 0.37          /**< moment of inertia, kg m^2 */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_RADIUS 0.5           /**< micro-orbit radius r, m */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_OMEGA0 0.584261837163715   /**< orbit angular velocity omega0 (eq. 4.6), rad/s */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_FRAME_ANGLE 2.356194490192345   /**< local frame = body frame rotated by this, rad */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_OMEGA0 0.5842618371637149   /**< orbit angular velocity omega0 (eq. 4.6), rad/s */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_FRAME_ANGLE 2.3561944901923453   /**< local frame = body frame rotated by this, rad */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_DELTA 0.1            /**< controller sampling time, s */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_F_VIRT_X -1.7499999999999998   /**< virtual fault F_virt, body frame, N */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_F_VIRT_Y -1.7500000000000004   /**< virtual fault F_virt, body frame, N */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_F_VIRT_X -1.7499999999999996   /**< virtual fault F_virt, body frame, N */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_F_VIRT_Y -1.7499999999999991   /**< virtual fault F_virt, body frame, N */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_F_FAULT_X 0.0   /**< resultant of the stuck thrusters, body frame, N */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_F_FAULT_Y 0.0   /**< resultant of the stuck thrusters, body frame, N */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_F_FAULT_T 0.0   /**< torque of the stuck thrusters, N m */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_K1 0.31622776601683783   /**< kappa_fb gain k1 (5.3), 1/s^2 */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_K2 0.8558361595735932   /**< kappa_fb gain k2 (5.3), 1/s */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_K3 0.31622776601683816   /**< kappa_fb gain k3 (5.3), 1/s */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA1_BETA 0.1492199162434414   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA2_E5_MAX 0.04137619638322496   /**< kappa2 terminal set |e5| <= e5_max (5.57), rad/s */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_K1 0.31622776601683744   /**< kappa_fb gain k1 (5.3), 1/s^2 */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_K2 0.8558361595735916   /**< kappa_fb gain k2 (5.3), 1/s */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_K3 0.3162277660168381   /**< kappa_fb gain k3 (5.3), 1/s */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA1_BETA 0.1492199162434551   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA2_E5_MAX 0.04137619638322487   /**< kappa2 terminal set |e5| <= e5_max (5.57), rad/s */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA2_EMPC_COST_SCALE 0.0   /**< c of kappa2's l_N = c (J(e1, e3) + J(e2, e4)) + (5.48), J the closed-loop eMPC cost; 0: l_N is (5.48) alone */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA2_K_W 0.1   /**< kappa2 per-step e5 gain k_w (5.43), dimensionless */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA2_U3_MAX 0.04137619638322496   /**< kappa2 bound on |u3| (5.51), rad/s^2 */
-#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA2_R_EMPC 0.08103043332399015   /**< kappa2 eMPC input disk radius (5.55), m/s^2 */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA2_U3_MAX 0.04137619638322487   /**< kappa2 bound on |u3| (5.51), rad/s^2 */
+#define FSMPC_KTH_FREEFLYER_F11_0_F31_0_KAPPA2_R_EMPC 0.0810304333239903   /**< kappa2 eMPC input disk radius (5.55), m/s^2 */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_EPS 4.43e-09   /**< boundary tolerance of the law tree (states this close to a facet may take the neighbouring law), state units */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_U_ROWS 2   /**< rows of the eMPC input set (0: unconstrained) */
 #define FSMPC_KTH_FREEFLYER_F11_0_F31_0_ALLOC_TOL 1e-09   /**< allocator feasibility tolerance, relative to max(1, |p0|) (pairs) or max(1, |demand|, max f_max) (QP) */
@@ -250,27 +250,22 @@ fsmpc_status fsmpc_kth_freeflyer_F11_0_F31_0_empc_locate(const fsmpc_real x[FSMP
  *        rounding), so u0 satisfies its constraints in float and double.
  * @param[in]  x     eMPC state
  * @param[out] u     first optimal input (m/s^2)
- * @param[out] cost  must be NULL: the table stores no value function (FSMPC_CORRUPT_TABLE otherwise)
-
  * @param[out] law   law index, -1 when outside (may be NULL); written on FSMPC_OK and on
  *                   FSMPC_OUTSIDE_PARTITION
- * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION (u, cost not written), FSMPC_NONFINITE_INPUT,
+ * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION (u not written), FSMPC_NONFINITE_INPUT,
  *         FSMPC_NULL_ARGUMENT or FSMPC_CORRUPT_TABLE
  */
-fsmpc_status fsmpc_kth_freeflyer_F11_0_F31_0_empc_evaluate(const fsmpc_real x[FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_NX], fsmpc_real u[FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_NU], fsmpc_real *cost,
-                                   int32_t *law);
+fsmpc_status fsmpc_kth_freeflyer_F11_0_F31_0_empc_evaluate(const fsmpc_real x[FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_NX], fsmpc_real u[FSMPC_KTH_FREEFLYER_F11_0_F31_0_EMPC_NU], int32_t *law);
 
 /**
  * @brief eMPC control mu(e1..e4) of kappa2's terminal controller (5.42-5.43).
- *        Separable partition: mu1 from axis (e1, e3), mu2 from axis (e2, e4); cost = sum of both.
+ *        Separable partition: mu1 from axis (e1, e3), mu2 from axis (e2, e4).
  * @param[in]  e     error state (at least e1..e4)
  * @param[out] mu    (mu1, mu2) in m/s^2
- * @param[out] cost  must be NULL (no value function stored)
-
  * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION, FSMPC_NONFINITE_INPUT, FSMPC_NULL_ARGUMENT or
  *         FSMPC_CORRUPT_TABLE
  */
-fsmpc_status fsmpc_kth_freeflyer_F11_0_F31_0_empc_mu(const fsmpc_real e[4], fsmpc_real mu[2], fsmpc_real *cost);
+fsmpc_status fsmpc_kth_freeflyer_F11_0_F31_0_empc_mu(const fsmpc_real e[4], fsmpc_real mu[2]);
 
 /**
  * @brief kappa1 terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (5.23).

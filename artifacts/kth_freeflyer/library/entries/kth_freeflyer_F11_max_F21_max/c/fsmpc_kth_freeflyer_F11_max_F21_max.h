@@ -42,8 +42,8 @@
 #include <stdint.h>
 #include "fsmpc_runtime.h"
 
-#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 4
-#error "fsmpc_kth_freeflyer_F11_max_F21_max.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 4"
+#if FSMPC_TYPES_VERSION != 2 || FSMPC_RUNTIME_VERSION != 5
+#error "fsmpc_kth_freeflyer_F11_max_F21_max.h needs fsmpc_types.h version 2 and fsmpc_runtime.h version 5"
 #endif
 #if FSMPC_REAL_IS_FLOAT != 0
 #error "fsmpc_kth_freeflyer_F11_max_F21_max was generated for double: compile it with FSMPC_REAL_IS_FLOAT=0"
@@ -93,22 +93,22 @@ extern "C" {
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_MASS 14.5             /**< robot mass, kg */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_INERTIA 0.37          /**< moment of inertia, kg m^2 */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_RADIUS 0.5           /**< micro-orbit radius r, m */
-#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_OMEGA0 0.49130368444051753   /**< orbit angular velocity omega0 (eq. 4.6), rad/s */
+#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_OMEGA0 0.4913036844405175   /**< orbit angular velocity omega0 (eq. 4.6), rad/s */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_FRAME_ANGLE -1.5707963267948966   /**< local frame = body frame rotated by this, rad */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_DELTA 0.1            /**< controller sampling time, s */
-#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_F_VIRT_X 1.7500000000000002   /**< virtual fault F_virt, body frame, N */
+#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_F_VIRT_X 1.7499999999999998   /**< virtual fault F_virt, body frame, N */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_F_VIRT_Y 0.0   /**< virtual fault F_virt, body frame, N */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_F_FAULT_X 3.5   /**< resultant of the stuck thrusters, body frame, N */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_F_FAULT_Y 0.0   /**< resultant of the stuck thrusters, body frame, N */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_F_FAULT_T 0.0   /**< torque of the stuck thrusters, N m */
-#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_K1 0.31622776601683783   /**< kappa_fb gain k1 (5.3), 1/s^2 */
-#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_K2 0.8558361595735932   /**< kappa_fb gain k2 (5.3), 1/s */
-#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_K3 0.31622776601683816   /**< kappa_fb gain k3 (5.3), 1/s */
-#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA1_BETA 0.1844260765430141   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
-#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA2_E5_MAX 0.07287580134291263   /**< kappa2 terminal set |e5| <= e5_max (5.57), rad/s */
+#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_K1 0.31622776601683744   /**< kappa_fb gain k1 (5.3), 1/s^2 */
+#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_K2 0.8558361595735916   /**< kappa_fb gain k2 (5.3), 1/s */
+#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_K3 0.3162277660168381   /**< kappa_fb gain k3 (5.3), 1/s */
+#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA1_BETA 0.18442607654303245   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
+#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA2_E5_MAX 0.07287580134291267   /**< kappa2 terminal set |e5| <= e5_max (5.57), rad/s */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA2_EMPC_COST_SCALE 0.0   /**< c of kappa2's l_N = c (J(e1, e3) + J(e2, e4)) + (5.48), J the closed-loop eMPC cost; 0: l_N is (5.48) alone */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA2_K_W 0.1   /**< kappa2 per-step e5 gain k_w (5.43), dimensionless */
-#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA2_U3_MAX 0.07287580134291263   /**< kappa2 bound on |u3| (5.51), rad/s^2 */
+#define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA2_U3_MAX 0.07287580134291267   /**< kappa2 bound on |u3| (5.51), rad/s^2 */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_KAPPA2_R_EMPC 0.08223006425539975   /**< kappa2 eMPC input disk radius (5.55), m/s^2 */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_EMPC_EPS 4.43e-09   /**< boundary tolerance of the law tree (states this close to a facet may take the neighbouring law), state units */
 #define FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_EMPC_U_ROWS 2   /**< rows of the eMPC input set (0: unconstrained) */
@@ -250,27 +250,22 @@ fsmpc_status fsmpc_kth_freeflyer_F11_max_F21_max_empc_locate(const fsmpc_real x[
  *        rounding), so u0 satisfies its constraints in float and double.
  * @param[in]  x     eMPC state
  * @param[out] u     first optimal input (m/s^2)
- * @param[out] cost  must be NULL: the table stores no value function (FSMPC_CORRUPT_TABLE otherwise)
-
  * @param[out] law   law index, -1 when outside (may be NULL); written on FSMPC_OK and on
  *                   FSMPC_OUTSIDE_PARTITION
- * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION (u, cost not written), FSMPC_NONFINITE_INPUT,
+ * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION (u not written), FSMPC_NONFINITE_INPUT,
  *         FSMPC_NULL_ARGUMENT or FSMPC_CORRUPT_TABLE
  */
-fsmpc_status fsmpc_kth_freeflyer_F11_max_F21_max_empc_evaluate(const fsmpc_real x[FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_EMPC_NX], fsmpc_real u[FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_EMPC_NU], fsmpc_real *cost,
-                                   int32_t *law);
+fsmpc_status fsmpc_kth_freeflyer_F11_max_F21_max_empc_evaluate(const fsmpc_real x[FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_EMPC_NX], fsmpc_real u[FSMPC_KTH_FREEFLYER_F11_MAX_F21_MAX_EMPC_NU], int32_t *law);
 
 /**
  * @brief eMPC control mu(e1..e4) of kappa2's terminal controller (5.42-5.43).
- *        Separable partition: mu1 from axis (e1, e3), mu2 from axis (e2, e4); cost = sum of both.
+ *        Separable partition: mu1 from axis (e1, e3), mu2 from axis (e2, e4).
  * @param[in]  e     error state (at least e1..e4)
  * @param[out] mu    (mu1, mu2) in m/s^2
- * @param[out] cost  must be NULL (no value function stored)
-
  * @return FSMPC_OK, FSMPC_OUTSIDE_PARTITION, FSMPC_NONFINITE_INPUT, FSMPC_NULL_ARGUMENT or
  *         FSMPC_CORRUPT_TABLE
  */
-fsmpc_status fsmpc_kth_freeflyer_F11_max_F21_max_empc_mu(const fsmpc_real e[4], fsmpc_real mu[2], fsmpc_real *cost);
+fsmpc_status fsmpc_kth_freeflyer_F11_max_F21_max_empc_mu(const fsmpc_real e[4], fsmpc_real mu[2]);
 
 /**
  * @brief kappa1 terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (5.23).

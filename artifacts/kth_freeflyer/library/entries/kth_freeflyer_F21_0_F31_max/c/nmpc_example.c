@@ -89,12 +89,12 @@ int main(int argc, char **argv)
     }
     {
         static fsmpc_kth_freeflyer_F21_0_F31_max_kappa1_workspace ws;
-        static const double start[6] = {0.046396369906433074, 0.046396369906433074, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {0.04639636990643556, 0.04639636990643556, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa1 (Sec. 5.2)", &fsmpc_kth_freeflyer_F21_0_F31_max_kappa1_nmpc, &ws.mem, ws.work, FSMPC_KTH_FREEFLYER_F21_0_F31_MAX_KAPPA1_WORK_LEN, start, steps);
     }
     {
         static fsmpc_kth_freeflyer_F21_0_F31_max_kappa2_workspace ws;
-        static const double start[6] = {1.3262041325987897, 1.3262041325987897, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {1.326204132598792, 1.326204132598792, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa2 (Sec. 5.3)", &fsmpc_kth_freeflyer_F21_0_F31_max_kappa2_nmpc, &ws.mem, ws.work, FSMPC_KTH_FREEFLYER_F21_0_F31_MAX_KAPPA2_WORK_LEN, start, steps);
     }
     return fail;
