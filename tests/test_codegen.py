@@ -378,7 +378,7 @@ def test_strict_templates_and_bad_inputs(cases):
     no_cylinder = {k: v for k, v in g.upstream["kappa2"].items() if k != "cylinder"}
     with pytest.raises(DesignError, match="kappa2.json has no object 'cylinder'"):
         render("appendix_b", "double", dict(g.upstream, kappa2=no_cylinder))
-    with pytest.raises(DesignError, match="kappa2.json weights has no 'k_w'"):
+    with pytest.raises(DesignError, match="kappa2.json: weights.k_w: missing or not > 0"):
         render("appendix_b", "double", dict(g.upstream, kappa2=dict(g.upstream["kappa2"], weights={}, k_w=0.1)))
     with pytest.raises(DesignError, match="expected the kappa1 stage"):
         render("appendix_b", "double", dict(g.upstream, kappa1=dict(g.upstream["kappa1"], stage="kappa2")))

@@ -127,9 +127,10 @@ def _terminal_cost(d, where):
 
 
 def _checked(d, stage):
-    """The schema check of the one terminal-ingredients reader (design/terminal/artifact.py)."""
+    """The schema check of the one terminal-ingredients reader (design/terminal/artifact.py):
+    (design acceleration, k_w)."""
     try:
-        terminal_from_json(d, stage, f"{stage}.json")
+        return terminal_from_json(d, stage, f"{stage}.json")
     except InputError as exc:
         raise DesignError(f"codegen: {exc}") from None
 
@@ -160,7 +161,7 @@ def kappa2_context(d):
             "rows": len(A), "e5_max": _num(ts, "e5_max", f"{w} terminal_set"),
             **dict(zip(("empc_cost_scale", "path"), _closed_loop(d["terminal_cost"], w))),
             "P_bar": _square(_section(d, "P_bar", w), "matrix", (4, 5), f"{w} P_bar"),
-            "k_w": _num(_section(d, "weights", w), "k_w", f"{w} weights"),
+            "k_w": _checked(d, "kappa2")[1],
             "u3_max": _num(_section(d, "cylinder", w), "u3_max", f"{w} cylinder"),
             "r_empc": _num(_section(d, "cylinder", w), "r_empc", f"{w} cylinder")}
 

@@ -20,7 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from design.orbit.allocator import allocate_qp, pair_allocator
-from design.artifacts import read_json
+from design.case import load_case
+from design.orbit.artifact import read_orbit
+from design.terminal.artifact import read_terminal
 from design.library.tables import load_entry_partition
 from design.empc.laws import table_mu
 from design.kappa2.certificate import terminal_control_batch
@@ -111,23 +113,19 @@ class EntryController:
     all thruster forces out (point stabilisation at the origin)."""
 
     def __init__(self, folder, robot):
-        folder = Path(folder)
-        vf = read_json(folder / "virtual_fault.json")
-        k2 = read_json(folder / "kappa2.json")
+        folder = Path(folder)             # library/entries/<case>: its case file is library/cases/<case>.yaml
+        case = load_case(folder.parent.parent / "cases" / f"{folder.name}.yaml")
+        orbit = read_orbit(folder, case)                 # the typed readers check schema and provenance
+        k2 = read_terminal(folder, case, "kappa2")
         part = load_entry_partition(folder / "empc_partition.json")
-        v = vf["virtual_fault"]
         self.robot = robot
-        self.faults = {robot.index(n): float(f) for n, f in vf["failed"].items()}
-        self.omega0, self.radius = float(v["omega0"]), float(v["radius"])
-        self.frame_angle = float(v["frame_angle"])
-        self.T = np.asarray(v["frame_rotation"], float)
-        self.F_virt_local = np.asarray(v["F_virt_local"], float)
-        self.M, self.delta = np.asarray(vf["M"], float), float(vf["delta"])
-        U = vf["sets"]["U"]
-        self.U = type("U", (), {"A": np.asarray(U["A"], float), "b": np.asarray(U["b"], float)})()
-        g = vf["kappa_fb"]
-        self.gains = FeedbackGains(float(g["k1"]), float(g["k2"]), float(g["k3"]))
-        self.k_w = float(k2["weights"]["k_w"])
+        self.faults = {robot.index(n): f for n, f in orbit.failed.items()}
+        self.omega0, self.radius, self.frame_angle = orbit.omega0, orbit.radius, orbit.frame_angle
+        self.T, self.F_virt_local = orbit.frame_rotation, orbit.F_virt_local
+        self.M, self.delta = orbit.M, orbit.delta
+        self.U = type("U", (), {"A": orbit.U_A, "b": orbit.U_b})()
+        self.gains = FeedbackGains(*orbit.gains)
+        self.k_w = k2.k_w
         self.axes, self.table = part.axes, part.table
         self._pairs = pair_allocator(robot, self.faults)
 

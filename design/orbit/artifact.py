@@ -31,6 +31,7 @@ class Orbit:
     mass: float                    # kg
     gains: tuple                   # kappa_fb's (k1, k2, k3) of (5.3)
     interpretation: str            # "adopted" (M.U) or "thesis_literal" (READINGS M1)
+    failed: dict                   # the stuck thrusters: name -> stuck force (N)
     provenance: dict
 
 
@@ -69,7 +70,15 @@ def orbit_from_json(data, where=FILE):
         delta=float(_array(where, data, "delta", shape=())), mass=float(_array(where, data, "robot", "mass", shape=())),
         gains=tuple(float(_array(where, data, "kappa_fb", k, shape=())) for k in ("k1", "k2", "k3")),
         interpretation=str(data.get("interpretation", "adopted")),
+        failed=_failed(where, data),
         provenance=dict(data.get("provenance", {})))
+
+
+def _failed(where, data):
+    failed = data.get("failed")
+    if not isinstance(failed, dict) or not all(isinstance(k, str) for k in failed):
+        raise InputError(where, "failed", "missing: the stuck thrusters (name -> force)")
+    return {k: float(_array(where, data, "failed", k, shape=())) for k in failed}
 
 
 def read_orbit(folder, case):

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 from design.artifacts import read_json, write_atomic
+from design.orbit.artifact import orbit_from_json
 from design.report.markdown import certificate_text, diag, fmt, lookup, table
 from design.report.thesis_values import (APPENDIX_B_WHY, NAMES, THESIS_APPENDIX_B, THESIS_RUNS, THESIS_SEC_6_1,
                                          THESIS_TABLE_3_1, THESIS_TABLE_3_1_TOTAL, THESIS_TABLE_3_2)
@@ -31,17 +32,18 @@ DEFAULT_ARTIFACTS = ROOT / "artifacts"
 CASES_DIR = ROOT / "design" / "cases"
 
 def _cases(art):
-    """{case name: {"summary", "vf", "interpretation", "sims"}} for every case folder."""
+    """{case name: {"summary", "interpretation", "sims", "folder"}} for every case folder."""
     out = {}
     for folder in sorted(p for p in Path(art).iterdir() if p.is_dir() and not p.name.startswith(".")):
         if not (folder / "summary.json").exists():
             continue
-        vf = read_json(folder / "virtual_fault.json") if (folder / "virtual_fault.json").exists() else {}
+        vf = folder / "virtual_fault.json"
+        interpretation = orbit_from_json(read_json(vf), vf).interpretation if vf.exists() else "adopted"
         sims = {}
         for m in sorted((folder / "sim").glob("*/metrics.json")) if (folder / "sim").is_dir() else []:
             sims[m.parent.name] = read_json(m)
-        out[folder.name] = {"summary": read_json(folder / "summary.json"), "vf": vf,
-                            "interpretation": vf.get("interpretation", "adopted"), "sims": sims,
+        out[folder.name] = {"summary": read_json(folder / "summary.json"),
+                            "interpretation": interpretation, "sims": sims,
                             "folder": folder}
     return out
 

@@ -19,12 +19,14 @@ class TerminalIngredients:
     terminal_cost: dict            # generic form of design/terminal/ingredients.py
     terminal_set: dict
     design_acceleration: float     # trajectory acceleration (m/s^2) the guarantee is designed for
+    k_w: float | None              # kappa2: the gain of the terminal controller (5.43) (READINGS K2.2); kappa1: None
     file: str                      # file name
     sha256: str                    # of the file's bytes
     provenance: dict
 
 
 def terminal_from_json(data, stage, where):
+    """(design acceleration, k_w) of the parsed kappa1.json / kappa2.json, its schema checked."""
     if not isinstance(data, dict) or data.get("stage") != stage:
         raise InputError(where, "stage", f"expected the {stage} stage's {FILES[stage]}")
     for key in ("terminal_cost", "terminal_set"):
@@ -34,9 +36,11 @@ def terminal_from_json(data, stage, where):
         if not isinstance(data.get("max_accel"), (int, float)):
             raise InputError(where, "max_accel", "missing: the acceleration kappa1 was designed for")
         accel = float(data["max_accel"])
-    else:
-        accel = KAPPA2_DESIGN_ACCELERATION
-    return accel
+        return accel, None
+    k_w = (data.get("weights") or {}).get("k_w")
+    if not isinstance(k_w, (int, float)) or isinstance(k_w, bool) or not k_w > 0:
+        raise InputError(where, "weights.k_w", "missing or not > 0: the gain of kappa2's terminal controller (5.43)")
+    return KAPPA2_DESIGN_ACCELERATION, float(k_w)
 
 
 def read_terminal(folder, case, stage):
@@ -50,6 +54,6 @@ def read_terminal(folder, case, stage):
                          f"`pipeline.py run {case.source}` first")
     data = read_json(path)
     check_provenance(data, case, path)
-    accel = terminal_from_json(data, stage, path)
-    return TerminalIngredients(stage, data["terminal_cost"], data["terminal_set"], accel, FILES[stage],
+    accel, k_w = terminal_from_json(data, stage, path)
+    return TerminalIngredients(stage, data["terminal_cost"], data["terminal_set"], accel, k_w, FILES[stage],
                                sha256_file(path), dict(data["provenance"]))
