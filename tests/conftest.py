@@ -88,6 +88,29 @@ def appendix_b_orbit():
 
 
 @pytest.fixture(scope="session")
+def appendix_b_tuning():
+    """The tuning of design/cases/appendix_b.yaml."""
+    from design.case import load_case
+    return load_case(APPENDIX_B).tuning
+
+
+def kappa2_orbit_data(orbit):
+    """kappa2's orbit inputs (design.kappa2.stage.upstream_inputs of virtual_fault.json) without the
+    interpretation, as design_kappa2 takes them."""
+    from design.kappa2.stage import upstream_inputs
+    return {k: v for k, v in upstream_inputs(orbit).items() if k != "interpretation"}
+
+
+def cylinder_geometry(orbit, interpretation, k_w=0.1):
+    """The cylinder partition's InputGeometry (design/kappa2/cylinder.py) of virtual_fault.json."""
+    from design.kappa2 import cylinder as cyl
+    from design.kappa2.stage import upstream_inputs
+    up = upstream_inputs(orbit)
+    A, b = cyl.input_set_ucheck(up["A_U"], up["b_U"], up["M"], interpretation)
+    return cyl.InputGeometry(A, b, up["omega0"], up["radius"], up["delta"], k_w)
+
+
+@pytest.fixture(scope="session")
 def voronoi_4d():
     """The synthetic coupled 4-state partition (design/codegen/synth.py: 40 Voronoi cells, seed 3)
     and its law table, built once per session (the n-D law tree takes ~4 CPU s): (regions, table).
