@@ -12,7 +12,7 @@ DIR is a generated package (OUT/<case>/c of `pipeline.py run`); the case's parti
 DIR/../empc_partition.json (query points: --queries uniform in the partition's bounding box kept
 when inside a region, and --queries raw box points). "worst" is the query of the deepest tree walk
 (design/empc/law_tree.py walk on the package's tables), measured alone. Last record:
-bench/bench_pointloc_issue14.json.
+bench/bench_pointloc_issue15.json (runtime version 5).
 """
 from __future__ import annotations
 
