@@ -53,7 +53,7 @@ def run_main(*args):
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else 1
     for w in caught:
-        err.write(warnings.formatwarning(w.message, w.category, w.filename, w.lineno, w.line))
+        err.write(pipeline._warning_line(w.message, w.category, w.filename, w.lineno, w.line))  # as __main__
     return subprocess.CompletedProcess(["pipeline.py", *map(str, args)], code, out.getvalue(), err.getvalue())
 
 

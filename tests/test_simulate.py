@@ -43,7 +43,7 @@ def _made_up_terminal(case, vf):
     Ab = np.vstack([np.eye(4), -np.eye(4)])
     k2 = {"stage": "kappa2", "terminal_cost": {"W": P, "e5_abs": 0.5, "e5_poly": [1.0, 0.1, 0.01]},
           "terminal_set": {"kind": "polytope_interval", "A": Ab, "b": [1.5, 1.5, 0.3, 0.3] * 2,
-                           "e5_max": 0.05}, "provenance": vf["provenance"]}
+                           "e5_max": 0.05}, "weights": {"k_w": 0.1}, "provenance": vf["provenance"]}
     return k1, k2
 
 
