@@ -37,6 +37,7 @@ class NoQuadratic(DesignError):
 
 CONV_TOL = 1e-7      # relative violation of q >= eps ref accepted at the end of the cutting planes
 LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
+LP_ACCURACY = CONV_TOL   # largest relative violation of an equilibrated cut row accepted from the P_bar LP
 
 
 # --------------------------------------------------------------------------------------------
@@ -93,6 +94,45 @@ def _gram_coef(X):
     return np.column_stack([X[:, i] * X[:, j] * (1.0 if i == j else 2.0) for i, j in _vech_index(n)])
 
 
+def _highs(cost, A_ub, b_ub, method):
+    return linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * len(cost), method=method,
+                   options=LP_OPTIONS)
+
+
+def cut_lp(cost, G, h, conditions=("bound", "decrease")):
+    """min cost'p subject to the cut rows G p >= h (HiGHS), checked (READINGS K2.13).
+
+    As always first: rows with max|G| > 1 scaled to max 1, dual simplex at the 1e-10 tolerances.
+    HiGHS can stop on that LP with status 4, "HiGHS Status 0: Not Set" (a numerical breakdown, not
+    an answer): cut points near the origin of a random layout give rows of max|G| ~ 1e-4 with
+    entries down to 1e-38 beside rows of order 1, and HiGHS drops every |a| <= 1e-9. The same LP
+    is then solved equilibrated (every row divided by its max|G|: the same feasible set, tolerances
+    relative per row) by dual simplex and, failing that, by interior point. Infeasible (status 2)
+    raises NoQuadratic; no answer, or one violating an equilibrated row by more than LP_ACCURACY
+    (relative to max(1, |h_i| / max|G_i|)), raises DesignError."""
+    rmax = np.abs(G).max(axis=1)
+    sc = np.maximum(1.0, rmax)
+    res = _highs(cost, -G / sc[:, None], -h / sc, "highs")
+    eq = np.where(rmax > 0.0, rmax, 1.0)
+    tried = [f"dual simplex, rows scaled to max|G| <= 1: {res.message}"]
+    for method in ("highs-ds", "highs-ipm"):
+        if res.status != 4:
+            break
+        res = _highs(cost, -G / eq[:, None], -h / eq, method)
+        tried.append(f"{method}, rows equilibrated: {res.message}")
+    if res.status == 2:
+        raise NoQuadratic(f"P_bar LP infeasible at {len(h)} cuts: no quadratic terminal cost meets the "
+                          f"per-region conditions {', '.join(conditions)}")
+    if res.status != 0:
+        raise DesignError(f"P_bar LP ({len(h)} cuts, {len(cost)} unknowns) not solved: " + "; ".join(tried))
+    hn = h / eq
+    viol = float(np.max((hn - G @ res.x / eq) / np.maximum(1.0, np.abs(hn))))
+    if viol > LP_ACCURACY:
+        raise DesignError(f"P_bar LP answer inaccurate: a cut violated by {viol:.3g} (relative) > "
+                          f"{LP_ACCURACY:g} ({tried[-1]})")
+    return res
+
+
 def design_P_bar(rs, A, B, Qs, lam, eps=1e-6, conditions=("bound", "decrease"), max_iter=200,
                  geometry=None, progress=None):
     """Smallest-trace P_bar meeting the per-region conditions, certified exactly on every region.
@@ -129,14 +169,7 @@ def design_P_bar(rs, A, B, Qs, lam, eps=1e-6, conditions=("bound", "decrease"), 
             G.append(Gc)
             h.append(hc)
         G, h = np.vstack(G), np.concatenate(h)
-        sc = np.maximum(1.0, np.abs(G).max(axis=1))
-        res = linprog(cost, A_ub=-G / sc[:, None], b_ub=-h / sc, bounds=[(None, None)] * len(idx),
-                      method="highs", options=LP_OPTIONS)
-        if res.status == 2:
-            raise NoQuadratic(f"P_bar LP infeasible at {len(h)} cuts: no quadratic terminal cost meets the "
-                              f"per-region conditions {', '.join(conditions)}")
-        if res.status != 0:
-            raise DesignError(f"P_bar LP: {res.message}")
+        res = cut_lp(cost, G, h, conditions)
         P = _sym_from(res.x, n)
         worst, new = {}, 0
         w, V = np.linalg.eigh(P)
