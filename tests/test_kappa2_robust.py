@@ -48,12 +48,19 @@ def test_P_bar_lp_recovers_when_highs_breaks_down(axis_problem, monkeypatch):
 def test_P_bar_lp_without_answer_is_an_error(axis_problem, monkeypatch):
     prob, rs = axis_problem
     _breaking_highs(monkeypatch, {"highs", "highs-ds", "highs-ipm"})
-    with pytest.raises(DesignError, match="not solved: dual simplex.*Not Set.*highs-ds.*highs-ipm"):
+    with pytest.raises(DesignError, match="not solved: dual simplex.*Not Set.*equilibrated.*interior point"):
         design_P_bar(rs, prob.A, prob.B, QS, LAM)
 
 
 def test_P_bar_lp_inaccurate_answer_is_an_error(axis_problem, monkeypatch):
     prob, rs = axis_problem
-    _breaking_highs(monkeypatch, {"highs"}, answer=lambda x: 0.999 * x)
+    _breaking_highs(monkeypatch, {"highs", "highs-ds", "highs-ipm"}, answer=lambda x: 0.999 * x)
     with pytest.raises(DesignError, match="inaccurate"):
         design_P_bar(rs, prob.A, prob.B, QS, LAM)
+
+
+def test_P_bar_lp_inaccurate_first_answer_is_solved_again(axis_problem, monkeypatch):
+    prob, rs = axis_problem
+    ref = design_P_bar(rs, prob.A, prob.B, QS, LAM)["P_bar"]
+    _breaking_highs(monkeypatch, {"highs"}, answer=lambda x: 0.999 * x)
+    assert np.allclose(design_P_bar(rs, prob.A, prob.B, QS, LAM)["P_bar"], ref, rtol=1e-8, atol=0.0)

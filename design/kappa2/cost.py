@@ -104,33 +104,32 @@ def cut_lp(cost, G, h, conditions=("bound", "decrease")):
 
     As always first: rows with max|G| > 1 scaled to max 1, dual simplex at the 1e-10 tolerances.
     HiGHS can stop on that LP with status 4, "HiGHS Status 0: Not Set" (a numerical breakdown, not
-    an answer): cut points near the origin of a random layout give rows of max|G| ~ 1e-4 with
-    entries down to 1e-38 beside rows of order 1, and HiGHS drops every |a| <= 1e-9. The same LP
-    is then solved equilibrated (every row divided by its max|G|: the same feasible set, tolerances
-    relative per row) by dual simplex and, failing that, by interior point. Infeasible (status 2)
-    raises NoQuadratic; no answer, or one violating an equilibrated row by more than LP_ACCURACY
-    (relative to max(1, |h_i| / max|G_i|)), raises DesignError."""
+    an answer), or meet rows of small max|G| only to the absolute tolerance: cut points near the
+    origin of a random layout give rows of max|G| ~ 1e-4 with entries down to 1e-38 beside rows of
+    order 1 (and HiGHS drops every |a| <= 1e-9). An answer counts when it violates no row, divided
+    by its max|G| (equilibrated: the same feasible set), by more than LP_ACCURACY relative to
+    max(1, |h_i| / max|G_i|); otherwise the equilibrated LP is solved by dual simplex, then by
+    interior point. Infeasible (status 2) raises NoQuadratic; no answer that counts, DesignError."""
     rmax = np.abs(G).max(axis=1)
-    sc = np.maximum(1.0, rmax)
-    res = _highs(cost, -G / sc[:, None], -h / sc, "highs")
     eq = np.where(rmax > 0.0, rmax, 1.0)
-    tried = [f"dual simplex, rows scaled to max|G| <= 1: {res.message}"]
-    for method in ("highs-ds", "highs-ipm"):
-        if res.status != 4:
-            break
-        res = _highs(cost, -G / eq[:, None], -h / eq, method)
-        tried.append(f"{method}, rows equilibrated: {res.message}")
-    if res.status == 2:
-        raise NoQuadratic(f"P_bar LP infeasible at {len(h)} cuts: no quadratic terminal cost meets the "
-                          f"per-region conditions {', '.join(conditions)}")
-    if res.status != 0:
-        raise DesignError(f"P_bar LP ({len(h)} cuts, {len(cost)} unknowns) not solved: " + "; ".join(tried))
-    hn = h / eq
-    viol = float(np.max((hn - G @ res.x / eq) / np.maximum(1.0, np.abs(hn))))
-    if viol > LP_ACCURACY:
-        raise DesignError(f"P_bar LP answer inaccurate: a cut violated by {viol:.3g} (relative) > "
-                          f"{LP_ACCURACY:g} ({tried[-1]})")
-    return res
+    Ge, he = G / eq[:, None], h / eq
+    sc = np.maximum(1.0, rmax)
+    tried = []
+    for label, A_ub, b_ub, method in (("dual simplex, rows scaled to max|G| <= 1", -G / sc[:, None], -h / sc, "highs"),
+                                      ("dual simplex, rows equilibrated", -Ge, -he, "highs-ds"),
+                                      ("interior point, rows equilibrated", -Ge, -he, "highs-ipm")):
+        res = _highs(cost, A_ub, b_ub, method)
+        if res.status == 2:
+            raise NoQuadratic(f"P_bar LP infeasible at {len(h)} cuts: no quadratic terminal cost meets the "
+                              f"per-region conditions {', '.join(conditions)}")
+        if res.status == 0:
+            viol = float(np.max((he - Ge @ res.x) / np.maximum(1.0, np.abs(he))))
+            if viol <= LP_ACCURACY:
+                return res
+            tried.append(f"{label}: a cut violated by {viol:.3g} relative > {LP_ACCURACY:g} (inaccurate)")
+        else:
+            tried.append(f"{label}: {res.message}")
+    raise DesignError(f"P_bar LP ({len(h)} cuts, {len(cost)} unknowns) not solved: " + "; ".join(tried))
 
 
 def design_P_bar(rs, A, B, Qs, lam, eps=1e-6, conditions=("bound", "decrease"), max_iter=200,
