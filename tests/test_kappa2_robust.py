@@ -64,3 +64,17 @@ def test_P_bar_lp_inaccurate_first_answer_is_solved_again(axis_problem, monkeypa
     ref = design_P_bar(rs, prob.A, prob.B, QS, LAM)["P_bar"]
     _breaking_highs(monkeypatch, {"highs"}, answer=lambda x: 0.999 * x)
     assert np.allclose(design_P_bar(rs, prob.A, prob.B, QS, LAM)["P_bar"], ref, rtol=1e-8, atol=0.0)
+
+
+def test_law_tree_piece_where_qhull_fails_as_given():
+    """A 4-D piece of hexagon_c2's law tree (6 sides): Qhull fails on it as given and with Q12
+    (READINGS K2.15); centred and scaled it has the same hull."""
+    from pathlib import Path
+    from scipy.spatial import ConvexHull
+    from design.empc.pieces import clip_points
+    P = np.loadtxt(Path(__file__).parent / "data" / "law_tree_piece_4d.txt")
+    V = clip_points(P, np.array([1.0, 0.0, 0.0, 0.0]), 1.0, 1e-11)      # the plane cuts nothing
+    ref = ConvexHull(P, qhull_options="Qbb")                             # ~ a hull that works here
+    assert ConvexHull(V, qhull_options="Qbb").volume == pytest.approx(ref.volume, rel=1e-9)
+    assert np.all(P @ ref.equations[:, :4].T + ref.equations[:, 4] <= 1e-12)
+    assert set(map(tuple, P[ref.vertices])) <= set(map(tuple, V))

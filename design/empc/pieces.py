@@ -91,9 +91,15 @@ def clip_points(V, h, d, eps):
     P = P[np.sort(first)]
     if len(P) <= n:
         return None
-    for opts in ("", "Q12"):
+    # Qhull's precision tests are relative to the coordinates' magnitude: a small piece far from
+    # the origin (a coupled 4-D partition: extent 7e-3 at 0.17, 159 points) can fail as given and
+    # with Q12; the same points centred and scaled to a unit box give the same vertex indices
+    # (an affine map), tried only then (the pieces that always worked are taken as before)
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    centred = (P - 0.5 * (lo + hi)) / np.where(hi > lo, hi - lo, 1.0)
+    for X, opts in ((P, ""), (P, "Q12"), (centred, ""), (centred, "Q12")):
         try:
-            return P[np.sort(ConvexHull(P, qhull_options=opts or None).vertices)]
+            return P[np.sort(ConvexHull(X, qhull_options=opts or None).vertices)]
         except QhullError:
             continue
     if np.linalg.matrix_rank(P - P.mean(axis=0), tol=eps) < n:
