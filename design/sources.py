@@ -2,6 +2,7 @@
 included), read from the source text with ``ast`` (nothing is imported). Used for the make
 dependencies and content hashes of the stages (design/stages.py) and by the layout tests."""
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -17,9 +18,20 @@ def module_name(path):
 def _imports(path, modules):
     """Modules of design/ imported anywhere in ``path`` (``from pkg import mod`` resolves to the module)."""
     name = module_name(path)
+    return {m for m in _imported_names(str(path), path.read_text(encoding="utf-8"))
+            if m in modules and m != name}
+
+
+@functools.lru_cache(maxsize=None)
+def _imported_names(path, text):
+    """Every module name an import in ``text`` (the source of ``path``) names, resolved; parsed once
+    per process and source text (a library job hashes the closure of its stages, ~1 CPU s a parse
+    of design/)."""
+    path = Path(path)
+    name = module_name(path)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+    for node in ast.walk(ast.parse(text, str(path))):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom):
@@ -29,7 +41,7 @@ def _imports(path, modules):
                 base = ".".join(parent + ([base] if base else []))
             found.add(base)
             found |= {f"{base}.{a.name}" for a in node.names}
-    return {m for m in found if m in modules and m != name}
+    return frozenset(found)
 
 
 def module_files():

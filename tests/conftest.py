@@ -154,6 +154,16 @@ def quick_library(tmp_path_factory):
     return plan, lib, tuning
 
 
+# --- pytest-xdist: one worker per module ------------------------------------------------------
+def pytest_collection_modifyitems(config, items):
+    """With --dist loadgroup (pytest.ini) every test module runs on one worker, so its module-scoped
+    fixtures are built once, not once per worker; modules that share an expensive session fixture
+    name one xdist_group (e.g. "codegen_cases") and run on one worker together."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
 # --- CPU time per test (wall-clock durations mean little on a loaded machine) -----------------
 # FSMPC_TEST_CPU=N prints the N tests with the most CPU seconds (this process and its children:
 # compilers, command lines), setup and call together, at the end of the run.

@@ -25,6 +25,9 @@ from design.orbit import orbit_model
 from design.artifacts import dumps
 from design.codegen.stage import DesignError, codegen_stage, environment, render
 
+# one pytest-xdist worker builds the session's compiled cases (conftest `cases`, ~9 CPU s) for both modules
+pytestmark = pytest.mark.xdist_group("codegen_cases")
+
 
 @pytest.mark.parametrize("name", ALL)
 def test_centre_and_error_state(cases, name):

@@ -28,6 +28,9 @@ from design.empc.verify import table_samples, verify_law_table
 from design.empc.artifact import partition_json
 from design.codegen.synth import voronoi_regions
 
+# one pytest-xdist worker builds the session's compiled cases (conftest `cases`, ~9 CPU s) for both modules
+pytestmark = pytest.mark.xdist_group("codegen_cases")
+
 
 def _empc_data(g):
     """(the law partition JSON, its regions [(A, b)] where the test knows them (the synthetic

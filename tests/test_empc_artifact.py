@@ -24,6 +24,9 @@ from design.errors import DesignError, InputError  # noqa: E402
 from design.mpqp.explorer import solve_mpqp  # noqa: E402
 from design.mpqp.problems import one_axis_problem  # noqa: E402
 
+# on the worker of the codegen tests: the session's voronoi_4d partition (~5 CPU s) is built once
+pytestmark = pytest.mark.xdist_group("codegen_cases")
+
 U_MAX = 0.5
 PROV = {"inputs_sha256": "test", "tool_version": "test"}
 

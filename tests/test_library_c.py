@@ -17,6 +17,9 @@ from design.codegen.stage import RUNTIME_SOURCES
 from design.library.jobs import case_name
 from design.orbit.orbit_model import robot_state
 
+# one pytest-xdist worker designs the quick library (conftest `quick_library`, ~12 CPU s)
+pytestmark = pytest.mark.xdist_group("quick_library")
+
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
 NOT_IN_LIBRARY, NOT_MICRO_ORBIT, NOT_AVAILABLE = 16, 17, 19
 # the tests on the designed quick library (two entries designed, compiled with the dispatch
