@@ -54,7 +54,9 @@ def c3(tmp_path_factory):
     case = _c3_case(tmp_path_factory)
     orbit = _orbit(case)
     assert orbit["fault_case"] == "C3"
-    return case, orbit, k1.kappa1_stage(case, {"orbit": orbit})["kappa1.json"]
+    # Appendix B's tuning on the C3 fault: the set is tiny beside the 5 m box, and the stage says so
+    with pytest.warns(UserWarning, match="kappa1: the terminal set reaches only .* change tuning.kappa1.Q_lin"):
+        return case, orbit, k1.kappa1_stage(case, {"orbit": orbit})["kappa1.json"]
 
 
 # ------------------------------------------------------------------ independent references
