@@ -89,12 +89,12 @@ int main(int argc, char **argv)
     }
     {
         static fsmpc_appendix_b_kappa1_workspace ws;
-        static const double start[6] = {0.0515800513269514, 0.0515800513269514, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {0.051580051326951384, 0.051580051326951384, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa1 (Sec. 5.2)", &fsmpc_appendix_b_kappa1_nmpc, &ws.mem, ws.work, FSMPC_APPENDIX_B_KAPPA1_WORK_LEN, start, steps);
     }
     {
         static fsmpc_appendix_b_kappa2_workspace ws;
-        static const double start[6] = {1.3458381816043945, 1.3458381816043945, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {1.3458381816043947, 1.3458381816043947, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa2 (Sec. 5.3)", &fsmpc_appendix_b_kappa2_nmpc, &ws.mem, ws.work, FSMPC_APPENDIX_B_KAPPA2_WORK_LEN, start, steps);
     }
     return fail;

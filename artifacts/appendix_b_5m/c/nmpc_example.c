@@ -89,12 +89,12 @@ int main(int argc, char **argv)
     }
     {
         static fsmpc_appendix_b_5m_kappa1_workspace ws;
-        static const double start[6] = {0.0515800513269514, 0.0515800513269514, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {0.051580051326951384, 0.051580051326951384, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa1 (Sec. 5.2)", &fsmpc_appendix_b_5m_kappa1_nmpc, &ws.mem, ws.work, FSMPC_APPENDIX_B_5M_KAPPA1_WORK_LEN, start, steps);
     }
     {
         static fsmpc_appendix_b_5m_kappa2_workspace ws;
-        static const double start[6] = {4.4254724871245585, 4.4254724871245585, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {4.425472487124558, 4.425472487124558, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa2 (Sec. 5.3)", &fsmpc_appendix_b_5m_kappa2_nmpc, &ws.mem, ws.work, FSMPC_APPENDIX_B_5M_KAPPA2_WORK_LEN, start, steps);
     }
     return fail;

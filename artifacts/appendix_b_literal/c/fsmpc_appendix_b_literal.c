@@ -21,9 +21,9 @@ static const fsmpc_real fsmpc_appendix_b_literal_M_inv[9] = {
 
 /** K of eq. (5.3), 3 x 5, u = ... - K (e1..e5): rows of 1/s^2 and 1/s. */
 static const fsmpc_real fsmpc_appendix_b_literal_K[15] = {
-    0.31622776601683783, 0.0, 0.8558361595735932, 0.0, 0.0,
-    0.0, 0.31622776601683783, 0.0, 0.8558361595735932, 0.0,
-    0.0, 0.0, 0.0, 0.0, 0.31622776601683816
+    0.31622776601683744, 0.0, 0.8558361595735916, 0.0, 0.0,
+    0.0, 0.31622776601683744, 0.0, 0.8558361595735916, 0.0,
+    0.0, 0.0, 0.0, 0.0, 0.3162277660168381
 };
 
 /** U = {F : A F <= b} of eq. (4.3), 12 x 3, local frame, without F_virt: A per (N, N, N m), b in N. */
@@ -42,8 +42,8 @@ static const fsmpc_real fsmpc_appendix_b_literal_U_A[36] = {
     -1.0, 0.0, 0.0
 };
 static const fsmpc_real fsmpc_appendix_b_literal_U_b[12] = {
-    1.7499999999999998, 0.7210041592740858, 0.7210041592740859, 0.7210041592740859, 0.7210041592740858, 3.5,
-    1.7500000000000002, 0.7210041592740859, 0.7210041592740858, 0.7210041592740858, 0.7210041592740859, 3.5
+    1.7500000000000004, 0.7210041592740859, 0.7210041592740858, 0.7210041592740858, 0.7210041592740859, 3.5,
+    1.7499999999999996, 0.7210041592740858, 0.7210041592740859, 0.7210041592740859, 0.7210041592740858, 3.5
 };
 
 /** Frame rotation T, 3 x 3, F_local = T F_body (Sec. 4.4). */
@@ -54,7 +54,7 @@ static const fsmpc_real fsmpc_appendix_b_literal_T[9] = {
 };
 
 /** F_virt in the local frame (N, N, N m); lies on local +y. */
-static const fsmpc_real fsmpc_appendix_b_literal_F_virt_local[3] = {0.0, 1.7500000000000002, 0.0};
+static const fsmpc_real fsmpc_appendix_b_literal_F_virt_local[3] = {0.0, 1.7499999999999996, 0.0};
 
 /** D of eq. (3.4), 3 x 8: column i = (u_x, u_y, p x u) of thruster i; rows dimensionless, dimensionless, m. */
 static const fsmpc_real fsmpc_appendix_b_literal_D[24] = {
@@ -68,13 +68,13 @@ static const int32_t fsmpc_appendix_b_literal_pair_pos[4] = {0, 2, 4, 6};
 static const int32_t fsmpc_appendix_b_literal_pair_neg[4] = {1, 3, 5, 7};
 /** V^+ (pseudo-inverse of the pairs' columns of D), 4 x 3, per (N, N, N m) -> N. */
 static const fsmpc_real fsmpc_appendix_b_literal_V_pinv[12] = {
-    0.49999999999999983, 9.256163157650234e-18, 1.7857142857142858,
-    0.49999999999999983, -9.256163157650235e-18, -1.7857142857142858,
-    3.2404361199318433e-17, 0.4999999999999999, 1.7857142857142851,
-    -3.240436119931843e-17, 0.5000000000000001, -1.7857142857142851
+    0.49999999999999983, -2.102920010899833e-17, 1.785714285714284,
+    0.49999999999999983, 2.1029200108998334e-17, -1.7857142857142843,
+    3.5046706667048536e-17, 0.5000000000000002, 1.7857142857142851,
+    -3.5046706667048536e-17, 0.5000000000000001, -1.7857142857142851
 };
 /** Unit vector spanning null(V) (dimensionless); active[i] = 0 where |n_i| <= 1e-12. */
-static const fsmpc_real fsmpc_appendix_b_literal_null[4] = {0.49999999999999994, -0.49999999999999994, -0.5000000000000001, 0.5};
+static const fsmpc_real fsmpc_appendix_b_literal_null[4] = {0.5000000000000001, -0.5000000000000001, -0.5, 0.49999999999999994};
 static const int32_t fsmpc_appendix_b_literal_null_active[4] = {1, 1, 1, 1};
 /** Bounds F_i- <= p_i <= F_i+ (A.4), N. */
 static const fsmpc_real fsmpc_appendix_b_literal_p_lo[4] = {-1.75, -1.75, -1.75, -1.75};
@@ -126,7 +126,7 @@ static const fsmpc_real fsmpc_appendix_b_literal_kappa1_W[25] = {
     2.33673163173902e-12, 930.4742967078474, 2.5271173855275656e-12, 3406.699189001503, -3.875611370691696e-12,
     2.5992289433655044e-13, -2.57854020377373e-12, 5.547758418641183e-13, -3.875611370691696e-12, 2462.800535097766
 };
-static const fsmpc_real fsmpc_appendix_b_literal_kappa1_a[4] = {0.0, 2070.475359607385, 2853.6771529283765, 1106.1040169794846};
+static const fsmpc_real fsmpc_appendix_b_literal_kappa1_a[4] = {0.0, 2070.4753596073842, 2853.6771529283756, 1106.1040169794846};
 
 /* kappa2 terminal cost l_N(e) = e'We + a1 |e5| + a2 e5^2 + a3 e5^3 + a4 e5^4 (e in SI units), W 5 x 5 */
 static const fsmpc_real fsmpc_appendix_b_literal_kappa2_W[25] = {
@@ -134,9 +134,9 @@ static const fsmpc_real fsmpc_appendix_b_literal_kappa2_W[25] = {
     0.0, 193.88998408232666, 0.0, 270.67684788572313, 0.0,
     270.67684788572313, 0.0, 490.9006982852287, 0.0, 0.0,
     0.0, 270.67684788572313, 0.0, 490.9006982852287, 0.0,
-    0.0, 0.0, 0.0, 0.0, 2859.35164082068
+    0.0, 0.0, 0.0, 0.0, 2859.351640820679
 };
-static const fsmpc_real fsmpc_appendix_b_literal_kappa2_a[4] = {7457.520255053974, 0.0, 38.11682644044976, 15.284239604536205};
+static const fsmpc_real fsmpc_appendix_b_literal_kappa2_a[4] = {7457.52025505397, 0.0, 38.116826440449756, 15.284239604536205};
 /** kappa1 terminal set {e : e'Pe <= beta} (5.37), P 5 x 5. */
 static const fsmpc_real fsmpc_appendix_b_literal_kappa1_P_set[25] = {
     28.0746150785632, 4.159098575399984e-14, 33.00546983654621, 1.2426414805751218e-13, 5.48656164595834e-14,
@@ -154,17 +154,17 @@ static const fsmpc_kappa1_terminal fsmpc_appendix_b_literal_kappa1 = {
 /** kappa2 terminal set {e : A (e1..e4) <= b, |e5| <= e5_max} (5.57), A 12 x 4 per (m, m, m/s, m/s). */
 static const fsmpc_real fsmpc_appendix_b_literal_kappa2_A[48] = {
     -1.0, 0.0, 0.0, 0.0,
-    -0.9950371902099892, 0.0, -0.09950371902099868, 0.0,
-    2.254259948477475e-17, 0.0, -1.0, 0.0,
+    -0.9950371902099892, 0.0, -0.09950371902099897, 0.0,
+    2.2542599484774752e-17, 0.0, -1.0, 0.0,
     1.0, 0.0, 0.0, 0.0,
-    0.9950371902099892, 0.0, 0.09950371902099868, 0.0,
-    -2.254259948477475e-17, 0.0, 1.0, 0.0,
+    0.9950371902099892, 0.0, 0.09950371902099897, 0.0,
+    -2.2542599484774752e-17, 0.0, 1.0, 0.0,
     0.0, -1.0, 0.0, 0.0,
-    0.0, -0.9950371902099892, 0.0, -0.09950371902099868,
-    0.0, 2.254259948477475e-17, 0.0, -1.0,
+    0.0, -0.9950371902099892, 0.0, -0.09950371902099897,
+    0.0, 2.2542599484774752e-17, 0.0, -1.0,
     0.0, 1.0, 0.0, 0.0,
-    0.0, 0.9950371902099892, 0.0, 0.09950371902099868,
-    0.0, -2.254259948477475e-17, 0.0, 1.0
+    0.0, 0.9950371902099892, 0.0, 0.09950371902099897,
+    0.0, -2.2542599484774752e-17, 0.0, 1.0
 };
 static const fsmpc_real fsmpc_appendix_b_literal_kappa2_b[12] = {
     5.0, 4.975185951049946, 1.5, 5.0, 4.975185951049946, 1.5,
@@ -463,7 +463,7 @@ static const fsmpc_real fsmpc_appendix_b_literal_empc_u_A[2] = {
     1.0,
     -1.0
 };
-static const fsmpc_real fsmpc_appendix_b_literal_empc_u_b[2] = {17.88978043509491, 17.88978043509491};
+static const fsmpc_real fsmpc_appendix_b_literal_empc_u_b[2] = {17.8897804350949, 17.8897804350949};
 const fsmpc_empc fsmpc_appendix_b_literal_empc = {
     .nx = FSMPC_APPENDIX_B_LITERAL_EMPC_NX,
     .nu = FSMPC_APPENDIX_B_LITERAL_EMPC_NU,

@@ -89,7 +89,7 @@ int main(int argc, char **argv)
     }
     {
         static fsmpc_appendix_b_literal_kappa1_workspace ws;
-        static const double start[6] = {0.0515800513269514, 0.0515800513269514, 0.0, 0.0, 0.0, 0.0};
+        static const double start[6] = {0.051580051326951384, 0.051580051326951384, 0.0, 0.0, 0.0, 0.0};
         fail |= run("kappa1 (Sec. 5.2)", &fsmpc_appendix_b_literal_kappa1_nmpc, &ws.mem, ws.work, FSMPC_APPENDIX_B_LITERAL_KAPPA1_WORK_LEN, start, steps);
     }
     {

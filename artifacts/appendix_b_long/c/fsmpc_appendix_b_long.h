@@ -93,24 +93,24 @@ extern "C" {
 #define FSMPC_APPENDIX_B_LONG_MASS 14.5             /**< robot mass, kg */
 #define FSMPC_APPENDIX_B_LONG_INERTIA 0.37          /**< moment of inertia, kg m^2 */
 #define FSMPC_APPENDIX_B_LONG_RADIUS 0.5           /**< micro-orbit radius r, m */
-#define FSMPC_APPENDIX_B_LONG_OMEGA0 0.49130368444051753   /**< orbit angular velocity omega0 (eq. 4.6), rad/s */
+#define FSMPC_APPENDIX_B_LONG_OMEGA0 0.4913036844405174   /**< orbit angular velocity omega0 (eq. 4.6), rad/s */
 #define FSMPC_APPENDIX_B_LONG_FRAME_ANGLE 0.0   /**< local frame = body frame rotated by this, rad */
 #define FSMPC_APPENDIX_B_LONG_DELTA 0.1            /**< controller sampling time, s */
 #define FSMPC_APPENDIX_B_LONG_F_VIRT_X 0.0   /**< virtual fault F_virt, body frame, N */
-#define FSMPC_APPENDIX_B_LONG_F_VIRT_Y 1.7500000000000002   /**< virtual fault F_virt, body frame, N */
+#define FSMPC_APPENDIX_B_LONG_F_VIRT_Y 1.7499999999999996   /**< virtual fault F_virt, body frame, N */
 #define FSMPC_APPENDIX_B_LONG_F_FAULT_X 0.0   /**< resultant of the stuck thrusters, body frame, N */
 #define FSMPC_APPENDIX_B_LONG_F_FAULT_Y 3.5   /**< resultant of the stuck thrusters, body frame, N */
 #define FSMPC_APPENDIX_B_LONG_F_FAULT_T 0.0   /**< torque of the stuck thrusters, N m */
-#define FSMPC_APPENDIX_B_LONG_K1 0.31622776601683783   /**< kappa_fb gain k1 (5.3), 1/s^2 */
-#define FSMPC_APPENDIX_B_LONG_K2 0.8558361595735932   /**< kappa_fb gain k2 (5.3), 1/s */
-#define FSMPC_APPENDIX_B_LONG_K3 0.31622776601683816   /**< kappa_fb gain k3 (5.3), 1/s */
-#define FSMPC_APPENDIX_B_LONG_KAPPA1_BETA 0.18442607654303245   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
-#define FSMPC_APPENDIX_B_LONG_KAPPA2_E5_MAX 0.07287580134291263   /**< kappa2 terminal set |e5| <= e5_max (5.57), rad/s */
+#define FSMPC_APPENDIX_B_LONG_K1 0.31622776601683744   /**< kappa_fb gain k1 (5.3), 1/s^2 */
+#define FSMPC_APPENDIX_B_LONG_K2 0.8558361595735916   /**< kappa_fb gain k2 (5.3), 1/s */
+#define FSMPC_APPENDIX_B_LONG_K3 0.3162277660168381   /**< kappa_fb gain k3 (5.3), 1/s */
+#define FSMPC_APPENDIX_B_LONG_KAPPA1_BETA 0.18442607654303236   /**< kappa1 terminal set {e : e'Pe <= beta} (5.37), dimensionless (e in SI units) */
+#define FSMPC_APPENDIX_B_LONG_KAPPA2_E5_MAX 0.07287580134291267   /**< kappa2 terminal set |e5| <= e5_max (5.57), rad/s */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_EMPC_COST_SCALE 2.1025021025   /**< c of kappa2's l_N = c (J(e1, e3) + J(e2, e4)) + (5.48), J the closed-loop eMPC cost; 0: l_N is (5.48) alone */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_PATH_T_MAX 3816   /**< certified bound on the closed-loop path length of J (steps) */
 #define FSMPC_APPENDIX_B_LONG_KAPPA2_K_W 0.1   /**< kappa2 per-step e5 gain k_w (5.43), dimensionless */
-#define FSMPC_APPENDIX_B_LONG_KAPPA2_U3_MAX 0.07287580134291263   /**< kappa2 bound on |u3| (5.51), rad/s^2 */
-#define FSMPC_APPENDIX_B_LONG_KAPPA2_R_EMPC 0.08223006425539975   /**< kappa2 eMPC input disk radius (5.55), m/s^2 */
+#define FSMPC_APPENDIX_B_LONG_KAPPA2_U3_MAX 0.07287580134291267   /**< kappa2 bound on |u3| (5.51), rad/s^2 */
+#define FSMPC_APPENDIX_B_LONG_KAPPA2_R_EMPC 0.08223006425539972   /**< kappa2 eMPC input disk radius (5.55), m/s^2 */
 #define FSMPC_APPENDIX_B_LONG_EMPC_EPS 5e-10   /**< boundary tolerance of the law tree (states this close to a facet may take the neighbouring law), state units */
 #define FSMPC_APPENDIX_B_LONG_EMPC_U_ROWS 2   /**< rows of the eMPC input set (0: unconstrained) */
 #define FSMPC_APPENDIX_B_LONG_ALLOC_TOL 1e-09   /**< allocator feasibility tolerance, relative to max(1, |p0|) (pairs) or max(1, |demand|, max f_max) (QP) */
