@@ -164,7 +164,7 @@ def test_empc(cases, name):
     g = cases[name]
     d, regs = _empc_data(g)
     table = empc_context(d, prec(g))["table"]
-    nx, nu = table["nx"], table["nu"]
+    nu = table["nu"]
     band = (1e-7 if prec(g) == "double" else 1e-4) * table["scale"]
     margins = None if regs is None else Margins(regs, 1e-9 * table["scale"])
     rng = np.random.default_rng(5)

@@ -181,10 +181,11 @@ def _direct(robot, faults, tuning, tmp, rep_folder):
             write_json(folder / name, content)
     else:
         from design.library.tables import resolve_shared     # the entry's shared table, inlined
-        (folder / "kappa2.json").write_bytes((rep_folder / "kappa2.json").read_bytes())
+        k2 = json.loads((rep_folder / "kappa2.json").read_text())     # congruent: the same k_w and
+        write_json(folder / "kappa2.json", dict(k2, provenance=vf["provenance"]))   # table, this case's inputs
         part = rep_folder / "empc_partition.json"
         write_json(folder / "empc_partition.json", resolve_shared(json.loads(part.read_text()), part))
-    return vf, k1, cy, folder
+    return vf, k1, cy, folder, case
 
 
 @pytest.mark.integration        # designs two library entries and the direct cases (pytest.ini)
@@ -210,14 +211,14 @@ def test_congruent_designs_agree(quick_library, robots, tmp_path):
             if d.isometry.det < 0:
                 reflected.append((m, d, rep_summary))
                 continue                       # mirrored orbit sense, READINGS L2: below
-            vf, k1, cy, dfolder = _direct(robot, m.faults, tuning, tmp_path, folder)
+            vf, k1, cy, dfolder, dcase = _direct(robot, m.faults, tuning, tmp_path, folder)
             v, rv = vf["virtual_fault"], rep_summary["virtual_fault"]
             assert np.allclose(d.isometry.body_force_out(rv["F_virt"]), v["F_virt"], rtol=1e-9, atol=1e-12)
             assert v["omega0"] == pytest.approx(rv["omega0"], rel=1e-9)
             assert k1["beta"] == pytest.approx(rep_summary["kappa1"]["beta"], rel=1e-9)
             assert cy["r_empc"] == pytest.approx(rep_summary["kappa2"]["r_empc"], rel=1e-9)
             # direct controller: its own orbit data (frame, U, F_virt, M) and allocator
-            direct = EntryController(dfolder, robot)
+            direct = EntryController(dfolder, robot, dcase)
             disp = DispatchedController(rep, d.isometry)
             worst_fb = worst_em = 0.0
             n_em = 0

@@ -4,7 +4,6 @@ ASan/UBSan. A missing compiler or valgrind fails the tests (nothing is skipped).
 import ctypes
 import shutil
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest

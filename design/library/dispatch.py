@@ -112,9 +112,12 @@ class EntryController:
     """kappa_fb and the eMPC terminal controller (5.43) of one design folder, robot state in,
     all thruster forces out (point stabilisation at the origin)."""
 
-    def __init__(self, folder, robot):
-        folder = Path(folder)             # library/entries/<case>: its case file is library/cases/<case>.yaml
-        case = load_case(folder.parent.parent / "cases" / f"{folder.name}.yaml")
+    def __init__(self, folder, robot, case=None):
+        """``folder`` holds the design of ``case``; by default a library entry, library/entries/<name>,
+        whose case file is library/cases/<name>.yaml."""
+        folder = Path(folder)
+        if case is None:
+            case = load_case(folder.parent.parent / "cases" / f"{folder.name}.yaml")
         orbit = read_orbit(folder, case)                 # the typed readers check schema and provenance
         k2 = read_terminal(folder, case, "kappa2")
         part = load_entry_partition(folder / "empc_partition.json")

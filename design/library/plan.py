@@ -13,7 +13,6 @@ decide whether micro-orbiting applies). The designs themselves are ordinary case
 from dataclasses import dataclass
 from itertools import combinations, product
 
-import numpy as np
 
 from design.errors import NotApplicable
 from design.orbit.input_sets import fault_case
