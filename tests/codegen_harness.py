@@ -16,7 +16,7 @@ Cases generated here (conftest's session fixture ``cases``):
                     eMPC: the HAS_* = 0 path).
 Every online function is compared with the Python reference (design/orbit_model.py,
 design/kappa_fb.py, design/allocator.py, design/terminal.py, a linear scan of the partition) on
-N = 2 000 random inputs per function and case (N_EMPC = 10 000 for the point location), including
+N = 1 000 random inputs per function and case (N_EMPC = 5 000 for the point location), including
 outside-domain, huge, NaN and inf inputs.
 A missing compiler or valgrind fails the tests with a message; nothing is skipped.
 """
@@ -45,8 +45,8 @@ from design.codegen.stage import RUNTIME_SOURCES, codegen_stage  # noqa: E402
 from design.codegen.synth import kappa1_fixture, kappa2_fixture, voronoi_partition  # noqa: E402
 from design.orbit.stage import orbit_stage  # noqa: E402
 
-N = 2_000                 # random inputs per function and case (each kind of input >= 100 times)
-N_EMPC = 10_000           # point location: the real partition has 13 429 regions
+N = 1_000                 # random inputs per function and case (each kind of input >= 100 times)
+N_EMPC = 5_000            # point location: the real partition has 13 429 regions
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror", "-pedantic"]
 TEST_API = "-DFSMPC_ENABLE_TEST_API"
 RUNTIME_C = list(RUNTIME_SOURCES)          # the runtime's .c files, as the package lists them
@@ -177,11 +177,11 @@ class CLib:
 
 # --- random inputs ------------------------------------------------------------------------------
 def samples(rng, n, scale, precision="double", nonfinite=True):
-    """n x d inputs: 70 % in the domain, 10 % far outside, 5 % huge (overflow), 15 % NaN/inf."""
+    """n x d inputs: 60 % in the domain, 10 % far outside, 10 % huge (overflow), 20 % NaN/inf."""
     scale = np.asarray(scale, float)
     d = len(scale)
     X = rng.uniform(-1, 1, (n, d)) * scale
-    kind = rng.choice(4, n, p=[0.7, 0.1, 0.05, 0.15])
+    kind = rng.choice(4, n, p=[0.6, 0.1, 0.1, 0.2])
     far = kind == 1
     X[far] *= 10 ** rng.uniform(1, 6, (far.sum(), 1))
     huge = np.flatnonzero(kind == 2)

@@ -270,7 +270,7 @@ def test_terminal_ingredients(cases, name):
     for k in ("kappa1", "kappa2"):
         part = g.upstream[k]
         scale = 1.1 * _set_extent(part["terminal_set"])
-        E = samples(rng, N, scale, prec(g))
+        E = samples(rng, 2 * N, scale, prec(g))          # the sets fill little of their 5-D box: twice N
         compare_function(g, f"{k}_terminal_cost", [E], [1], pyguard(
             lambda e: (OK, [[terminal.terminal_cost(part["terminal_cost"], e)]])))
 
