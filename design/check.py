@@ -192,4 +192,4 @@ def _check_library(folder, tmp, robot_file, how, drift):
     if not (folder / "library.json").exists():
         return []
     _, timings = regenerate_library(folder, tmp, robot_file, library, jobs, progress)
-    return [f"library/entries/{n}/" for n, (_, how_) in timings.items() if how_ == "reused"]
+    return [f"library/entries/{n}/" for n, (_, outcome) in timings.items() if outcome == "reused"]
